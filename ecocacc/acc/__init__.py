@@ -1,0 +1,5 @@
+"""Baseline controllers."""
+
+from .fixed_gap import FixedGapACC, FixedGapSpec
+
+__all__ = ["FixedGapACC", "FixedGapSpec"]

@@ -1,0 +1,93 @@
+"""Fixed-gap ACC: the thesis's baseline (§7.2.2), following at exactly 12 m.
+
+At every step it asks the plant model which command makes the ego's speed at
+the end of the step equal the desired speed
+
+    v_des = v_target(t + Ts) + λ · (gap − gap_set)
+
+and applies it (motor torque first; friction brake for what lies beyond the
+regenerative torque limit). On the set gap (gap − gap_set = 0) this is the
+exact inverse of the plant, so the ego reproduces the target's motion shifted
+by the gap. From another gap or speed the gap error obeys de/dt = −λ·e once
+the actuators are not saturated, and while they are, the ego's speed stays on
+the near side of v_des, so e decays monotonically: no overshoot.
+
+The command is found by a bracketing root search on one scalar "wheel force
+demand" F: torque = clip(F·rw/gr, ±T_lim(ω)), brake = max(0, −F − T_lim·gr/rw).
+The plant's speed at the end of the step is monotonic in F.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+from pydantic import Field
+from scipy.optimize import brentq
+
+from ..control import Command, Observation
+from ..params import Frozen, VehicleParams
+from ..plant import Plant, TargetMotion
+from ..vehicle import motor_speed_radps, motor_torque_limit_Nm
+
+
+class FixedGapSpec(Frozen):
+    """Scenario entry ``{type: fixed-gap, gap_m: 12}``."""
+
+    type: Literal["fixed-gap"] = "fixed-gap"
+    gap_m: float = Field(12.0, gt=0, description="Set gap. Thesis §7.2.2 (12 m).")
+    convergence_rate_per_s: float = Field(
+        0.5, gt=0, le=5.0,
+        description="λ: rate at which a gap error decays (our choice: 0.5 1/s, a 2 s time constant).",
+    )
+
+
+class FixedGapACC:
+    horizon_steps = 1
+
+    def __init__(self, name: str, spec: FixedGapSpec, vehicle: VehicleParams, ts_s: float):
+        self.name = name
+        self.spec = spec
+        self.p = vehicle
+        self.plant = Plant(vehicle, ts_s)
+
+    def reset(self) -> None:
+        pass
+
+    def _split(self, force_N: float, lim_Nm: float) -> tuple[float, float]:
+        scale = self.p.gear_ratio / self.p.wheel_radius_m
+        torque = min(max(force_N / scale, -lim_Nm), lim_Nm)
+        brake = max(0.0, -force_N - lim_Nm * scale)
+        return torque, brake
+
+    def step(self, t: float, obs: Observation) -> Command:
+        t0 = time.perf_counter()
+        fc = obs.forecast
+        v_next_target = float(fc.speed_mps[1])
+        error = obs.gap_m - self.spec.gap_m
+        v_des = max(0.0, v_next_target + self.spec.convergence_rate_per_s * error)
+        if v_des == 0.0 and obs.ego_speed_mps <= 0.0:
+            return Command(0.0, 0.0, solve_time_s=time.perf_counter() - t0)  # at rest and staying there: flat road, nothing to hold
+        # Aim a hair above zero when stopping, so the root is the least braking
+        # that stops the car at the end of the step (not full brake earlier).
+        v_des = max(v_des, 1e-7)
+        motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
+        lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, self.p), self.p))
+        scale = self.p.gear_ratio / self.p.wheel_radius_m
+
+        def residual(force):
+            torque, brake = self._split(force, lim)
+            return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, torque, brake, motion).speed_mps - v_des
+
+        lo = -(lim * scale + self.p.brake_force_max_N)
+        hi = lim * scale
+        r_lo, r_hi = residual(lo), residual(hi)
+        if r_hi <= 0:
+            force, status = hi, "saturated"
+        elif r_lo >= 0:
+            force, status = lo, "saturated"
+        else:
+            force = brentq(residual, lo, hi, xtol=1e-9, rtol=1e-12)
+            status = "ok"
+        torque, brake = self._split(force, lim)
+        return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0)

@@ -1,0 +1,125 @@
+"""The closed-loop engine: any controller through the plant, one Ts at a time.
+
+History is one preallocated numpy column per quantity, turned into a
+DataFrame once at the end (:meth:`Trajectory.to_pandas`). Row k holds the
+state at t_k and the command applied over [t_k, t_k+1]; the last row holds
+the final state and no command (NaN torque and brake, empty status).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from .control import Command, Controller, Observation
+from .params import VehiclePreset
+from .plant import Plant, TargetMotion
+from .traces import TargetTrace
+
+FLOAT_COLUMNS = (
+    "t_s", "target_pos_m", "target_speed_mps", "ego_pos_m", "ego_speed_mps", "gap_m",
+    "motor_torque_Nm", "brake_force_N", "commanded_torque_Nm", "commanded_brake_N", "solve_time_s",
+)
+
+
+@dataclass
+class Trajectory:
+    """A closed-loop run of one controller."""
+
+    controller: str
+    columns: dict[str, np.ndarray]
+    preset: VehiclePreset
+    ts_s: float
+    wall_time_s: float = 0.0
+    plans: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.columns["t_s"]) - 1
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.columns["gap_m"] > 0))
+
+    def to_pandas(self) -> pd.DataFrame:
+        df = pd.DataFrame(self.columns)
+        df.insert(0, "controller", self.controller)
+        return df
+
+
+def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, forecast: Callable,
+             initial_gap_m: float, initial_speed_mps: float | None = None,
+             progress: Callable[[int], None] | None = None, keep_plans: tuple[int, ...] = (0,)) -> Trajectory:
+    """Run ``controller`` behind ``trace`` from gap ``initial_gap_m``.
+
+    ``forecast(k, n)`` supplies what the controller is told about the target;
+    the plant always sees the true trace. ``progress(n)`` is called with the
+    number of steps done since the last call. Plans of the steps in
+    ``keep_plans`` are kept for plotting.
+    """
+    p = preset.vehicle
+    ts = trace.ts_s
+    plant = Plant(p, ts)
+    n = trace.steps
+    cols = {c: np.full(n + 1, np.nan) for c in FLOAT_COLUMNS}
+    status = np.empty(n + 1, dtype=object)
+    iterations = np.zeros(n + 1, dtype=np.int64)
+    fallback = np.zeros(n + 1, dtype=bool)
+    infeasible = np.zeros(n + 1, dtype=bool)
+    plans: dict[int, dict[str, np.ndarray]] = {}
+
+    cols["t_s"][:] = trace.t_s
+    cols["target_pos_m"][:] = trace.pos_m + initial_gap_m
+    cols["target_speed_mps"][:] = trace.speed_mps
+    target_pos = cols["target_pos_m"]
+    target_speed = cols["target_speed_mps"]
+
+    def shifted_forecast(k, h):
+        fc = forecast(k, h)
+        return type(fc)(fc.pos_m + initial_gap_m, fc.speed_mps)
+
+    s = 0.0
+    v = float(trace.speed_mps[0] if initial_speed_mps is None else initial_speed_mps)
+    controller.reset()
+    t_wall = time.perf_counter()
+    horizon = int(getattr(controller, "horizon_steps", 0))
+    for k in range(n):
+        cols["ego_pos_m"][k] = s
+        cols["ego_speed_mps"][k] = v
+        obs = Observation(k, s, v, float(target_pos[k]), float(target_speed[k]),
+                          shifted_forecast(k, horizon) if horizon else None)
+        cmd: Command = controller.step(float(trace.t_s[k]), obs)
+        res = plant.step(s, v, cmd.torque_Nm, cmd.brake_N,
+                         TargetMotion(float(target_pos[k]), float(target_speed[k]), float(target_speed[k + 1])))
+        cols["commanded_torque_Nm"][k] = cmd.torque_Nm
+        cols["commanded_brake_N"][k] = cmd.brake_N
+        cols["motor_torque_Nm"][k] = res.torque_Nm
+        cols["brake_force_N"][k] = res.brake_N
+        cols["solve_time_s"][k] = cmd.solve_time_s
+        status[k] = cmd.status
+        iterations[k] = cmd.iterations
+        fallback[k] = cmd.fallback
+        infeasible[k] = cmd.infeasible
+        if cmd.plan is not None and k in keep_plans:
+            plans[k] = cmd.plan
+        s, v = res.pos_m, res.speed_mps
+        if progress is not None and (k + 1) % 50 == 0:
+            progress(50)
+    if progress is not None and n % 50:
+        progress(n % 50)
+    cols["ego_pos_m"][n] = s
+    cols["ego_speed_mps"][n] = v
+    status[n] = ""
+    cols["gap_m"][:] = target_pos - cols["ego_pos_m"]
+    columns: dict[str, Any] = dict(cols)
+    columns["solver_status"] = status.astype(str)
+    columns["iterations"] = iterations
+    columns["fallback"] = fallback
+    columns["infeasible"] = infeasible
+    return Trajectory(getattr(controller, "name", type(controller).__name__), columns, preset, ts,
+                      time.perf_counter() - t_wall, plans)

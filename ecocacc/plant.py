@@ -1,0 +1,110 @@
+"""The plant: eq. 4.11 integrated with RK4 and zero-order-hold inputs.
+
+The plant uses the nonlinear drag reduction cd(d) of eq. 4.8 at the actual
+gap. Over one step the target moves with a linearly changing speed (how
+traces are resampled), so its position inside the step is known exactly and
+the gap seen by the drag term is exact at every RK4 stage.
+
+Actuators saturate in the plant: the motor torque is limited by the motor
+envelope at the speed at the start of the step, the brake force to
+[0, Fb_max]. The speed never goes below zero: when the car would stop inside
+a step, the stopping instant is found by bisection on the RK4 sub-step and
+the car stays at rest for the rest of the step unless the motor force
+overcomes brake and rolling resistance (which, at rest, are static forces
+and never push backwards).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .params import VehicleParams
+from .vehicle import (
+    acceleration_mps2,
+    drag_coefficient,
+    motor_speed_radps,
+    motor_torque_limit_Nm,
+    rolling_resistance_N,
+    traction_force_N,
+)
+
+
+@dataclass(frozen=True)
+class TargetMotion:
+    """Target motion over one step: position at its start, speed at start and end."""
+
+    pos_m: float
+    speed0_mps: float
+    speed1_mps: float
+
+    def pos_at(self, tau: float, ts: float) -> float:
+        acc = (self.speed1_mps - self.speed0_mps) / ts
+        return self.pos_m + self.speed0_mps * tau + 0.5 * acc * tau * tau
+
+
+@dataclass(frozen=True)
+class StepResult:
+    pos_m: float
+    speed_mps: float
+    torque_Nm: float
+    """Torque actually applied (after the envelope)."""
+    brake_N: float
+    """Brake force actually applied (after the limits)."""
+
+
+class Plant:
+    """Nonlinear longitudinal vehicle, one Ts at a time."""
+
+    def __init__(self, p: VehicleParams, ts_s: float):
+        self.p = p
+        self.ts = float(ts_s)
+
+    def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
+        """Torque within the motor envelope at this speed; brake in [0, Fb_max]."""
+        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
+        torque = min(max(torque_Nm, -lim), lim)
+        brake = min(max(brake_N, 0.0), self.p.brake_force_max_N)
+        return torque, brake
+
+    def _deriv(self, tau, s, v, torque, brake, target: TargetMotion):
+        gap = target.pos_at(tau, self.ts) - s
+        return v, float(acceleration_mps2(v, drag_coefficient(gap, self.p), torque, brake, self.p))
+
+    def _rk4(self, tau0, s, v, h, torque, brake, target):
+        k1s, k1v = self._deriv(tau0, s, v, torque, brake, target)
+        k2s, k2v = self._deriv(tau0 + h / 2, s + h / 2 * k1s, v + h / 2 * k1v, torque, brake, target)
+        k3s, k3v = self._deriv(tau0 + h / 2, s + h / 2 * k2s, v + h / 2 * k2v, torque, brake, target)
+        k4s, k4v = self._deriv(tau0 + h, s + h * k3s, v + h * k3v, torque, brake, target)
+        return (
+            s + h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s),
+            v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
+        )
+
+    def _moves_from_rest(self, torque, brake) -> bool:
+        return float(traction_force_N(torque, self.p)) > brake + rolling_resistance_N(self.p)
+
+    def step(self, pos_m: float, speed_mps: float, torque_Nm: float, brake_N: float,
+             target: TargetMotion) -> StepResult:
+        torque, brake = self.saturate(speed_mps, torque_Nm, brake_N)
+        ts = self.ts
+        if speed_mps <= 0.0 and not self._moves_from_rest(torque, brake):
+            return StepResult(pos_m, 0.0, torque, brake)
+        s1, v1 = self._rk4(0.0, pos_m, max(speed_mps, 0.0), ts, torque, brake, target)
+        if v1 >= 0.0:
+            return StepResult(s1, v1, torque, brake)
+        # The car stops inside the step: find the stopping instant.
+        lo, hi = 0.0, ts
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if self._rk4(0.0, pos_m, speed_mps, mid, torque, brake, target)[1] > 0.0:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 1e-12:
+                break
+        s_stop, _ = self._rk4(0.0, pos_m, speed_mps, lo, torque, brake, target)
+        s_stop = max(s_stop, pos_m)
+        if self._moves_from_rest(torque, brake):
+            s1, v1 = self._rk4(lo, s_stop, 0.0, ts - lo, torque, brake, target)
+            return StepResult(s1, max(v1, 0.0), torque, brake)
+        return StepResult(s_stop, 0.0, torque, brake)

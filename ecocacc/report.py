@@ -1,0 +1,78 @@
+"""Writing run folders: Parquet, JSON and plots, atomically.
+
+A run is written into a temporary folder beside the destination and moved
+into place only when everything was written, so a failed run never leaves a
+half-written folder behind.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+
+from .runner import RunResult
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating,)):
+        x = float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+@contextmanager
+def atomic_dir(dest: Path) -> Iterator[Path]:
+    """Yield a temporary folder that replaces ``dest`` on success, vanishes on failure."""
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.tmp-", dir=dest.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if dest.exists():
+        old = dest.parent / f".{dest.name}.old-{tmp.name[-8:]}"
+        dest.rename(old)
+    tmp.rename(dest)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def timeseries_frame(result: RunResult) -> pd.DataFrame:
+    return pd.concat([t.to_pandas() for t in result.trajectories.values()], ignore_index=True)
+
+
+def write_run(result: RunResult, out: Path, plots: bool = True) -> Path:
+    """Write summary.json, timeseries.parquet (and the evaluator's files) and plots."""
+    with atomic_dir(out) as tmp:
+        timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
+        for name, frame in result.frames.items():
+            frame.to_parquet(tmp / f"{name}.parquet", index=False)
+        write_json(tmp / "summary.json", result.summary())
+        if plots:
+            from .plots import plot_run
+
+            plot_run(result, tmp / "plots")
+    return out

@@ -1,0 +1,53 @@
+"""Run a scenario: every controller in closed loop behind the target."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import pandas as pd
+
+from .closedloop import Trajectory, simulate
+from .forecast import make_forecast
+from .metrics import kinematic_summary
+from .registry import CONTROLLER_TYPES
+from .scenario import Scenario
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    trajectories: dict[str, Trajectory]
+    summaries: dict[str, dict] = field(default_factory=dict)
+    frames: dict[str, pd.DataFrame] = field(default_factory=dict)
+    """Further per-step tables written as NAME.parquet (the evaluator's `energy`)."""
+
+    def summary(self) -> dict:
+        return {
+            "scenario": self.scenario.name,
+            "baseline": self.scenario.baseline,
+            "ts_s": self.scenario.ts_s,
+            "vehicle": self.scenario.preset.vehicle.name,
+            "runs": self.summaries,
+        }
+
+
+def build_controller(scenario: Scenario, name: str):
+    spec = scenario.controllers[name]
+    _, factory = CONTROLLER_TYPES[spec.type]
+    return factory(name, spec, scenario.preset, scenario.trace, scenario)
+
+
+def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None) -> RunResult:
+    """Simulate every controller of ``scenario``; kinematic summaries filled."""
+    trajectories: dict[str, Trajectory] = {}
+    summaries: dict[str, dict] = {}
+    forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
+    for name in scenario.controllers:
+        ctrl = build_controller(scenario, name)
+        traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
+                        scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
+                        progress=progress)
+        trajectories[name] = traj
+        summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
+    return RunResult(scenario, trajectories, summaries)
