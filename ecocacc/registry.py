@@ -10,12 +10,30 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from .acc.fixed_gap import FixedGapACC, FixedGapSpec
+from .errors import InputError
+from .mpc.spec import EcoCACCSpec
 
 
 def _fixed_gap(name, spec, preset, trace, scenario):
     return FixedGapACC(name, spec, preset.vehicle, scenario.ts_s)
 
 
+def _eco_cacc(name, spec, preset, trace, scenario):
+    # CasADi is imported here, only when a scenario names an Eco-CACC
+    from .mpc.controller import EcoCACC
+    from .mpc.spec import resolve_power_model
+
+    file = str(getattr(scenario, "path", "")) or None
+    key = f"controllers.{name}"
+    ts = scenario.ts_s
+    n = round(spec.horizon_s / ts)
+    if n < 2 or abs(n * ts - spec.horizon_s) > 1e-9 * max(1.0, spec.horizon_s):
+        raise InputError(file, f"{key}.horizon_s", spec.horizon_s, f"a multiple of ts_s = {ts} s, at least 2 samples")
+    pm = resolve_power_model(spec, preset, file, f"{key}.power_model")
+    return EcoCACC(name, spec, preset.vehicle, pm, ts)
+
+
 CONTROLLER_TYPES: dict[str, tuple[type, Callable[..., Any]]] = {
     "fixed-gap": (FixedGapSpec, _fixed_gap),
+    "eco-cacc": (EcoCACCSpec, _eco_cacc),
 }

@@ -1,0 +1,390 @@
+"""The Eco-CACC optimal control problem (thesis eqs. 6.1-6.17), built once with CasADi.
+
+Decision variables, per sample k of the horizon (N = horizon / Ts):
+
+- states  x_k = [v_k, s_k]: ego speed and distance travelled since the
+  present (s_0 = 0, so every position is relative to the ego now);
+- inputs  u_k = [Tm_k, Fb_k] for k < N: motor torque and friction brake;
+- slacks  σg_k, σv_k ≥ 0 for k ≥ 1: exact-penalty (L1) slacks of the gap and
+  speed-difference constraints.
+
+All variables are scaled (v/25 m/s, s/250 m, Tm/Tmax, Fb/Fbmax) and ordered
+stage by stage ``[x0 u0 | x1 u1 σ1 | ... | xN σN]`` so that fatrop can use
+the OCP structure. Per-step data enter only as parameters (the forecast of
+the target, relative to the ego: gap-to-target-position g_k and speed vt_k)
+and as bounds (initial speed, constraint bounds), so the solver is built
+once and reused every step.
+
+Model (the controller's model, thesis §4.1): eq. 4.11 with the linear fit
+of cd(d) over [dmin, dmax] and the same physics functions as the plant
+(:mod:`ecocacc.vehicle`), integrated by one RK4 step per sample with the
+target moving with linearly changing speed inside the step (as the plant
+assumes). Rolling resistance is multiplied by tanh(v / 0.1 m/s), the smooth
+version of the plant's rule that at rest rolling resistance is a static
+force that never pushes backwards; without it, standing still would need
+a holding torque in the model.
+
+Constraints (k = 1..N unless stated):
+
+- dynamics x_{k+1} = F(x_k, u_k), multiple shooting, k = 0..N-1;
+- dmin − σg_k ≤ g_k − s_k ≤ dmax + σg_k                        (6.2, soft)
+- −δ − σv_k ≤ vt_k − v_k ≤ δ + σv_k                           (6.3, soft)
+- |Tm_k| ≤ Tmax and 0 ≤ Fb_k ≤ Fbmax as variable bounds          (6.5)
+- −Pmax ≤ Tm_k·ω_k ≤ Pmax, ω_k = v_k·gr/rw, k = 0..N-1: the speed-dependent
+  torque limit T ≤ Pmax/ω written smoothly (the plant applies the envelope
+  at the speed at the start of the step, as here);
+- 0 ≤ v_k ≤ vmax (motor speed limit) as variable bounds           (6.6)
+
+Cost (joules): stage k = Ts·Pm(Tm_k, ω̄_k), Pm of eq. 4.18/4.19 via
+:func:`ecocacc.powertrain.motor_power_model_W`, ω̄_k the mean motor speed of
+the step (v_{k+1} taken from the step's own RK4, so the stage cost depends
+on stage k only), the same rule as ``metrics.model_energy_J``; plus the
+terminal costs p1 (eq. 6.9) and p2 (eq. 6.17) when switched on; plus
+W_g·Σσg + W_v·Σσv.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..params import PowerModelParams, VehicleParams
+from ..powertrain import motor_power_model_W
+from ..vehicle import (
+    aero_drag_force_N,
+    linear_drag_fit,
+    motor_speed_radps,
+    rolling_resistance_N,
+    traction_force_N,
+)
+from .spec import EcoCACCSpec
+
+V_SCALE = 25.0
+S_SCALE = 250.0
+COST_SCALE = 1.0e4  # J per unit of the scaled objective
+ROLL_SMOOTH_MPS = 0.1
+
+SUCCESS_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "SUCCESS", "Success"}
+
+
+@dataclass
+class Solution:
+    """One OCP solve, in physical units."""
+
+    success: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+    cost_J: float
+    speed_mps: np.ndarray      # N+1
+    dist_m: np.ndarray         # N+1, distance travelled since now
+    torque_Nm: np.ndarray      # N
+    brake_N: np.ndarray        # N
+    gap_slack_m: np.ndarray    # N (samples 1..N)
+    dv_slack_mps: np.ndarray   # N
+    z: np.ndarray = field(repr=False)
+    lam_x: np.ndarray = field(repr=False)
+    lam_g: np.ndarray = field(repr=False)
+
+    @property
+    def max_slack(self) -> float:
+        return float(max(np.max(self.gap_slack_m, initial=0.0), np.max(self.dv_slack_mps, initial=0.0)))
+
+
+def solver_options(name: str, max_iter: int) -> tuple[str, dict]:
+    """The CasADi plugin and options of a ``solver:`` choice."""
+    common = {"error_on_fail": False}
+    if name == "ipopt":
+        return "ipopt", {**common, "print_time": False,
+                         "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-6,
+                                   "acceptable_tol": 1e-4, "acceptable_iter": 5,
+                                   "mu_strategy": "adaptive", "mu_init": 1e-2}}
+    if name == "fatrop":
+        return "fatrop", {**common, "print_time": False, "fatrop": {"print_level": 0, "max_iter": max_iter,
+                                                                   "tol": 1e-6, "mu_init": 1e-2}}
+    if name in ("sqp-ipqp", "sqp-qrqp"):
+        qp = name.split("-")[1]
+        qp_opts = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+        if qp == "ipqp":
+            # the default LDL without pivoting breaks down on this indefinite KKT system
+            # (exact Hessian, no convexification); the sparse QR factorisation does not
+            qp_opts["linear_solver"] = "qr"
+        return "sqpmethod", {**common, "print_time": False, "print_header": False, "print_iteration": False,
+                             "print_status": False, "hessian_approximation": "exact",
+                             "max_iter": max_iter, "tol_pr": 1e-6, "tol_du": 1e-6,
+                             "qpsol": qp, "qpsol_options": qp_opts}
+    raise ValueError(f"unknown solver {name!r}")
+
+
+class EcoOcp:
+    """The parametric NLP of one Eco-CACC and its solver, built once.
+
+    :meth:`solve` takes the initial speed, the forecast relative to the ego
+    and an optional warm start (a previous :class:`Solution` shifted with
+    :meth:`shifted_guess`).
+    """
+
+    def __init__(self, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams, ts_s: float):
+        self.spec = spec
+        self.p = vehicle
+        self.pm = power_model
+        self.ts = float(ts_s)
+        n = int(round(spec.horizon_s / self.ts))
+        if n < 2 or abs(n * self.ts - spec.horizon_s) > 1e-6 * max(1.0, spec.horizon_s):
+            raise ValueError(f"horizon_s {spec.horizon_s} must be a multiple (>= 2) of Ts {self.ts}")
+        self.N = n
+        self.drag_fit = linear_drag_fit(vehicle, spec.dmin_m, spec.dmax_m)
+        self.t_scale = vehicle.motor_torque_max_Nm
+        self.f_scale = vehicle.brake_force_max_N
+        self._build()
+
+    # ------------------------------------------------------------------ model
+    def _accel(self, v, gap, torque, brake):
+        p = self.p
+        cd = self.drag_fit(gap)
+        roll = rolling_resistance_N(p) * ca.tanh(v / ROLL_SMOOTH_MPS)
+        net = traction_force_N(torque, p) - brake - aero_drag_force_N(v, cd, p) - roll
+        return net / p.mass_kg
+
+    def _rk4(self, v, s, torque, brake, g0, vt0, vt1):
+        """One RK4 step of Ts. g0: target position (relative) at the step start; vt0/vt1 its speeds."""
+        h = self.ts
+        at = (vt1 - vt0) / h
+
+        def f(tau, vv, ss):
+            gap = g0 + vt0 * tau + 0.5 * at * tau * tau - ss
+            return vv, self._accel(vv, gap, torque, brake)
+
+        k1s, k1v = f(0.0, v, s)
+        k2s, k2v = f(h / 2, v + h / 2 * k1v, s + h / 2 * k1s)
+        k3s, k3v = f(h / 2, v + h / 2 * k2v, s + h / 2 * k2s)
+        k4s, k4v = f(h, v + h * k3v, s + h * k3s)
+        return v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v), s + h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s)
+
+    # ------------------------------------------------------------------ NLP
+    def _build(self) -> None:
+        N, spec, p = self.N, self.spec, self.p
+        SX = ca.SX
+        g_par = SX.sym("g", N + 1)   # target position relative to ego now (= gap if ego did not move)
+        vt_par = SX.sym("vt", N + 1)
+        par = ca.vertcat(g_par, vt_par)
+
+        z_parts, g_rows = [], []
+        idx: dict[str, list[int]] = {k: [] for k in ("v", "s", "T", "F", "sg", "sv")}
+        gidx: dict[str, list[int]] = {k: [] for k in ("dv", "ds", "pw", "v0", "s0", "glo", "ghi", "dlo", "dhi")}
+        nz = 0
+        ng = 0
+
+        def new_var(name, key):
+            nonlocal nz
+            sym = SX.sym(name)
+            z_parts.append(sym)
+            idx[key].append(nz)
+            nz += 1
+            return sym
+
+        def new_row(expr, key):
+            nonlocal ng
+            g_rows.append(expr)
+            gidx[key].append(ng)
+            ng += 1
+
+        nx_list, nu_list, ng_list = [], [], []
+        cost = 0.0
+        w_g = spec.gap_penalty_J_per_m / COST_SCALE
+        w_v = spec.dv_penalty_J_per_mps / COST_SCALE
+        omega_per_v = p.gear_ratio / p.wheel_radius_m
+
+        vh = new_var("v0", "v")
+        sh = new_var("s0", "s")
+        for k in range(N + 1):
+            v = vh * V_SCALE
+            s = sh * S_SCALE
+            nu = 0
+            if k >= 1:
+                sg = new_var(f"sg{k}", "sg")
+                sv = new_var(f"sv{k}", "sv")
+                nu += 2
+                cost = cost + w_g * sg + w_v * sv
+            if k < N:
+                th = new_var(f"T{k}", "T")
+                fh = new_var(f"F{k}", "F")
+                nu += 2
+                torque, brake = th * self.t_scale, fh * self.f_scale
+                v1, s1 = self._rk4(v, s, torque, brake, g_par[k], vt_par[k], vt_par[k + 1])
+                w_mean = 0.5 * (motor_speed_radps(v, p) + motor_speed_radps(v1, p))
+                cost = cost + self.ts * motor_power_model_W(torque, w_mean, self.pm) / COST_SCALE
+                vh_next = new_var(f"v{k + 1}", "v")
+                sh_next = new_var(f"s{k + 1}", "s")
+                # gap-closing constraints first (fatrop stage layout), then path rows of stage k
+                new_row(vh_next - v1 / V_SCALE, "dv")
+                new_row(sh_next - s1 / S_SCALE, "ds")
+            n_path = 0
+            if k < N:
+                new_row(torque * v * omega_per_v / p.motor_power_max_W, "pw")
+                n_path += 1
+            if k == 0:
+                # initial state as equality rows, not as lbx == ubx: interior-point QP
+                # solvers (ipqp) cannot handle zero-width variable bounds
+                new_row(vh, "v0")
+                new_row(sh, "s0")
+                n_path += 2
+            if k >= 1:
+                new_row(-s + sg, "glo")   # ≥ dmin − g_k
+                new_row(-s - sg, "ghi")   # ≤ dmax − g_k
+                new_row(v + sv, "dlo")    # ≥ vt_k − δ
+                new_row(v - sv, "dhi")    # ≤ vt_k + δ
+                n_path += 4
+            nx_list.append(2)
+            nu_list.append(nu)
+            ng_list.append(n_path)
+            if k < N:
+                vh, sh = vh_next, sh_next
+
+        # terminal costs, state N
+        vN = vh * V_SCALE
+        sN = sh * S_SCALE
+        m = p.mass_kg
+        if "kinetic" in spec.terminal_costs:
+            cost = cost + 0.5 * spec.bk * m * (vt_par[N] ** 2 - vN ** 2) / COST_SCALE
+        if "distance" in spec.terminal_costs:
+            T = spec.horizon_s
+            A = p.cd0 * p.air_density_kgpm3 * p.frontal_area_m2 / (2.0 * T * T)
+            B = rolling_resistance_N(p)
+            S = g_par[N] - spec.dmin_m
+            cost = cost + (3.0 * A * S * S + B) * (S - sN) / COST_SCALE
+
+        self.idx = {k: np.array(v, dtype=int) for k, v in idx.items()}
+        self.gidx = {k: np.array(v, dtype=int) for k, v in gidx.items()}
+        self.nz, self.ng = nz, ng
+        z = ca.vertcat(*z_parts)
+        g = ca.vertcat(*g_rows)
+        nlp = {"x": z, "p": par, "f": cost, "g": g}
+        plugin, opts = solver_options(spec.solver, spec.max_iter)
+        if plugin == "fatrop":
+            opts = {**opts, "structure_detection": "manual", "N": N,
+                    "nx": nx_list, "nu": nu_list, "ng": ng_list}
+        self.solver = ca.nlpsol("ecocacc_" + spec.solver.replace("-", "_"), plugin, nlp, opts)
+        self.plugin = plugin
+
+        # constant bounds
+        lbx = np.full(nz, -np.inf)
+        ubx = np.full(nz, np.inf)
+        lbx[self.idx["v"]] = 0.0
+        ubx[self.idx["v"]] = p.max_speed_mps / V_SCALE
+        lbx[self.idx["T"]] = -1.0
+        ubx[self.idx["T"]] = 1.0
+        lbx[self.idx["F"]] = 0.0
+        ubx[self.idx["F"]] = 1.0
+        lbx[self.idx["sg"]] = 0.0
+        lbx[self.idx["sv"]] = 0.0
+        self._lbx, self._ubx = lbx, ubx
+        lbg = np.zeros(ng)
+        ubg = np.zeros(ng)
+        lbg[self.gidx["pw"]] = -1.0
+        ubg[self.gidx["pw"]] = 1.0
+        ubg[self.gidx["glo"]] = np.inf
+        lbg[self.gidx["ghi"]] = -np.inf
+        ubg[self.gidx["dlo"]] = np.inf
+        lbg[self.gidx["dhi"]] = -np.inf
+        self._lbg, self._ubg = lbg, ubg
+
+    # ------------------------------------------------------------------ guesses
+    def initial_guess(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
+        """Cold start: hold the present speed with the cruise torque."""
+        N, p = self.N, self.p
+        z = np.zeros(self.nz)
+        v = np.full(N + 1, v0)
+        s = v0 * self.ts * np.arange(N + 1)
+        cd = self.drag_fit(np.clip(g - s, self.spec.dmin_m, self.spec.dmax_m))
+        force = aero_drag_force_N(v0, cd[:-1], p) + rolling_resistance_N(p) * np.tanh(v0 / ROLL_SMOOTH_MPS)
+        torque = force * p.wheel_radius_m / p.gear_ratio
+        z[self.idx["v"]] = v / V_SCALE
+        z[self.idx["s"]] = s / S_SCALE
+        z[self.idx["T"]] = np.clip(torque / self.t_scale, -1, 1)
+        return z
+
+    def shifted_guess(self, sol: Solution, v0: float, by: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A previous solution shifted by ``by`` samples (last sample repeated), re-referenced to now.
+
+        Primal and dual values are shifted alike; positions are re-referenced so
+        that the ego is at 0 now and continue at the last speed past the end.
+        """
+        by = int(min(max(by, 1), self.N))
+        z = sol.z.copy()
+        lx = sol.lam_x.copy()
+        lg = sol.lam_g.copy()
+
+        def shift(arr, ii):
+            vals = arr[ii]
+            arr[ii] = np.concatenate([vals[by:], np.repeat(vals[-1:], by)])
+
+        for ii in self.idx.values():
+            shift(z, ii)
+            shift(lx, ii)
+        for ii in self.gidx.values():
+            if len(ii) > 1:
+                shift(lg, ii)
+        si, vi = self.idx["s"], self.idx["v"]
+        s_old = sol.z[si] * S_SCALE
+        v_last = sol.z[vi][-1] * V_SCALE
+        s_new = np.concatenate([s_old[by:], s_old[-1] + v_last * self.ts * np.arange(1, by + 1)])
+        z[si] = (s_new - s_new[0]) / S_SCALE
+        z[vi[0]] = v0 / V_SCALE
+        return z, lx, lg
+
+    # ------------------------------------------------------------------ solve
+    def bounds(self, v0: float, g: np.ndarray, vt: np.ndarray):
+        lbx, ubx = self._lbx, self._ubx
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        i0 = self.gidx["v0"][0]
+        lbg[i0] = ubg[i0] = min(max(v0, 0.0), self.p.max_speed_mps) / V_SCALE
+        spec = self.spec
+        lbg[self.gidx["glo"]] = spec.dmin_m - g[1:]
+        ubg[self.gidx["ghi"]] = spec.dmax_m - g[1:]
+        lbg[self.gidx["dlo"]] = vt[1:] - spec.dv_max_mps
+        ubg[self.gidx["dhi"]] = vt[1:] + spec.dv_max_mps
+        return lbx, ubx, lbg, ubg
+
+    def solve(self, v0: float, g: np.ndarray, vt: np.ndarray,
+              guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Solution:
+        """Solve for the present speed ``v0``, target positions ``g`` (relative to the ego) and speeds ``vt``."""
+        g = np.asarray(g, dtype=float)
+        vt = np.asarray(vt, dtype=float)
+        if g.shape != (self.N + 1,) or vt.shape != (self.N + 1,):
+            raise ValueError(f"forecast must have {self.N + 1} samples, got {g.shape} and {vt.shape}")
+        lbx, ubx, lbg, ubg = self.bounds(v0, g, vt)
+        if guess is None:
+            z0, lx0, lg0 = self.initial_guess(v0, g, vt), np.zeros(self.nz), np.zeros(self.ng)
+        else:
+            z0, lx0, lg0 = guess
+        z0 = np.clip(z0, lbx, ubx)
+        t0 = time.perf_counter()
+        res = self.solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                          lam_x0=lx0, lam_g0=lg0)
+        dt = time.perf_counter() - t0
+        stats = self.solver.stats()
+        z = np.asarray(res["x"]).ravel()
+        status = str(stats.get("return_status", "unknown"))
+        success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))
+        if self.plugin == "ipopt" and status == "Solved_To_Acceptable_Level":
+            success = bool(np.all(np.isfinite(z)))
+        iters = int(stats.get("iter_count", 0))
+        ii = self.idx
+        return Solution(
+            success=success, status=status, iterations=iters, solve_time_s=dt,
+            cost_J=float(res["f"]) * COST_SCALE,
+            speed_mps=z[ii["v"]] * V_SCALE, dist_m=z[ii["s"]] * S_SCALE,
+            torque_Nm=z[ii["T"]] * self.t_scale, brake_N=z[ii["F"]] * self.f_scale,
+            gap_slack_m=z[ii["sg"]], dv_slack_mps=z[ii["sv"]],
+            z=z, lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
+        )
+
+    def multipliers_J(self, sol: Solution) -> dict[str, np.ndarray]:
+        """Constraint multipliers in physical units (J/m for gap rows, J/(m/s) for Δv rows)."""
+        lg = sol.lam_g * COST_SCALE
+        return {"gap": np.abs(np.concatenate([lg[self.gidx["glo"]], lg[self.gidx["ghi"]]])),
+                "dv": np.abs(np.concatenate([lg[self.gidx["dlo"]], lg[self.gidx["dhi"]]]))}

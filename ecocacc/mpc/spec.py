@@ -1,0 +1,138 @@
+"""Scenario entry of the Eco-CACC (``type: eco-cacc``) and its power-model choice.
+
+No CasADi here: the registry imports this module at start-up.
+
+Defaults the thesis does not give, and why (see also ``ecocacc/mpc/README.md``):
+
+``dv_max_mps`` (δ of eq. 6.3) = 4 m/s
+    Table II's own rationale for dmax = 20 m is that the ego must be able to
+    pass from dmax to dmin (18 m) within the 10 s horizon. The gentlest
+    relative-speed profile that does this (accelerate, then decelerate back
+    to the target's speed) peaks at 2·18 m / 10 s = 3.6 m/s; δ must allow
+    that, so 4 m/s (rounded up). A smaller δ would make dmax ↔ dmin
+    transfers span more than one horizon.
+``bk`` (eq. 6.9) = 1.2
+    p1 prices the kinetic energy missing at the end of the horizon at what it
+    costs to put back. By eq. 4.19 the electric energy per joule of kinetic
+    energy added with torque T at motor speed ω is b1 + b2·T/ω. For a gentle
+    re-acceleration (0.2-0.3 m/s² at 20-25 m/s, T = m·a·rw/gr = 72-108 Nm,
+    ω = 67-83 rad/s) that is 1.005 + 0.18·(0.9..1.6) = 1.16-1.30; 1.2 is the
+    middle. It must stay close to b1: a surplus of speed at the end is also
+    credited at bk, and a bk much above the marginal cost of acceleration
+    makes plans speed up at the end of the horizon.
+Exact-penalty weights
+    1e6 J per metre of gap violation and 1e6 J per m/s of speed-difference
+    violation, per sample. An L1 penalty is exact when its weight exceeds the
+    largest Lagrange multiplier of the hard constraint. Those multipliers
+    were measured on HWFET and UDDS with the hard problem (see README): the
+    largest were about 3e3 J/m (gap) and 2.6e4 J/(m/s) (Δv, of the order of
+    m·v: a 1 m/s speed change costs about m·v·b1 joules). 1e6 is 40× the
+    largest; it still leaves the scaled problem well conditioned.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Union
+
+from pydantic import Field, model_validator
+
+from ..errors import InputError
+from ..params import Frozen, PowerModelParams, VehiclePreset
+
+TERMINAL_COSTS = ("kinetic", "distance")
+SOLVERS = ("ipopt", "fatrop", "sqp-ipqp", "sqp-qrqp")
+
+
+class PowerModelCoefficients(Frozen):
+    """Eq. 4.18 coefficients given in the scenario (missing ones: 0, i.e. eq. 4.19 for b1p, b0, b0p)."""
+
+    b1: float = Field(gt=0, description="Eq. 4.18 b1 (-).")
+    b2: float = Field(ge=0, description="Eq. 4.18 b2, W/(N·m)².")
+    b1p: float = Field(0.0, description="Eq. 4.18 b1', W/(N·m).")
+    b0: float = Field(0.0, description="Eq. 4.18 b0, W·s/rad.")
+    b0p: float = Field(0.0, description="Eq. 4.18 b0', W.")
+
+
+class EcoCACCSpec(Frozen):
+    """Scenario entry ``{type: eco-cacc, horizon_s: 10, terminal_costs: [kinetic, distance], ...}``."""
+
+    type: Literal["eco-cacc"] = "eco-cacc"
+    horizon_s: float = Field(10.0, gt=0, le=30.0, description="Prediction horizon N·Ts. Thesis Table II (10 s).")
+    dmin_m: float = Field(2.0, gt=0, description="Minimum gap dmin, eq. 6.2. Thesis Table II (2 m).")
+    dmax_m: float = Field(20.0, gt=0, description="Maximum gap dmax, eq. 6.2. Thesis Table II (20 m).")
+    dv_max_mps: float = Field(
+        4.0, gt=0,
+        description="δ of eq. 6.3, bound on |target − ego speed|. Thesis: not given; 4 m/s, our choice "
+        "(dmax→dmin in one horizon needs 3.6 m/s; module docstring).",
+    )
+    bk: float = Field(
+        1.2, gt=1.0, le=3.0,
+        description="bk of eq. 6.9 (> 1). Thesis: not given; 1.2, our choice = b1 + b2·T/ω of a gentle "
+        "re-acceleration (module docstring).",
+    )
+    terminal_costs: list[Literal["kinetic", "distance"]] = Field(
+        default_factory=lambda: ["kinetic", "distance"],
+        description="Terminal costs of §6.3-6.4: kinetic (p1, eq. 6.9), distance (p2, eq. 6.17). "
+        "Thesis: both, in every simulation after §6.5.",
+    )
+    solver: Literal["ipopt", "fatrop", "sqp-ipqp", "sqp-qrqp"] = Field(
+        "ipopt",
+        description="NLP solver: ipopt (default, robust), fatrop (structure-exploiting interior point), "
+        "sqp-ipqp / sqp-qrqp (CasADi sqpmethod, exact Hessian, no convexification, QP by ipqp / qrqp).",
+    )
+    power_model: Union[Literal["thesis", "fitted"], PowerModelCoefficients] = Field(
+        "thesis",
+        description="Controller power model: thesis (the vehicle preset's PowerModelParams), fitted "
+        "(ecocacc.qss.fit.fitted_power_model), or a mapping {b1, b2, b1p, b0, b0p}.",
+    )
+    gap_penalty_J_per_m: float = Field(
+        1.0e6, gt=0,
+        description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 40× the largest "
+        "multiplier measured on HWFET/UDDS (module docstring).",
+    )
+    dv_penalty_J_per_mps: float = Field(
+        1.0e6, gt=0,
+        description="L1 exact-penalty weight on speed-difference slack, per sample (as gap_penalty_J_per_m).",
+    )
+    max_iter: int = Field(
+        100, ge=1, le=3000,
+        description="Iteration limit per solve (our choice; converged solves need 3-30). A solve that hits it "
+        "is a failed solve and falls back.",
+    )
+    slack_tol: float = Field(
+        1e-3, gt=0,
+        description="Slack (m or m/s) above which a converged step counts as infeasible-handled (our choice, "
+        "an order above the solver's constraint tolerance).",
+    )
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not self.dmax_m > self.dmin_m:
+            raise ValueError(f"dmax_m ({self.dmax_m}) must be greater than dmin_m ({self.dmin_m})")
+        if len(set(self.terminal_costs)) != len(self.terminal_costs):
+            raise ValueError(f"terminal_costs lists a cost twice: {self.terminal_costs}")
+        return self
+
+
+def resolve_power_model(spec: EcoCACCSpec, preset: VehiclePreset, file: str | None = None,
+                        key: str = "power_model") -> PowerModelParams:
+    """The controller's power model named by ``spec.power_model``.
+
+    ``fitted`` is a hook for the evaluator-fitted model: it is accepted only
+    when ``ecocacc.qss.fit.fitted_power_model(preset)`` exists (it returns a
+    :class:`PowerModelParams`); otherwise a clean InputError.
+    """
+    choice = spec.power_model
+    if choice == "thesis":
+        return preset.power_model
+    if choice == "fitted":
+        try:
+            from ..qss.fit import fitted_power_model  # type: ignore[attr-defined]
+        except ImportError:
+            raise InputError(file, key, "fitted", "thesis or a mapping {b1, b2, b1p, b0, b0p}: the fitted "
+                             "power model (ecocacc.qss.fit.fitted_power_model) is not available in this build") from None
+        pm = fitted_power_model(preset)
+        if not isinstance(pm, PowerModelParams):
+            raise InputError(file, key, "fitted", "fitted_power_model must return PowerModelParams")
+        return pm
+    return PowerModelParams(**choice.model_dump(), source="scenario power_model coefficients")
