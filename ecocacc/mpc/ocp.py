@@ -94,14 +94,24 @@ class Solution:
         return float(max(np.max(self.gap_slack_m, initial=0.0), np.max(self.dv_slack_mps, initial=0.0)))
 
 
-def solver_options(name: str, max_iter: int) -> tuple[str, dict]:
-    """The CasADi plugin and options of a ``solver:`` choice."""
+def solver_options(name: str, max_iter: int, warm: bool = True) -> tuple[str, dict]:
+    """The CasADi plugin and options of a ``solver:`` choice.
+
+    ``warm``: options for a solve started from the shifted primal-dual
+    solution of the previous step; otherwise for a cold start (no duals).
+    Only IPOPT distinguishes the two.
+    """
     common = {"error_on_fail": False}
     if name == "ipopt":
+        if warm:
+            # small initial barrier parameter, small pushes away from the bounds
+            ip = {"mu_strategy": "monotone", "mu_init": 1e-3, "warm_start_init_point": "yes",
+                  "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
+        else:
+            ip = {"mu_strategy": "adaptive", "mu_init": 0.1}
         return "ipopt", {**common, "print_time": False,
                          "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-6,
-                                   "acceptable_tol": 1e-4, "acceptable_iter": 5,
-                                   "mu_strategy": "adaptive", "mu_init": 1e-2}}
+                                   "acceptable_tol": 1e-4, "acceptable_iter": 5, **ip}}
     if name == "fatrop":
         return "fatrop", {**common, "print_time": False, "fatrop": {"print_level": 0, "max_iter": max_iter,
                                                                    "tol": 1e-6, "mu_init": 1e-2}}
@@ -263,12 +273,12 @@ class EcoOcp:
         z = ca.vertcat(*z_parts)
         g = ca.vertcat(*g_rows)
         nlp = {"x": z, "p": par, "f": cost, "g": g}
-        plugin, opts = solver_options(spec.solver, spec.max_iter)
-        if plugin == "fatrop":
-            opts = {**opts, "structure_detection": "manual", "N": N,
-                    "nx": nx_list, "nu": nu_list, "ng": ng_list}
-        self.solver = ca.nlpsol("ecocacc_" + spec.solver.replace("-", "_"), plugin, nlp, opts)
-        self.plugin = plugin
+        base = "ecocacc_" + spec.solver.replace("-", "_")
+        self.solver = self._nlpsol(base, nlp, True, nx_list, nu_list, ng_list)
+        if spec.solver == "ipopt":
+            self.solver_cold = self._nlpsol(base + "_cold", nlp, False, nx_list, nu_list, ng_list)
+        else:
+            self.solver_cold = self.solver
 
         # constant bounds
         lbx = np.full(nz, -np.inf)
@@ -291,6 +301,17 @@ class EcoOcp:
         ubg[self.gidx["dlo"]] = np.inf
         lbg[self.gidx["dhi"]] = -np.inf
         self._lbg, self._ubg = lbg, ubg
+
+    def _nlpsol(self, name, nlp, warm, nx_list, nu_list, ng_list):
+        spec = self.spec
+        plugin, opts = solver_options(spec.solver, spec.max_iter, warm)
+        if spec.jit:
+            opts = {**opts, "jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+        if plugin == "fatrop":
+            opts = {**opts, "structure_detection": "manual", "N": self.N,
+                    "nx": nx_list, "nu": nu_list, "ng": ng_list}
+        self.plugin = plugin
+        return ca.nlpsol(name, plugin, nlp, opts)
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
@@ -349,6 +370,22 @@ class EcoOcp:
         ubg[self.gidx["dhi"]] = vt[1:] + spec.dv_max_mps
         return lbx, ubx, lbg, ubg
 
+    def _consistent_slacks(self, z: np.ndarray, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
+        """Start every slack at (a little above) the constraint violation of the guess.
+
+        The guess then satisfies the softened constraints, which spares interior-point
+        solvers a long feasibility phase when the forecast changed (e.g. the target brakes).
+        """
+        spec, ii = self.spec, self.idx
+        gap = g[1:] - z[ii["s"][1:]] * S_SCALE
+        dv = vt[1:] - z[ii["v"][1:]] * V_SCALE
+        need_g = np.maximum(spec.dmin_m - gap, gap - spec.dmax_m)
+        need_v = np.abs(dv) - spec.dv_max_mps
+        z = z.copy()
+        z[ii["sg"]] = np.where(need_g > 0, need_g + 1e-3, np.maximum(z[ii["sg"]], 0.0))
+        z[ii["sv"]] = np.where(need_v > 0, need_v + 1e-3, np.maximum(z[ii["sv"]], 0.0))
+        return z
+
     def solve(self, v0: float, g: np.ndarray, vt: np.ndarray,
               guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Solution:
         """Solve for the present speed ``v0``, target positions ``g`` (relative to the ego) and speeds ``vt``."""
@@ -361,12 +398,13 @@ class EcoOcp:
             z0, lx0, lg0 = self.initial_guess(v0, g, vt), np.zeros(self.nz), np.zeros(self.ng)
         else:
             z0, lx0, lg0 = guess
-        z0 = np.clip(z0, lbx, ubx)
+        z0 = self._consistent_slacks(np.clip(z0, lbx, ubx), g, vt)
+        solver = self.solver if guess is not None else self.solver_cold
         t0 = time.perf_counter()
-        res = self.solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+        res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                           lam_x0=lx0, lam_g0=lg0)
         dt = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = solver.stats()
         z = np.asarray(res["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))

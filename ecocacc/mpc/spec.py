@@ -11,15 +11,23 @@ Defaults the thesis does not give, and why (see also ``ecocacc/mpc/README.md``):
     to the target's speed) peaks at 2·18 m / 10 s = 3.6 m/s; δ must allow
     that, so 4 m/s (rounded up). A smaller δ would make dmax ↔ dmin
     transfers span more than one horizon.
-``bk`` (eq. 6.9) = 1.2
+``bk`` (eq. 6.9) = 1.355
     p1 prices the kinetic energy missing at the end of the horizon at what it
-    costs to put back. By eq. 4.19 the electric energy per joule of kinetic
-    energy added with torque T at motor speed ω is b1 + b2·T/ω. For a gentle
-    re-acceleration (0.2-0.3 m/s² at 20-25 m/s, T = m·a·rw/gr = 72-108 Nm,
-    ω = 67-83 rad/s) that is 1.005 + 0.18·(0.9..1.6) = 1.16-1.30; 1.2 is the
-    middle. It must stay close to b1: a surplus of speed at the end is also
-    credited at bk, and a bk much above the marginal cost of acceleration
-    makes plans speed up at the end of the horizon.
+    costs to put back. By eq. 4.19 the marginal electric energy per joule of
+    kinetic energy added on top of the cruise torque Tc at motor speed ω is
+    b1 + 2·b2·Tc/ω; for the thesis car (no slipstream) that is 1.335 at
+    22 m/s and within 0.01 of it from 15 to 25 m/s (Tc/ω has its minimum
+    near 19 m/s). With exactly that value and both terminal costs the plan
+    of §6.5 (22 m/s, 12 m) still slows slightly at its start, because
+    eq. 6.17 prices a metre at 3AS² + B = 520 J/m while the model's own
+    marginal cost of distance at 22 m/s is dP/dv = 572 J/m (6.17 leaves out
+    the power model's b1 and b2); the closed loop then drifts back towards
+    dmax. bk = 1.355 is the smallest value (found by bisection on the OCP) for
+    which cruising at 22 m/s 12 m behind is an equilibrium of the closed
+    loop, as the thesis reports; the thesis calls bk empirical. It must stay
+    close to that: a surplus of speed at the end is credited at bk too, so a
+    much larger bk makes plans speed up at the end of the horizon (bk = 1.6
+    ends the §6.5 plan at 23.5 m/s and 4.8 m).
 Exact-penalty weights
     1e6 J per metre of gap violation and 1e6 J per m/s of speed-difference
     violation, per sample. An L1 penalty is exact when its weight exceeds the
@@ -40,7 +48,7 @@ from ..errors import InputError
 from ..params import Frozen, PowerModelParams, VehiclePreset
 
 TERMINAL_COSTS = ("kinetic", "distance")
-SOLVERS = ("ipopt", "fatrop", "sqp-ipqp", "sqp-qrqp")
+SOLVERS = ("ipopt", "fatrop", "sqp-ipqp")
 
 
 class PowerModelCoefficients(Frozen):
@@ -66,19 +74,21 @@ class EcoCACCSpec(Frozen):
         "(dmax→dmin in one horizon needs 3.6 m/s; module docstring).",
     )
     bk: float = Field(
-        1.2, gt=1.0, le=3.0,
-        description="bk of eq. 6.9 (> 1). Thesis: not given; 1.2, our choice = b1 + b2·T/ω of a gentle "
-        "re-acceleration (module docstring).",
+        1.355, gt=1.0, le=3.0,
+        description="bk of eq. 6.9 (> 1). Thesis: not given ('empiric'); 1.355, our choice: the marginal "
+        "electric cost of kinetic energy at cruise, b1 + 2·b2·Tc/ω = 1.335, raised to the smallest value that "
+        "makes the §6.5 cruise a closed-loop equilibrium (module docstring).",
     )
     terminal_costs: list[Literal["kinetic", "distance"]] = Field(
         default_factory=lambda: ["kinetic", "distance"],
         description="Terminal costs of §6.3-6.4: kinetic (p1, eq. 6.9), distance (p2, eq. 6.17). "
         "Thesis: both, in every simulation after §6.5.",
     )
-    solver: Literal["ipopt", "fatrop", "sqp-ipqp", "sqp-qrqp"] = Field(
+    solver: Literal["ipopt", "fatrop", "sqp-ipqp"] = Field(
         "ipopt",
         description="NLP solver: ipopt (default, robust), fatrop (structure-exploiting interior point), "
-        "sqp-ipqp / sqp-qrqp (CasADi sqpmethod, exact Hessian, no convexification, QP by ipqp / qrqp).",
+        "sqp-ipqp (CasADi sqpmethod, exact Hessian, no convexification, QPs by ipqp with sparse QR). "
+        "sqp with qrqp is not offered: it broke down on this two-input problem (README).",
     )
     power_model: Union[Literal["thesis", "fitted"], PowerModelCoefficients] = Field(
         "thesis",
@@ -93,6 +103,11 @@ class EcoCACCSpec(Frozen):
     dv_penalty_J_per_mps: float = Field(
         1.0e6, gt=0,
         description="L1 exact-penalty weight on speed-difference slack, per sample (as gap_penalty_J_per_m).",
+    )
+    jit: bool = Field(
+        False,
+        description="Compile the NLP's functions to C with the system compiler (CasADi JIT, gcc -O1) when the "
+        "controller is built: adds seconds of build time, cuts function-evaluation time per iteration.",
     )
     max_iter: int = Field(
         100, ge=1, le=3000,

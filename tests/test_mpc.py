@@ -1,0 +1,246 @@
+"""Eco-CACC (issue 3): spec, OCP model and cost, terminal costs, slack and fallback policy.
+
+Fast tests; the long closed-loop acceptance runs are in test_mpc_closedloop.py (slow).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ecocacc.control import Observation
+from ecocacc.errors import InputError
+from ecocacc.forecast import Forecast
+from ecocacc.params import PowerModelParams, preset
+from ecocacc.plant import Plant, TargetMotion
+from ecocacc.powertrain import motor_power_model_W
+from ecocacc.mpc.spec import EcoCACCSpec, resolve_power_model
+from ecocacc.scenario import load_scenario
+from ecocacc.vehicle import motor_speed_radps, road_load_force_N
+
+ROOT = Path(__file__).resolve().parents[1]
+pytest.importorskip("casadi")
+from ecocacc.mpc.controller import EcoCACC  # noqa: E402
+from ecocacc.mpc.ocp import EcoOcp  # noqa: E402
+
+TS = 0.1
+THESIS = preset("thesis")
+NO_SLIP = THESIS.vehicle.replace(cd1_m=0.0)
+
+
+def cruise_forecast(n, v=22.0, gap=12.0):
+    vt = np.full(n + 1, v)
+    return gap + v * TS * np.arange(n + 1), vt
+
+
+@pytest.fixture(scope="module")
+def plans():
+    """The t = 0 plan of the §6.5 scenario for the three terminal-cost variants."""
+    out = {}
+    for key, tc in (("none", []), ("kinetic", ["kinetic"]), ("both", ["kinetic", "distance"])):
+        ocp = EcoOcp(EcoCACCSpec(terminal_costs=tc), NO_SLIP, THESIS.power_model, TS)
+        g, vt = cruise_forecast(ocp.N)
+        sol = ocp.solve(22.0, g, vt)
+        assert sol.success, sol.status
+        out[key] = (sol, g - sol.dist_m)
+    return out
+
+
+# ---------------------------------------------------------------- spec / registry
+def test_spec_defaults_and_validation():
+    s = EcoCACCSpec()
+    assert (s.horizon_s, s.dmin_m, s.dmax_m, s.dv_max_mps, s.bk) == (10.0, 2.0, 20.0, 4.0, 1.355)
+    assert s.terminal_costs == ["kinetic", "distance"] and s.solver == "ipopt"
+    with pytest.raises(ValueError, match="dmax_m"):
+        EcoCACCSpec(dmin_m=5, dmax_m=5)
+    with pytest.raises(ValueError, match="twice"):
+        EcoCACCSpec(terminal_costs=["kinetic", "kinetic"])
+    with pytest.raises(ValueError):
+        EcoCACCSpec(bk=1.0)
+
+
+def _scenario(tmp_path, ctrl: str) -> Path:
+    path = tmp_path / "s.yaml"
+    path.write_text(f"""name: t
+target: {{trace: {ROOT / 'traces' / 'constant_22mps.csv'}}}
+baseline: acc
+controllers:
+  acc: {{type: fixed-gap}}
+  eco: {ctrl}
+""")
+    return path
+
+
+def test_scenario_rejects_bad_keys(tmp_path):
+    with pytest.raises(InputError) as e:
+        load_scenario(_scenario(tmp_path, "{type: eco-cacc, solver: snopt}"))
+    assert "controllers.eco.solver" in str(e.value) and "snopt" in str(e.value)
+    with pytest.raises(InputError) as e:
+        load_scenario(_scenario(tmp_path, "{type: eco-cacc, terminal_costs: [speed]}"))
+    assert "controllers.eco.terminal_costs" in str(e.value)
+    with pytest.raises(InputError) as e:
+        load_scenario(_scenario(tmp_path, "{type: eco-cacc, power_model: {b1: 1.0}}"))
+    assert "controllers.eco.power_model" in str(e.value)
+
+
+def test_horizon_must_be_multiple_of_ts(tmp_path):
+    from ecocacc.runner import build_controller
+    sc = load_scenario(_scenario(tmp_path, "{type: eco-cacc, horizon_s: 1.05}"))
+    with pytest.raises(InputError) as e:
+        build_controller(sc, "eco")
+    assert "controllers.eco.horizon_s" in str(e.value) and "1.05" in str(e.value)
+
+
+def test_power_model_choices(monkeypatch):
+    assert resolve_power_model(EcoCACCSpec(), THESIS) == THESIS.power_model
+    pm = resolve_power_model(EcoCACCSpec(power_model={"b1": 1.1, "b2": 0.05, "b0p": 300.0}), THESIS)
+    assert (pm.b1, pm.b2, pm.b1p, pm.b0, pm.b0p) == (1.1, 0.05, 0.0, 0.0, 300.0)
+    # `fitted` is a hook: a clean InputError while ecocacc.qss.fit.fitted_power_model is missing ...
+    import types
+    monkeypatch.setitem(sys.modules, "ecocacc.qss.fit", types.ModuleType("ecocacc.qss.fit"))
+    with pytest.raises(InputError) as e:
+        resolve_power_model(EcoCACCSpec(power_model="fitted"), THESIS, "x.yaml", "controllers.eco.power_model")
+    assert "x.yaml: controllers.eco.power_model" in str(e.value) and "not available" in str(e.value)
+    # ... and its result once it exists
+    mod = types.ModuleType("ecocacc.qss.fit")
+    mod.fitted_power_model = lambda p: PowerModelParams(b1=1.02, b2=0.01, source="fit")
+    monkeypatch.setitem(sys.modules, "ecocacc.qss.fit", mod)
+    assert resolve_power_model(EcoCACCSpec(power_model="fitted"), THESIS).b2 == 0.01
+
+
+def test_casadi_not_loaded_without_mpc():
+    code = ("import sys; import ecocacc.scenario, ecocacc.runner, ecocacc.registry, ecocacc.mpc.spec; "
+            "print('casadi' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+# ---------------------------------------------------------------- OCP model and cost
+def test_ocp_model_matches_plant_and_cost_matches_metric():
+    """With cd1 = 0 the controller's model is the plant's: the plan replays exactly through the plant,
+    and the objective (no terminal cost, no slack) is the metric's energy rule."""
+    ocp = EcoOcp(EcoCACCSpec(terminal_costs=[]), NO_SLIP, THESIS.power_model, TS)
+    n = ocp.N
+    vt = 22.0 + 1.5 * np.sin(np.arange(n + 1) * TS * 0.6)           # a target that varies
+    pos = 12.0 + np.concatenate([[0.0], np.cumsum(0.5 * (vt[1:] + vt[:-1]) * TS)])
+    sol = ocp.solve(22.0, pos, vt)
+    assert sol.success and sol.max_slack < 1e-6
+    plant = Plant(NO_SLIP, TS)
+    s, v = 0.0, 22.0
+    speeds = [v]
+    for k in range(n):
+        res = plant.step(s, v, sol.torque_Nm[k], sol.brake_N[k], TargetMotion(pos[k], vt[k], vt[k + 1]))
+        assert res.torque_Nm == pytest.approx(sol.torque_Nm[k], abs=1e-6)   # inside the envelope
+        s, v = res.pos_m, res.speed_mps
+        speeds.append(v)
+    np.testing.assert_allclose(speeds, sol.speed_mps, atol=2e-5)
+    w = motor_speed_radps(sol.speed_mps, NO_SLIP)
+    energy = TS * np.sum(motor_power_model_W(sol.torque_Nm, 0.5 * (w[1:] + w[:-1]), THESIS.power_model))
+    penalty = 1e6 * (sol.gap_slack_m.sum() + sol.dv_slack_mps.sum())   # interior-point slacks ~1e-8, not 0
+    assert sol.cost_J - penalty == pytest.approx(energy, rel=1e-7, abs=1e-3)
+    gap = pos - sol.dist_m
+    assert gap.min() >= 2.0 - 1e-4 and gap.max() <= 20.0 + 1e-4
+    assert np.max(np.abs(vt - sol.speed_mps)) <= 4.0 + 1e-4
+    # speed-dependent torque limit T·ω ≤ Pmax holds on the plan
+    assert np.max(np.abs(sol.torque_Nm * w[:-1])) <= NO_SLIP.motor_power_max_W * (1 + 1e-6)
+
+
+# ---------------------------------------------------------------- terminal costs (thesis §6.5)
+def test_plan_without_terminal_costs_slows_and_falls_back_to_dmax(plans):
+    sol, gap = plans["none"]
+    assert sol.speed_mps[-1] < 22.0 - 2.0          # ends slowing down (19.2 m/s)
+    assert gap[-1] == pytest.approx(20.0, abs=0.01)  # ... at dmax
+
+
+def test_plan_with_kinetic_cost_only_still_falls_back(plans):
+    sol, gap = plans["kinetic"]
+    none_v = plans["none"][0].speed_mps[-1]
+    assert none_v + 1.0 < sol.speed_mps[-1] < 22.0 - 0.3   # much less slowing than without (21.4 m/s)
+    assert gap[-1] > 15.0                                 # but still falls back (15.8 m)
+
+
+def test_plan_with_both_terminal_costs_holds_speed_and_gap(plans):
+    sol, gap = plans["both"]
+    assert np.max(np.abs(sol.speed_mps - 22.0)) < 0.1
+    assert abs(gap[-1] - 12.0) < 0.3
+    assert np.max(np.abs(gap - 12.0)) < 0.3
+    tc = float(road_load_force_N(22.0, NO_SLIP.cd0, NO_SLIP)) * NO_SLIP.wheel_radius_m
+    assert sol.torque_Nm[0] == pytest.approx(tc, abs=0.5)   # first input: the cruise torque
+
+
+# ---------------------------------------------------------------- slack and fallback policy
+def _obs(k, gap, v_ego, vt, fc_gap, fc_v):
+    return Observation(k, 0.0, v_ego, gap, vt, Forecast(np.asarray(fc_gap), np.asarray(fc_v)))
+
+
+def test_slack_only_when_hard_problem_infeasible():
+    ctrl = EcoCACC("eco", EcoCACCSpec(), THESIS.vehicle, THESIS.power_model, TS)
+    n = ctrl.horizon_steps
+    g, vt = cruise_forecast(n, gap=12.0)
+    cmd = ctrl.step(0.0, _obs(0, 12.0, 22.0, 22.0, g, vt))
+    assert cmd.status == "ok" and not cmd.infeasible and not cmd.fallback
+    assert cmd.extra["max_slack"] < 1e-6 and cmd.iterations > 0 and cmd.solve_time_s > 0
+    assert set(cmd.plan) >= {"t_s", "ego_speed_mps", "gap_m", "motor_torque_Nm"} and len(cmd.plan["t_s"]) == n + 1
+    # 1 m behind a target that is 6 m/s slower: gap < dmin at the next samples whatever the ego does
+    ctrl.reset()
+    g, vt = cruise_forecast(n, v=16.0, gap=1.0)
+    cmd = ctrl.step(0.0, _obs(0, 1.0, 22.0, 16.0, g, vt))
+    assert cmd.status == "slack" and cmd.infeasible and not cmd.fallback
+    assert cmd.brake_N > 1000.0                          # brakes hard
+    assert cmd.plan["gap_slack_m"].max() > 0.5
+
+
+def test_failed_solve_falls_back_to_plan_then_safety_law(monkeypatch):
+    ctrl = EcoCACC("eco", EcoCACCSpec(), THESIS.vehicle, THESIS.power_model, TS)
+    n = ctrl.horizon_steps
+    g, vt = cruise_forecast(n)
+    first = ctrl.step(0.0, _obs(0, 12.0, 22.0, 22.0, g, vt))
+    assert not first.fallback
+    real_solve = ctrl.ocp.solve
+
+    def failing(*a, **k):
+        sol = real_solve(*a, **k)
+        sol.success, sol.status = False, "Maximum_Iterations_Exceeded"
+        return sol
+
+    monkeypatch.setattr(ctrl.ocp, "solve", failing)
+    cmd = ctrl.step(0.1, _obs(1, 12.0, 22.0, 22.0, g, vt))
+    assert cmd.status == "fallback-plan" and cmd.fallback and cmd.infeasible
+    assert cmd.torque_Nm == pytest.approx(ctrl._last.torque_Nm[1])
+    assert cmd.extra["solver_status"] == "Maximum_Iterations_Exceeded"
+    # outside the constraints (gap 1 m): the previous plan is not trusted, the safety law brakes
+    g1, vt1 = cruise_forecast(n, v=18.0, gap=1.0)
+    cmd = ctrl.step(0.2, _obs(2, 1.0, 22.0, 18.0, g1, vt1))
+    assert cmd.status == "fallback-safe" and cmd.fallback and cmd.infeasible
+    assert cmd.brake_N > 0.0 or cmd.torque_Nm < 0.0
+
+
+# ---------------------------------------------------------------- short closed loop, every solver
+def test_short_closed_loop_every_solver_agrees():
+    """5 s behind a 0.5 m/s² ramp with each solver: constraints hold, no fallback, same closed loop."""
+    from ecocacc.closedloop import simulate
+    from ecocacc.forecast import make_forecast
+    from ecocacc.metrics import kinematic_summary
+    from ecocacc.traces import trace_from_arrays
+    t = np.arange(0, 5.01, 1.0)
+    trace = trace_from_arrays(t, 20.0 + 0.5 * t, TS, "ramp")
+    runs = {}
+    for solver in ("ipopt", "fatrop", "sqp-ipqp"):
+        ctrl = EcoCACC("eco", EcoCACCSpec(solver=solver), THESIS.vehicle, THESIS.power_model, TS)
+        traj = simulate(ctrl, trace, THESIS, make_forecast("perfect", trace), 12.0)
+        s = kinematic_summary(traj)
+        assert s["fallback_steps"] == 0 and s["infeasible_steps"] == 0, solver
+        assert 2.0 - 0.01 <= s["min_gap_m"] and s["max_gap_m"] <= 20.0 + 0.01, solver
+        assert s["max_abs_dv_mps"] <= 4.0 + 0.01, solver
+        assert 0 in traj.plans and np.all(traj.columns["iterations"][:-1] > 0), solver
+        assert np.all(traj.columns["solve_time_s"][:-1] > 0), solver
+        runs[solver] = (s, traj)
+    ref_s, ref = runs["ipopt"]
+    assert abs(ref.columns["gap_m"] - 12.0).max() > 0.5     # it does not just copy the target
+    for solver, (s, traj) in runs.items():
+        assert s["model_energy_kWh"] == pytest.approx(ref_s["model_energy_kWh"], rel=1e-3), solver
+        np.testing.assert_allclose(traj.columns["gap_m"], ref.columns["gap_m"], atol=0.01, err_msg=solver)
