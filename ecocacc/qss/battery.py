@@ -1,0 +1,89 @@
+"""Battery block: open-circuit voltage and internal resistance vs SOC, current from the quadratic.
+
+Terminal power P (> 0 discharging) and the equivalent circuit Voc − R·I give
+
+    P = Voc·I − R·I²   ⇒   I = 2P / (Voc + sqrt(Voc² − 4·R·P))
+
+(the root that tends to P/Voc for small P; the form is free of cancellation).
+The electrochemical power is Voc·I = P + R·I² (the ohmic loss R·I² heats
+the battery, whichever the direction). R is the discharge or the charge
+resistance by the sign of P. SOC is integrated forward:
+soc[k+1] = soc[k] − I_k·Ts / (3600·Q). Limits are checked, not clipped:
+P > Voc²/(4R) (no real current; the step is given the maximum-power
+current I = Voc/(2R) and the unmet power is reported), the pack's
+discharge and charge current limits.
+
+Voc and R are taken at the SOC at the start of each step (explicit
+integration; at 0.1 s steps the SOC changes by ~1e-6 per step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import BatteryParams
+
+
+@dataclass(frozen=True)
+class BatteryResult:
+    current_A: np.ndarray
+    voc_V: np.ndarray
+    resistance_ohm: np.ndarray
+    terminal_voltage_V: np.ndarray
+    chem_power_W: np.ndarray
+    loss_W: np.ndarray
+    soc: np.ndarray
+    """SOC at the start of each step (length n); ``soc_final`` after the last."""
+    soc_final: float
+    power_limit_W: np.ndarray
+    over_power: np.ndarray
+    over_current: np.ndarray
+    unmet_power_W: np.ndarray
+
+
+def pack_ocv_V(soc, q: BatteryParams):
+    return q.cells_series * np.interp(soc, q.soc_breakpoints, q.cell_ocv_V)
+
+
+def pack_resistance_ohm(soc, discharging, q: BatteryParams):
+    rd = np.interp(soc, q.soc_breakpoints, q.cell_resistance_discharge_ohm)
+    rc = np.interp(soc, q.soc_breakpoints, q.cell_resistance_charge_ohm)
+    return q.cells_series / q.cells_parallel * np.where(discharging, rd, rc)
+
+
+def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
+                  initial_soc: float | None = None) -> BatteryResult:
+    P = np.asarray(terminal_power_W, float)
+    n = len(P)
+    cap_As = q.capacity_Ah * 3600.0
+    soc = np.empty(n)
+    cur = np.empty(n)
+    voc = np.empty(n)
+    res = np.empty(n)
+    over_p = np.zeros(n, bool)
+    unmet = np.zeros(n)
+    s = q.initial_soc if initial_soc is None else float(initial_soc)
+    # The SOC recursion is sequential; everything inside a step is scalar arithmetic.
+    for k in range(n):
+        soc[k] = s
+        sc = min(max(s, 0.0), 1.0)
+        e = q.cells_series * float(np.interp(sc, q.soc_breakpoints, q.cell_ocv_V))
+        r = float(pack_resistance_ohm(sc, P[k] >= 0, q))
+        disc = e * e - 4.0 * r * P[k]
+        if disc < 0.0:
+            i = e / (2.0 * r)
+            over_p[k] = True
+            unmet[k] = P[k] - (e * i - r * i * i)
+        else:
+            i = 2.0 * P[k] / (e + np.sqrt(disc))
+        cur[k], voc[k], res[k] = i, e, r
+        s = s - i * ts_s / cap_As
+    i_dis = q.cells_parallel * q.cell_current_max_discharge_A
+    i_chg = q.cells_parallel * q.cell_current_max_charge_A
+    over_i = (cur > i_dis) | (cur < -i_chg)
+    loss = res * cur * cur
+    chem = voc * cur
+    return BatteryResult(cur, voc, res, voc - res * cur, chem, loss, soc, s,
+                         voc * voc / (4.0 * res), over_p, over_i, unmet)

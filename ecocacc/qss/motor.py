@@ -1,0 +1,191 @@
+"""Motor block: efficiency map scaled to the vehicle's motor, rotor inertia, envelope, regeneration.
+
+The map (``configs/maps/*.csv``, made by ``scripts/make_motor_map.py``) is a
+regular torque × speed grid over the first quadrant of a reference motor,
+holding its loss groups and efficiency. The generating quadrant is its
+mirror image (thesis §4.2).
+
+Scaling to the vehicle's motor (thesis §4.2: "the efficiency map ... can be
+scaled ... simply modifying accordingly the torque scale"): the torque axis
+is stretched by s_T = T_max/T_max,ref and the speed axis by
+s_ω = ω_base/ω_base,ref, and the losses by s_T·s_ω, so the efficiency at
+corresponding points is unchanged and the envelope of the map lands on the
+vehicle's envelope. s_T·s_ω is the power ratio (60/12 = 5 for the thesis);
+when the base speeds agree this is exactly the thesis's torque scaling; a
+differing base speed is the view of the same motor through a lossless gear
+(the thesis's wheel-equivalent motor, DESIGN §5).
+
+Interpolation: bilinear (scipy ``RegularGridInterpolator``) in the loss
+power, not in the efficiency: at the grid points both carry the same
+information (η = Tω/(Tω + loss)), but η → 0 at zero torque or speed, where
+Tω/η is 0/0; the loss is smooth there. Electric power is then
+P_e = T·ω + loss(|T|, ω): for motoring this is T·ω/η, for generating
+T·ω·η_gen (the "divide / multiply" of eqs. 4.15-4.16). A step at rest with
+zero torque costs nothing (the inverter is off).
+
+Envelope (:func:`ecocacc.vehicle.motor_torque_limit_Nm`: T_max to base
+speed, then P_max/ω, nothing above ω_max): a demand outside it is counted
+and reported, never clipped. Regenerative torque is limited by the envelope,
+by the battery's charge power, and fades out linearly between two low
+speeds; the rest of the braking goes to the friction brakes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.interpolate import RegularGridInterpolator
+
+from ..errors import InputError
+from ..params import VehicleParams
+from .params import MotorParams
+
+GROUPS = ("copper_W", "iron_W", "friction_W", "inverter_W")
+META_KEYS = ("power_W", "torque_max_Nm", "base_speed_radps", "max_speed_radps")
+
+
+@dataclass(frozen=True)
+class MotorMap:
+    """A reference map on a regular grid: loss groups [i_torque, i_speed]."""
+
+    path: str
+    torque_Nm: np.ndarray
+    speed_radps: np.ndarray
+    groups: dict[str, np.ndarray]
+    efficiency: np.ndarray
+    power_W: float
+    torque_max_Nm: float
+    base_speed_radps: float
+    max_speed_radps: float
+
+    def interpolators(self):
+        return {g: RegularGridInterpolator((self.torque_Nm, self.speed_radps), a, method="linear",
+                                           bounds_error=False, fill_value=None)
+                for g, a in self.groups.items()}
+
+
+def read_map(path: str | Path) -> MotorMap:
+    """Read a map file; InputError naming the file and the key/column on any problem."""
+    path = Path(path)
+    return _read_map_cached(str(path.resolve()) if path.exists() else str(path),
+                            path.stat().st_mtime if path.exists() else 0.0)
+
+
+@lru_cache(maxsize=8)
+def _read_map_cached(name: str, _mtime: float) -> MotorMap:
+    path = Path(name)
+    if not path.exists():
+        raise InputError(name, None, "missing file", "an existing motor map CSV (see configs/maps/)")
+    meta: dict[str, float] = {}
+    with path.open() as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            if ":" in line:
+                k, _, v = line[1:].partition(":")
+                try:
+                    meta[k.strip()] = float(v)
+                except ValueError:
+                    pass
+    for k in META_KEYS:
+        if k not in meta or not np.isfinite(meta[k]) or meta[k] <= 0:
+            raise InputError(name, f"# {k}", meta.get(k, "missing"), "a positive number in a '# key: value' header line")
+    try:
+        df = pd.read_csv(path, comment="#")
+    except Exception as exc:
+        raise InputError(name, None, f"unreadable ({type(exc).__name__})", "a CSV map made like scripts/make_motor_map.py") from None
+    for col in ("torque_Nm", "speed_radps", *GROUPS):
+        if col not in df.columns:
+            raise InputError(name, col, "missing column", f"columns torque_Nm, speed_radps, {', '.join(GROUPS)}")
+        vals = pd.to_numeric(df[col], errors="coerce").to_numpy(float)
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if bad.size:
+            raise InputError(name, f"{col}[row {bad[0]}]", df[col].iloc[bad[0]], "finite numbers")
+    torque = np.unique(df["torque_Nm"].to_numpy(float))
+    speed = np.unique(df["speed_radps"].to_numpy(float))
+    if len(torque) < 2 or len(speed) < 2 or len(df) != len(torque) * len(speed):
+        raise InputError(name, "torque_Nm/speed_radps", f"{len(df)} rows", "a full regular grid (every torque at every speed)")
+    if torque[0] != 0.0 or speed[0] != 0.0:
+        raise InputError(name, "torque_Nm/speed_radps", f"grid starts at ({torque[0]}, {speed[0]})", "a grid starting at torque 0 and speed 0")
+    df = df.sort_values(["torque_Nm", "speed_radps"])
+    shape = (len(torque), len(speed))
+    groups = {g: df[g].to_numpy(float).reshape(shape) for g in GROUPS}
+    if any(np.any(a < 0) for a in groups.values()):
+        raise InputError(name, "loss columns", "negative loss", "losses ≥ 0 W")
+    T, W = np.meshgrid(torque, speed, indexing="ij")
+    loss = sum(groups.values())
+    eff = np.where(T * W > 0, T * W / np.maximum(T * W + loss, 1e-300), 0.0)
+    if torque[-1] < meta["torque_max_Nm"] - 1e-9 or speed[-1] < meta["max_speed_radps"] - 1e-9:
+        raise InputError(name, "grid", f"up to ({torque[-1]}, {speed[-1]})", "a grid covering torque_max_Nm and max_speed_radps")
+    return MotorMap(name, torque, speed, groups, eff, meta["power_W"], meta["torque_max_Nm"],
+                    meta["base_speed_radps"], meta["max_speed_radps"])
+
+
+class ScaledMotor:
+    """The reference map scaled onto a vehicle's motor envelope, with calibration factors."""
+
+    def __init__(self, p: VehicleParams, q: MotorParams, motor_map: MotorMap | None = None):
+        self.p = p
+        self.q = q
+        self.map = motor_map or read_map(q.map_path())
+        self.s_torque = p.motor_torque_max_Nm / self.map.torque_max_Nm
+        self.s_speed = p.base_speed_radps / self.map.base_speed_radps
+        self._interp = self.map.interpolators()
+        self._weights = {"copper_W": q.copper_loss_scale, "iron_W": q.speed_loss_scale,
+                         "friction_W": q.speed_loss_scale, "inverter_W": q.inverter_loss_scale}
+
+    def loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
+        """Motor + inverter loss at shaft torque and speed (mirror for generating); ≥ 0."""
+        t = np.abs(np.asarray(torque_Nm, float))
+        w = np.abs(np.asarray(speed_radps, float))
+        pts = np.stack([t / self.s_torque, w / self.s_speed], axis=-1)
+        out = np.zeros(np.broadcast(t, w).shape)
+        for g, f in self._interp.items():
+            if self._weights[g]:
+                out = out + self._weights[g] * f(pts)
+        out = np.maximum(out, 0.0) * (self.s_torque * self.s_speed)
+        off = (t == 0.0) & (w == 0.0)
+        return np.where(off, 0.0, out)
+
+    def electric_power_W(self, torque_Nm, speed_radps) -> np.ndarray:
+        t = np.asarray(torque_Nm, float)
+        w = np.asarray(speed_radps, float)
+        return t * w + self.loss_W(t, w)
+
+    def efficiency(self, torque_Nm, speed_radps) -> np.ndarray:
+        """η(T, ω) of the scaled map (same in both quadrants); 0 where T·ω = 0."""
+        t = np.abs(np.asarray(torque_Nm, float))
+        w = np.abs(np.asarray(speed_radps, float))
+        mech = t * w
+        loss = self.loss_W(t, w)
+        return np.where(mech > 0, mech / np.maximum(mech + loss, 1e-300), 0.0)
+
+    def torque_limit_Nm(self, speed_radps) -> np.ndarray:
+        from ..vehicle import motor_torque_limit_Nm
+        return np.asarray(motor_torque_limit_Nm(speed_radps, self.p), float)
+
+    def regen_fade(self, vehicle_speed_mps) -> np.ndarray:
+        v = np.asarray(vehicle_speed_mps, float)
+        lo, hi = self.q.regen_fade_zero_mps, self.q.regen_fade_full_mps
+        if hi <= lo:
+            return (v > lo).astype(float)
+        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+
+    def regen_torque_for_power_Nm(self, speed_radps, electric_power_W, t_lo_Nm) -> np.ndarray:
+        """Least negative... the most negative torque in [t_lo, 0] whose electric power is ≥ the given
+        (negative) power, by vectorised bisection (P_e falls monotonically with T over [t_lo, 0] in
+        the usable range)."""
+        w = np.asarray(speed_radps, float)
+        target = np.asarray(electric_power_W, float)
+        lo = np.asarray(t_lo_Nm, float).copy()   # P_e(lo) < target
+        hi = np.zeros_like(lo)                   # P_e(0) = loss ≥ target
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            ok = self.electric_power_W(mid, w) >= target
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, mid)
+        return hi
