@@ -21,6 +21,8 @@ class RunResult:
     summaries: dict[str, dict] = field(default_factory=dict)
     frames: dict[str, pd.DataFrame] = field(default_factory=dict)
     """Further per-step tables written as NAME.parquet (the evaluator's `energy`)."""
+    energy: dict = field(default_factory=dict)
+    """The evaluator's EnergyResult per controller (filled by ecocacc.evaluation.evaluate_run)."""
 
     def summary(self) -> dict:
         return {
@@ -38,8 +40,13 @@ def build_controller(scenario: Scenario, name: str):
     return factory(name, spec, scenario.preset, scenario.trace, scenario)
 
 
-def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None) -> RunResult:
-    """Simulate every controller of ``scenario``; kinematic summaries filled."""
+def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
+                 evaluate: bool = True) -> RunResult:
+    """Simulate every controller of ``scenario``; kinematic summaries filled.
+
+    With ``evaluate`` (default) the backward evaluator then fills the energy
+    keys of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`).
+    """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
     forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
@@ -50,4 +57,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
                         progress=progress)
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
-    return RunResult(scenario, trajectories, summaries)
+    result = RunResult(scenario, trajectories, summaries)
+    if evaluate:
+        from .evaluation import evaluate_run
+
+        evaluate_run(result)
+    return result

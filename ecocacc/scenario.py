@@ -53,6 +53,11 @@ class ScenarioSpec(BaseModel):
     forecast: ForecastSpec = ForecastSpec()
     baseline: str
     controllers: dict[str, dict[str, Any]] = Field(min_length=1)
+    evaluator: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Overrides of the backward evaluator's parameters, {block: {field: value}} "
+        "(ecocacc.qss.params.QSSParams; blocks vehicle, transmission, motor, auxiliary, battery).",
+    )
 
     @model_validator(mode="after")
     def _baseline_known(self):
@@ -65,7 +70,10 @@ class Scenario:
     """A loaded scenario: validated spec, vehicle, controller specs and the target trace."""
 
     def __init__(self, spec: ScenarioSpec, path: Path, preset: VehiclePreset,
-                 controllers: dict[str, Any], trace: TargetTrace, raw: dict[str, Any]):
+                 controllers: dict[str, Any], trace: TargetTrace, raw: dict[str, Any],
+                 qss_params: Any = None):
+        self.qss_params = qss_params
+        """The evaluator's parameters (ecocacc.qss.params.QSSParams) for this scenario."""
         self.spec = spec
         self.path = path
         self.preset = preset
@@ -158,9 +166,15 @@ def load_scenario(path: str | Path) -> Scenario:
         preset = vehicle_from_spec(spec.vehicle)
     except ParameterError as exc:
         raise InputError(name, exc.key, exc.value, exc.accepted) from None
+    from .qss.params import qss_params_for
+
+    try:
+        qss_params = qss_params_for(preset).with_overrides(spec.evaluator, "evaluator")
+    except ParameterError as exc:
+        raise InputError(name, exc.key, exc.value, exc.accepted) from None
     controllers = {cname: parse_controller(name, cname, craw) for cname, craw in spec.controllers.items()}
     trace_path = (path.parent / spec.target.trace)
     if not trace_path.exists():
         raise InputError(name, "target.trace", spec.target.trace, f"an existing trace file (looked for {trace_path})")
     trace = load_trace(trace_path, spec.ts_s, spec.target.window_s)
-    return Scenario(spec, path, preset, controllers, trace, raw)
+    return Scenario(spec, path, preset, controllers, trace, raw, qss_params)

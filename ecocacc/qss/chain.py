@@ -223,6 +223,8 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     totals["energy_kWh"] = totals["battery_chem_J"] / J_PER_KWH
     totals["terminal_energy_kWh"] = totals["battery_terminal_J"] / J_PER_KWH
     totals["wh_per_km"] = (totals["battery_chem_J"] / 3600.0) / (distance / 1000.0) if distance > 0 else float("nan")
+    totals["initial_speed_mps"] = float(v[0])
+    totals["final_speed_mps"] = float(v[-1])
     totals["soc_initial"] = float(bat.soc[0]) if n else float("nan")
     totals["soc_final"] = float(bat.soc_final)
     counts = {
