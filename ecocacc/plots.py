@@ -30,6 +30,11 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
     ax1.set_ylabel("speed [m/s]")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
+    ax2.ticklabel_format(axis="y", useOffset=False)
+    lo, hi = ax2.get_ylim()
+    if hi - lo < 2.0:  # a gap held to the millimetre would otherwise show noise as a swing
+        mid = 0.5 * (lo + hi)
+        ax2.set_ylim(mid - 1.0, mid + 1.0)
     ax2.set_ylabel("gap [m]")
     ax2.set_xlabel("time [s]")
     ax2.grid(alpha=0.3)
