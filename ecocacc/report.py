@@ -65,12 +65,13 @@ def timeseries_frame(result: RunResult) -> pd.DataFrame:
 
 
 def write_run(result: RunResult, out: Path, plots: bool = True) -> Path:
-    """Write summary.json, timeseries.parquet (and the evaluator's files) and plots."""
+    """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots."""
     with atomic_dir(out) as tmp:
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
         for name, frame in result.frames.items():
             frame.to_parquet(tmp / f"{name}.parquet", index=False)
         write_json(tmp / "summary.json", result.summary())
+        (tmp / "scenario.yaml").write_text(result.scenario.path.read_text())
         if plots:
             from .plots import plot_run
 

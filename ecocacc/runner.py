@@ -28,6 +28,11 @@ class RunResult:
             "baseline": self.scenario.baseline,
             "ts_s": self.scenario.ts_s,
             "vehicle": self.scenario.preset.vehicle.name,
+            "vehicle_params": self.scenario.preset.vehicle.model_dump(),
+            "power_model": self.scenario.preset.power_model.model_dump(),
+            "scenario_file": str(self.scenario.path),
+            "trace": self.scenario.trace.source,
+            "forecast": self.scenario.spec.forecast.type,
             "runs": self.summaries,
         }
 
