@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -43,8 +44,68 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
     _save(fig, path)
 
 
+def plot_energy_cumulative(result: RunResult, path: Path) -> None:
+    """Cumulative battery (electrochemical) energy of every controller (thesis fig. 16)."""
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for name, r in result.energy.items():
+        s = r.steps
+        t = s["t_s"] + r.ts_s
+        ax.plot(t, np.cumsum(s["battery_chem_J"]) / 3.6e6 * 1000.0, lw=1.2, label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("battery energy [Wh]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{result.scenario.name}: cumulative battery energy (QSS evaluator)")
+    _save(fig, path)
+
+
+def plot_soc(result: RunResult, path: Path) -> None:
+    """Battery state of charge of every controller."""
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for name, r in result.energy.items():
+        s = r.steps
+        t = np.append(s["t_s"], s["t_s"][-1] + r.ts_s)
+        ax.plot(t, 100.0 * np.append(s["soc"], r.soc_final), lw=1.2, label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("SOC [%]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{result.scenario.name}: state of charge")
+    _save(fig, path)
+
+
+def plot_energy_breakdown(result: RunResult, path: Path) -> None:
+    """Where the battery energy went, per controller (stacked bars; kinetic change may be negative)."""
+    from .qss import ENERGY_TERMS
+
+    names = list(result.energy)
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(names) + 3), 4.8))
+    x = np.arange(len(names))
+    pos = np.zeros(len(names))
+    neg = np.zeros(len(names))
+    for term in ENERGY_TERMS:
+        vals = np.array([result.energy[n].totals[term] for n in names]) / 3.6e6 * 1000.0
+        bottom = np.where(vals >= 0, pos, neg)
+        ax.bar(x, vals, 0.6, bottom=bottom, label=term[:-2].replace("_", " "))
+        pos += np.maximum(vals, 0)
+        neg += np.minimum(vals, 0)
+    tot = [result.energy[n].totals["battery_chem_J"] / 3.6e6 * 1000.0 for n in names]
+    ax.plot(x, tot, "k_", ms=30, mew=2, label="battery (electrochemical)")
+    ax.set_xticks(x, names)
+    ax.set_ylabel("energy [Wh]")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    ax.set_title(f"{result.scenario.name}: energy breakdown")
+    _save(fig, path)
+
+
 def plot_run(result: RunResult, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / "speed_gap.png"]
     plot_speed_gap(result, paths[0])
+    if result.energy:
+        for fname, fn in (("energy_cumulative.png", plot_energy_cumulative), ("soc.png", plot_soc),
+                          ("energy_breakdown.png", plot_energy_breakdown)):
+            paths.append(folder / fname)
+            fn(result, paths[-1])
     return paths

@@ -1,0 +1,71 @@
+"""Reading a speed (and gap) trace for the evaluator, and writing its per-step results."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+from ..traces import read_table, resample, validate_samples
+
+
+@dataclass(frozen=True)
+class SpeedTrace:
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    gap_m: np.ndarray | None
+    ts_s: float
+    source: str
+
+
+def load_speed_trace(path: str | Path, ts_s: float = 0.1) -> SpeedTrace:
+    """CSV/Parquet with ``t_s, speed_mps`` and optional ``gap_m``, resampled linearly onto k·ts_s."""
+    path = Path(path)
+    name = str(path)
+    if not ts_s > 0:
+        raise InputError(None, "--ts-s", ts_s, "a positive step in seconds")
+    df = read_table(path)
+    t, v = validate_samples(df, name)
+    gap = None
+    if "gap_m" in df.columns:
+        g = pd.to_numeric(df["gap_m"], errors="coerce").to_numpy(float)
+        bad = np.flatnonzero(~np.isfinite(g))
+        if bad.size:
+            raise InputError(name, f"gap_m[row {bad[0]}]", df["gap_m"].iloc[bad[0]], "finite numbers (or drop the column: no slipstream)")
+        bad = np.flatnonzero(g <= 0)
+        if bad.size:
+            raise InputError(name, f"gap_m[row {bad[0]}]", float(g[bad[0]]), "gaps > 0 m")
+        gap = g
+    if t[-1] - t[0] < ts_s:
+        raise InputError(name, "t_s", f"{t[-1] - t[0]:g} s long", f"a trace at least one step ({ts_s:g} s) long")
+    grid, _, speed = resample(t, v, ts_s)
+    if gap is not None:
+        gap = np.interp(grid, t, gap)
+    return SpeedTrace(grid, speed, gap, float(ts_s), name)
+
+
+def write_table_atomic(df: pd.DataFrame, out: str | Path) -> Path:
+    """Write ``df`` as Parquet or CSV (by extension) via a temporary file, so no half-written output remains."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".parquet", ".csv"):
+        raise InputError(str(out), "-o", suffix or "(no extension)", "an output file ending in .parquet or .csv")
+    if not out.parent.exists():
+        raise InputError(str(out), "-o", str(out.parent), "an existing folder for the output file")
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+    os.close(fd)
+    try:
+        if suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
