@@ -58,28 +58,26 @@ def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
     P = np.asarray(terminal_power_W, float)
     n = len(P)
     cap_As = q.capacity_Ah * 3600.0
-    soc = np.empty(n)
-    cur = np.empty(n)
-    voc = np.empty(n)
-    res = np.empty(n)
-    over_p = np.zeros(n, bool)
-    unmet = np.zeros(n)
-    s = q.initial_soc if initial_soc is None else float(initial_soc)
-    # The SOC recursion is sequential; everything inside a step is scalar arithmetic.
-    for k in range(n):
-        soc[k] = s
-        sc = min(max(s, 0.0), 1.0)
-        e = q.cells_series * float(np.interp(sc, q.soc_breakpoints, q.cell_ocv_V))
-        r = float(pack_resistance_ohm(sc, P[k] >= 0, q))
-        disc = e * e - 4.0 * r * P[k]
-        if disc < 0.0:
-            i = e / (2.0 * r)
-            over_p[k] = True
-            unmet[k] = P[k] - (e * i - r * i * i)
-        else:
-            i = 2.0 * P[k] / (e + np.sqrt(disc))
-        cur[k], voc[k], res[k] = i, e, r
-        s = s - i * ts_s / cap_As
+    s0 = q.initial_soc if initial_soc is None else float(initial_soc)
+    # SOC recursion soc[k+1] = soc[k] − I_k·Ts/Q with I_k from Voc, R at soc[k], solved by fixed-point
+    # passes over the whole trace: the SOC moves ~1e-6 per step, so the current changes by a
+    # factor ~1e-9 between passes and three passes reach machine precision.
+    soc = np.full(n, s0)
+    for _ in range(6):
+        sc = np.clip(soc, 0.0, 1.0)
+        voc = pack_ocv_V(sc, q)
+        res = pack_resistance_ohm(sc, P >= 0, q)
+        disc = voc * voc - 4.0 * res * P
+        over_p = disc < 0.0
+        with np.errstate(invalid="ignore"):
+            cur = np.where(over_p, voc / (2.0 * res), 2.0 * P / (voc + np.sqrt(np.maximum(disc, 0.0))))
+        new = s0 - np.concatenate([[0.0], np.cumsum(cur[:-1])]) * ts_s / cap_As
+        done = np.max(np.abs(new - soc)) < 1e-15 if n else True
+        soc = new
+        if done:
+            break
+    unmet = np.where(over_p, P - (voc * cur - res * cur * cur), 0.0)
+    s = float(soc[-1] - cur[-1] * ts_s / cap_As) if n else s0
     i_dis = q.cells_parallel * q.cell_current_max_discharge_A
     i_chg = q.cells_parallel * q.cell_current_max_charge_A
     over_i = (cur > i_dis) | (cur < -i_chg)

@@ -27,7 +27,7 @@ import pandas as pd
 from ..errors import InputError
 from ..params import VehiclePreset
 from . import transmission as tx
-from .auxiliary import auxiliary_power_W
+from .auxiliary import auxiliary_power_W, warmup_factor
 from .battery import battery_block
 from .motor import MotorMap, ScaledMotor
 from .params import QSSParams, qss_params_for
@@ -121,8 +121,11 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     tw_demand = vb.wheel_torque_Nm
     t_env = motor.torque_limit_Nm(w)
     fade = motor.regen_fade(vb.speed_mean_mps)
-    t_regen_env = -t_env * fade                                  # most negative shaft torque by envelope/fade
-    aux = auxiliary_power_W(n, q.auxiliary)
+    t_cap = t_env if q.motor.regen_torque_max_Nm is None else np.minimum(t_env, q.motor.regen_torque_max_Nm)
+    t_regen_env = -t_cap * fade                                  # most negative shaft torque by envelope/cap/fade
+    t_steps = t0_s + ts_s * np.arange(n)
+    aux = auxiliary_power_W(t_steps, q.auxiliary)
+    cold = warmup_factor(t_steps, q.auxiliary) if q.transmission.cold_drag_torque_Nm else 0.0
     # battery charge power: P_e + P_aux ≥ −P_charge_max
     pe_floor = -q.battery.charge_power_max_W - aux
     pe_env = motor.electric_power_W(t_regen_env, w)
@@ -131,21 +134,22 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     if np.any(need):
         t_regen[need] = motor.regen_torque_for_power_Nm(w[need], pe_floor[need], t_regen_env[need])
     # the wheel torque the motor can absorb at that shaft torque (rotor inertia is on the motor side)
-    tw_min = np.minimum(tx.wheel_torque_for_shaft_Nm(t_regen - rotor_torque, w, p, q.transmission), 0.0)
+    tw_min = np.minimum(tx.wheel_torque_for_shaft_Nm(t_regen - rotor_torque, w, p, q.transmission, cold), 0.0)
     tw_motor = np.where(tw_demand < tw_min, tw_min, tw_demand)
     tw_motor = np.where(moving, tw_motor, 0.0)
     brake_torque = tw_motor - np.where(moving, tw_demand, 0.0)   # ≥ 0
     brake_force = brake_torque / p.wheel_radius_m
 
     # --- transmission
-    t_shaft = np.where(moving, tx.shaft_torque_Nm(tw_motor, w, p, q.transmission), 0.0)
+    t_shaft = np.where(moving, tx.shaft_torque_Nm(tw_motor, w, p, q.transmission, cold), 0.0)
     t_motor = t_shaft + rotor_torque
     wheel_power = tw_motor * vb.wheel_speed_radps
     trans_loss = (t_shaft * w - wheel_power) * ts_s
 
     # --- motor
     p_mech = t_motor * w
-    p_loss_m = motor.loss_W(t_motor, w)
+    groups = motor.loss_groups_W(t_motor, w)
+    p_loss_m = sum(groups.values())
     p_elec = p_mech + p_loss_m
     regen_power = np.maximum(-p_elec, 0.0)
 
@@ -168,7 +172,7 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     kin_J = vb.kinetic_J + rotor_kinetic
     brake_J = brake_force * vb.speed_mean_mps * ts_s
     steps = {
-        "t_s": t0_s + ts_s * np.arange(n),
+        "t_s": t_steps,
         "speed_mean_mps": vb.speed_mean_mps,
         "accel_mps2": vb.accel_mps2,
         "gap_mean_m": vb.gap_mean_m,
@@ -184,6 +188,10 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
         "motor_torque_limit_Nm": lim_mean,
         "motor_efficiency": motor.efficiency(t_motor, w),
         "motor_power_W": p_elec,
+        "motor_copper_loss_W": groups["copper_W"],
+        "motor_iron_loss_W": groups["iron_W"],
+        "motor_friction_loss_W": groups["friction_W"],
+        "motor_inverter_loss_W": groups["inverter_W"],
         "auxiliary_power_W": aux,
         "battery_power_W": p_term,
         "battery_current_A": bat.current_A,

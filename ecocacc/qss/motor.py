@@ -138,18 +138,26 @@ class ScaledMotor:
         self._weights = {"copper_W": q.copper_loss_scale, "iron_W": q.speed_loss_scale,
                          "friction_W": q.speed_loss_scale, "inverter_W": q.inverter_loss_scale}
 
-    def loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
-        """Motor + inverter loss at shaft torque and speed (mirror for generating); ≥ 0."""
+    def loss_groups_W(self, torque_Nm, speed_radps, weighted: bool = True) -> dict[str, np.ndarray]:
+        """The loss groups (copper, iron, friction, inverter) at shaft torque and speed, scaled; ≥ 0.
+
+        ``weighted=False`` leaves out the calibration factors (used by the calibration itself).
+        """
         t = np.abs(np.asarray(torque_Nm, float))
         w = np.abs(np.asarray(speed_radps, float))
+        t, w = np.broadcast_arrays(t, w)
         pts = np.stack([t / self.s_torque, w / self.s_speed], axis=-1)
-        out = np.zeros(np.broadcast(t, w).shape)
-        for g, f in self._interp.items():
-            if self._weights[g]:
-                out = out + self._weights[g] * f(pts)
-        out = np.maximum(out, 0.0) * (self.s_torque * self.s_speed)
         off = (t == 0.0) & (w == 0.0)
-        return np.where(off, 0.0, out)
+        out = {}
+        for g, f in self._interp.items():
+            k = self._weights[g] if weighted else 1.0
+            vals = np.maximum(f(pts), 0.0) * (k * self.s_torque * self.s_speed) if k else np.zeros(t.shape)
+            out[g] = np.where(off, 0.0, vals)
+        return out
+
+    def loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
+        """Motor + inverter loss at shaft torque and speed (mirror for generating); ≥ 0."""
+        return sum(self.loss_groups_W(torque_Nm, speed_radps).values())
 
     def electric_power_W(self, torque_Nm, speed_radps) -> np.ndarray:
         t = np.asarray(torque_Nm, float)

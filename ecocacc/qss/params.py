@@ -54,6 +54,12 @@ class TransmissionParams(Frozen):
         description="Idle (spin) loss drawn from the motor whenever the wheels turn, as in the QSS "
         "Toolbox gearbox block. Neither the thesis nor the i3 data give a value: 0 by default.",
     )
+    cold_drag_torque_Nm: float = Field(
+        0.0, ge=0,
+        description="Extra drag torque at the motor shaft after a cold start (viscous gear oil), "
+        "decaying as exp(−t/τ) with τ = auxiliary.warmup_time_constant_s and t the trace's time since "
+        "key-on. 0 by default; calibrated for the i3 cold-start test.",
+    )
 
 
 class MotorParams(Frozen):
@@ -71,6 +77,11 @@ class MotorParams(Frozen):
         0.0, ge=0,
         description="Rotor inertia at the motor shaft. Thesis: not given; preset value is a "
         "wheel-equivalent estimate. bmw-i3: 0.035 kg·m², our estimate for a 125 kW PMSM rotor.",
+    )
+    regen_torque_max_Nm: float | None = Field(
+        None, gt=0,
+        description="Largest regenerative shaft torque the drive allows (brake blending), below the "
+        "envelope. None: the envelope. bmw-i3: calibrated on the dynamometer data (qss.measured).",
     )
     regen_fade_zero_mps: float = Field(
         1.0, ge=0,
@@ -97,12 +108,20 @@ class MotorParams(Frozen):
 
 
 class AuxiliaryParams(Frozen):
-    """Auxiliary electrical load (12 V network, pumps, controllers)."""
+    """Auxiliary electrical load (12 V network, pumps, controllers), with an optional warm-up excess."""
 
     power_W: float = Field(
         250.0, ge=0,
         description="Constant auxiliary load at the battery terminals. Default 250 W: the i3 data "
         "README's 'auxiliary load about 250 W'; the thesis gives none.",
+    )
+    warmup_extra_W: float = Field(
+        0.0, ge=0,
+        description="Extra load after a cold start (thermal management), decaying as exp(−t/τ) with "
+        "t the trace's time since key-on (t_s). 0 by default; calibrated for the i3 cold-start test.",
+    )
+    warmup_time_constant_s: float = Field(
+        600.0, gt=0, description="τ of the warm-up decay (aux and transmission cold drag). Our default 600 s.",
     )
 
 
