@@ -10,10 +10,14 @@ import click
 
 from .common import main_group
 from .evaluate import evaluate
+from .fit_powertrain import fit_powertrain
 from .simulate import simulate
+from .validate_measured import validate_measured
 
 main: click.Group = main_group
 main.add_command(simulate)
 main.add_command(evaluate)
+main.add_command(fit_powertrain)
+main.add_command(validate_measured)
 
 __all__ = ["main"]

@@ -221,8 +221,13 @@ def _bmw_i3() -> QSSParams:
     base = BatteryParams()
     return QSSParams(
         vehicle=VehicleBlockParams(wheel_inertia_kgm2=4 * 0.7),
-        motor=MotorParams(rotor_inertia_kgm2=0.035, regen_fade_zero_mps=0.5, regen_fade_full_mps=2.5),
-        auxiliary=AuxiliaryParams(power_W=250.0),
+        # Calibrated (ecocacc validate-measured, phases 1, 3, 6 of Argonne D3 test 61505019; see
+        # ecocacc.qss.measured): loss-group factors, regenerative torque cap and the warm auxiliary
+        # load. The cold-start terms of that test are left out of the preset.
+        motor=MotorParams(rotor_inertia_kgm2=0.035, regen_fade_zero_mps=0.5, regen_fade_full_mps=2.5,
+                          copper_loss_scale=0.896, speed_loss_scale=0.584, inverter_loss_scale=0.231,
+                          regen_torque_max_Nm=83.5),
+        auxiliary=AuxiliaryParams(power_W=200.0),
         battery=BatteryParams(
             cells_series=96, cells_parallel=1, cell_capacity_Ah=94.0,
             cell_resistance_discharge_ohm=tuple(x * r for x in base.cell_resistance_discharge_ohm),
@@ -230,8 +235,9 @@ def _bmw_i3() -> QSSParams:
             cell_current_max_discharge_A=400.0, cell_current_max_charge_A=150.0,
             charge_power_max_W=50_000.0,
         ),
-        source="bmw-i3 preset: datasheet facts of shared/data/argonne-bmw-i3/README.md; "
-        "inertia, resistance and regeneration values are documented estimates",
+        source="bmw-i3 preset: datasheet facts of shared/data/argonne-bmw-i3/README.md; motor loss "
+        "factors, regenerative cap and auxiliary load calibrated on Argonne D3 test 61505019 phases 1, 3, 6; "
+        "inertia, resistance and regeneration fade are documented estimates",
     )
 
 
