@@ -9,7 +9,7 @@ import click
 
 from ..params import PRESETS, preset as get_preset
 from ..qss import ENERGY_TERMS, J_PER_KWH, evaluate as qss_evaluate, qss_params_for
-from ..qss.io import load_speed_trace, write_table_atomic
+from ..qss.io import check_output_path, load_speed_trace, write_table_atomic
 from ..tables import to_json
 from .common import format_option, handle_errors
 
@@ -71,6 +71,8 @@ def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: 
       ecocacc evaluate traces/udds.csv --vehicle bmw-i3
       ecocacc evaluate runs/x/trace.parquet --format json -o energy.parquet
     """
+    if out is not None:
+        check_output_path(out)
     tr = load_speed_trace(trace, ts_s)
     pr = get_preset(vehicle)
     r = qss_evaluate(tr.speed_mps, tr.gap_m, tr.ts_s, pr, qss_params_for(pr), nominal_drag=nominal_drag,

@@ -70,18 +70,20 @@ def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
         disc = voc * voc - 4.0 * res * P
         over_p = disc < 0.0
         with np.errstate(invalid="ignore"):
-            cur = np.where(over_p, voc / (2.0 * res), 2.0 * P / (voc + np.sqrt(np.maximum(disc, 0.0))))
+            cur = np.where(over_p, voc / (2.0 * np.where(res > 0, res, 1.0)),
+                           2.0 * P / (voc + np.sqrt(np.maximum(disc, 0.0))))
         new = s0 - np.concatenate([[0.0], np.cumsum(cur[:-1])]) * ts_s / cap_As
         done = np.max(np.abs(new - soc)) < 1e-15 if n else True
         soc = new
         if done:
             break
     unmet = np.where(over_p, P - (voc * cur - res * cur * cur), 0.0)
+    with np.errstate(divide="ignore"):
+        p_max = np.where(res > 0, voc * voc / (4.0 * np.where(res > 0, res, 1.0)), np.inf)
     s = float(soc[-1] - cur[-1] * ts_s / cap_As) if n else s0
     i_dis = q.cells_parallel * q.cell_current_max_discharge_A
     i_chg = q.cells_parallel * q.cell_current_max_charge_A
     over_i = (cur > i_dis) | (cur < -i_chg)
     loss = res * cur * cur
     chem = voc * cur
-    return BatteryResult(cur, voc, res, voc - res * cur, chem, loss, soc, s,
-                         voc * voc / (4.0 * res), over_p, over_i, unmet)
+    return BatteryResult(cur, voc, res, voc - res * cur, chem, loss, soc, s, p_max, over_p, over_i, unmet)

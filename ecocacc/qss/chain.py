@@ -149,7 +149,7 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     # --- motor
     p_mech = t_motor * w
     groups = motor.loss_groups_W(t_motor, w)
-    p_loss_m = sum(groups.values())
+    p_loss_m = motor.loss_W(t_motor, w)
     p_elec = p_mech + p_loss_m
     regen_power = np.maximum(-p_elec, 0.0)
 

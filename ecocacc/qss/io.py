@@ -49,14 +49,21 @@ def load_speed_trace(path: str | Path, ts_s: float = 0.1) -> SpeedTrace:
     return SpeedTrace(grid, speed, gap, float(ts_s), name)
 
 
-def write_table_atomic(df: pd.DataFrame, out: str | Path) -> Path:
-    """Write ``df`` as Parquet or CSV (by extension) via a temporary file, so no half-written output remains."""
+def check_output_path(out: str | Path) -> Path:
+    """InputError unless ``out`` ends in .parquet/.csv and its folder exists (checked before any work)."""
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".parquet", ".csv"):
         raise InputError(str(out), "-o", suffix or "(no extension)", "an output file ending in .parquet or .csv")
     if not out.parent.exists():
         raise InputError(str(out), "-o", str(out.parent), "an existing folder for the output file")
+    return out
+
+
+def write_table_atomic(df: pd.DataFrame, out: str | Path) -> Path:
+    """Write ``df`` as Parquet or CSV (by extension) via a temporary file, so no half-written output remains."""
+    out = check_output_path(out)
+    suffix = out.suffix.lower()
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
     os.close(fd)
     try:

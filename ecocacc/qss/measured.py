@@ -380,7 +380,7 @@ def validate(test: MeasuredTest, base: VehiclePreset | None = None, calibrate_fi
         meas = sum(s.measured_J for s in strs)
         rows.append({
             "phase": p, "cycle": PHASE_NAMES[p],
-            "role": "calibration" if cal and p in cal.phases else "validation",
+            "role": "calibration" if p in (cal.phases if cal else CALIBRATION_PHASES) else "validation",
             "duration_s": float(sum(s.t_s[-1] - s.t_s[0] for s in strs)),
             "distance_km": float(sum(r.totals["distance_m"] for r in res) / 1000.0),
             "predicted_kWh": pred / J_PER_KWH, "measured_kWh": meas / J_PER_KWH,

@@ -18,10 +18,12 @@ differing base speed is the view of the same motor through a lossless gear
 Interpolation: bilinear (scipy ``RegularGridInterpolator``) in the loss
 power, not in the efficiency: at the grid points both carry the same
 information (η = Tω/(Tω + loss)), but η → 0 at zero torque or speed, where
-Tω/η is 0/0; the loss is smooth there. Electric power is then
-P_e = T·ω + loss(|T|, ω): for motoring this is T·ω/η, for generating
-T·ω·η_gen (the "divide / multiply" of eqs. 4.15-4.16). A step at rest with
-zero torque costs nothing (the inverter is off).
+Tω/η is 0/0; the loss is smooth there. Motoring: P_e = T·ω + loss(T, ω)
+= T·ω/η (eq. 4.15). Generating (``MotorParams.generating_model``): by
+default the mirrored point's loss, P_e = T·ω + loss(|T|, ω) (light
+regeneration still pays the iron and standby losses); or, as thesis eq.
+4.16, P_e = T·ω·η(|T|, ω). A step at rest with zero torque costs nothing
+(the inverter is off).
 
 Envelope (:func:`ecocacc.vehicle.motor_torque_limit_Nm`: T_max to base
 speed, then P_max/ω, nothing above ω_max): a demand outside it is counted
@@ -155,9 +157,29 @@ class ScaledMotor:
             out[g] = np.where(off, 0.0, vals)
         return out
 
-    def loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
-        """Motor + inverter loss at shaft torque and speed (mirror for generating); ≥ 0."""
+    def map_loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
+        """The scaled map's loss at (|T|, ω) (sum of the weighted groups)."""
         return sum(self.loss_groups_W(torque_Nm, speed_radps).values())
+
+    def loss_W(self, torque_Nm, speed_radps) -> np.ndarray:
+        """Motor + inverter loss at signed shaft torque and speed (≥ 0), by ``MotorParams.generating_model``.
+
+        Motoring: the map's loss (P_e = T·ω/η). Generating: ``mirrored-loss`` takes the loss of the
+        mirrored motoring point; ``mirrored-efficiency`` (thesis eq. 4.16) uses P_e = T·ω·η at the
+        mirrored point, i.e. loss = |T·ω|·(1 − η). ``constant_efficiency`` replaces the map by a
+        constant η in both directions (for checks).
+        """
+        t = np.asarray(torque_Nm, float)
+        w = np.asarray(speed_radps, float)
+        mech = np.abs(t * w)
+        if self.q.constant_efficiency is not None:
+            eta = self.q.constant_efficiency
+            return np.where(t * w >= 0, mech * (1.0 / eta - 1.0), mech * (1.0 - eta))
+        loss = self.map_loss_W(t, w)
+        if self.q.generating_model == "mirrored-efficiency":
+            gen = mech * loss / np.maximum(mech + loss, 1e-300)
+            return np.where(t < 0, gen, loss)
+        return loss
 
     def electric_power_W(self, torque_Nm, speed_radps) -> np.ndarray:
         t = np.asarray(torque_Nm, float)
@@ -165,11 +187,13 @@ class ScaledMotor:
         return t * w + self.loss_W(t, w)
 
     def efficiency(self, torque_Nm, speed_radps) -> np.ndarray:
-        """η(T, ω) of the scaled map (same in both quadrants); 0 where T·ω = 0."""
+        """η(T, ω) of the scaled map at the mirrored (motoring) point; 0 where T·ω = 0."""
         t = np.abs(np.asarray(torque_Nm, float))
         w = np.abs(np.asarray(speed_radps, float))
         mech = t * w
-        loss = self.loss_W(t, w)
+        if self.q.constant_efficiency is not None:
+            return np.where(mech > 0, self.q.constant_efficiency, 0.0)
+        loss = self.map_loss_W(t, w)
         return np.where(mech > 0, mech / np.maximum(mech + loss, 1e-300), 0.0)
 
     def torque_limit_Nm(self, speed_radps) -> np.ndarray:

@@ -13,7 +13,7 @@ the thesis values).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping
 
 from pydantic import Field, model_validator
 
@@ -69,6 +69,17 @@ class MotorParams(Frozen):
         DEFAULT_MAP,
         description="Reference loss/efficiency map; a name in configs/maps/ or a path. Default: the "
         "12 kW PMSM made by scripts/make_motor_map.py (thesis §4.2 uses a 12 kW map).",
+    )
+    generating_model: Literal["mirrored-loss", "mirrored-efficiency"] = Field(
+        "mirrored-loss",
+        description="Generating quadrant: 'mirrored-loss' (loss of the mirrored motoring point, our "
+        "default: iron and standby losses persist in light regeneration) or 'mirrored-efficiency' "
+        "(P = T·ω·η, thesis eq. 4.16).",
+    )
+    constant_efficiency: float | None = Field(
+        None, gt=0, le=1,
+        description="Replace the map by this constant efficiency in both directions (checks, "
+        "comparisons). None: the map.",
     )
     copper_loss_scale: float = Field(1.0, ge=0, description="Factor on the map's copper-loss group (calibration knob).")
     speed_loss_scale: float = Field(1.0, ge=0, description="Factor on the iron + friction groups (calibration knob).")
@@ -173,8 +184,10 @@ class BatteryParams(Frozen):
             vals = getattr(self, name)
             if len(vals) != n:
                 raise ValueError(f"{name} needs {n} values (one per soc_breakpoint), got {len(vals)}")
-            if any(v <= 0 for v in vals):
+            if name == "cell_ocv_V" and any(v <= 0 for v in vals):
                 raise ValueError(f"{name} values must be > 0")
+            if any(v < 0 for v in vals):
+                raise ValueError(f"{name} values must be ≥ 0")
         return self
 
     @property
