@@ -20,15 +20,28 @@ TS = 0.1
 
 
 def drive_cycle(n=600, seed=0, accel_max=1.2):
-    """A speed trace (m/s, ≥ 0) with accelerations, cruising, braking and a stop, |a| ≤ accel_max."""
+    """A speed trace (m/s, ≥ 0): start from rest, wavy cruise, stop, stand, go again, stop; |a| ≤ accel_max."""
     rng = np.random.default_rng(seed)
-    t = np.arange(n) * TS
-    a = accel_max * (0.7 * np.sin(2 * np.pi * t / (20 + 10 * rng.random())) + 0.3 * np.sin(2 * np.pi * t / 6.1 + rng.random() * 6))
-    a[: n // 6] = accel_max * 0.8                          # start from rest
-    a[n // 2: n // 2 + n // 12] = -accel_max * 0.9         # a hard stop
-    v = np.concatenate([[0.0], np.cumsum(a[:-1]) * TS])
-    v = np.maximum(v, 0.0)
-    return v
+    a = 0.8 * accel_max
+    top1, top2 = 10 + 10 * rng.random(), 5 + 10 * rng.random()
+
+    def ramp(v0, v1):
+        k = max(int(np.ceil(abs(v1 - v0) / (a * TS))), 1)
+        return np.linspace(v0, v1, k + 1)[1:]
+
+    def wavy(v0, k):
+        t = np.arange(1, k + 1) * TS
+        amp = min(0.25 * v0, 0.5 * accel_max * 8 / (2 * np.pi))
+        ph = 6 * rng.random()
+        return v0 + amp * (np.sin(2 * np.pi * t / 8 + ph) - np.sin(ph))
+
+    m = max(n // 6, 10)
+    parts = [np.zeros(1), ramp(0, top1)]
+    parts.append(wavy(parts[-1][-1], m))
+    parts += [ramp(parts[-1][-1], 0), np.zeros(30), ramp(0, top2)]
+    parts.append(wavy(parts[-1][-1], m))
+    parts.append(ramp(parts[-1][-1], 0))
+    return np.maximum(np.concatenate(parts), 0.0)
 
 
 def check_balance(r, rel=1e-9):
@@ -85,7 +98,7 @@ def test_constant_efficiencies_match_hand_computation(name):
     p = pr.vehicle
     eta_t, eta_m = 0.85, 0.92
     v = drive_cycle(1500, 3, accel_max=0.8)
-    assert v.max() > 15 and np.sum(v == 0) > 10
+    assert v.max() > 8 and np.sum(v == 0) > 10
     gap = 5 + 10 * np.abs(np.sin(np.arange(len(v)) / 50))
     r = evaluate(v, gap, TS, pr, constant_chain(pr, eta_t, eta_m))
     # hand computation, independent of the evaluator's code
