@@ -99,6 +99,31 @@ def plot_energy_breakdown(result: RunResult, path: Path) -> None:
     _save(fig, path)
 
 
+def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:
+    """Controller torque vs evaluator torque over time, and their scatter (thesis fig. 15)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = len(res)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 3.2 * n), squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 1]})
+    for (name, r), (ax_t, ax_s) in zip(res.items(), axes):
+        ax_t.plot(r["t_s"], r["controller_torque_Nm"], lw=1.0, label="controller")
+        ax_t.plot(r["t_s"], r["evaluator_torque_Nm"], lw=1.0, label="evaluator (QSS)")
+        ax_t.set_ylabel("motor torque [Nm]")
+        ax_t.set_title(f"{scenario} / {name}: RMSE {r['rmse_Nm']:.1f} Nm, bias {r['bias_Nm']:+.1f} Nm")
+        ax_t.grid(alpha=0.3)
+        ax_t.legend(fontsize=8)
+        lo = min(r["controller_torque_Nm"].min(), r["evaluator_torque_Nm"].min())
+        hi = max(r["controller_torque_Nm"].max(), r["evaluator_torque_Nm"].max())
+        ax_s.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax_s.plot(r["controller_torque_Nm"], r["evaluator_torque_Nm"], ".", ms=2)
+        ax_s.set_xlabel("controller [Nm]")
+        ax_s.set_ylabel("evaluator [Nm]")
+        ax_s.set_title(f"R² = {r['r2']:.4f}")
+        ax_s.grid(alpha=0.3)
+    axes[-1][0].set_xlabel("time [s]")
+    _save(fig, path)
+
+
 def plot_run(result: RunResult, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / "speed_gap.png"]

@@ -9,9 +9,11 @@ from __future__ import annotations
 import click
 
 from .common import main_group
+from .compare import compare
 from .evaluate import evaluate
 from .fit_powertrain import fit_powertrain
 from .simulate import simulate
+from .validate import validate
 from .validate_measured import validate_measured
 
 main: click.Group = main_group
@@ -19,5 +21,7 @@ main.add_command(simulate)
 main.add_command(evaluate)
 main.add_command(fit_powertrain)
 main.add_command(validate_measured)
+main.add_command(compare)
+main.add_command(validate)
 
 __all__ = ["main"]

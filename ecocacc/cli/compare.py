@@ -1,0 +1,53 @@
+"""``ecocacc compare``: the savings table over run folders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import pandas as pd
+
+from ..analysis import savings_rows
+from ..report import atomic_file
+from ..rundir import load_run
+from ..tables import format_table, to_json
+from .common import format_option, handle_errors
+
+COLUMNS = [
+    ("scenario", "scenario", 0), ("controller", "controller", 0), ("energy_kWh", "energy kWh", 4),
+    ("wh_per_km", "Wh/km", 1), ("savings_pct", "savings %", 1), ("savings_corrected_pct", "corrected %", 1),
+    ("slipstream_pct", "slipstream %", 1), ("smoothing_pct", "smoothing %", 1),
+    ("captured_pct", "of optimum %", 1), ("min_gap_m", "min gap m", 2), ("fallback_steps", "fallbacks", 0),
+]
+
+
+@click.command("compare")
+@click.argument("run_dirs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@format_option("table", "csv", "json")
+@click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the table as Parquet to this file.")
+@handle_errors
+def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
+    """Savings of every controller against its scenario's baseline.
+
+    One row per scenario and controller: battery energy by the evaluator,
+    Wh/km, savings, savings at equal end state, the split of the savings
+    into slipstream and smoothing, and (where the scenario ran an
+    offline-optimal controller) the share of the attainable savings reached.
+
+    \b
+    Example:
+      ecocacc compare runs/*
+      ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
+    """
+    runs = [load_run(p) for p in run_dirs]
+    rows = savings_rows(runs)
+    if out is not None:
+        with atomic_file(out) as tmp:
+            pd.DataFrame(rows).to_parquet(tmp, index=False)
+    if fmt == "json":
+        click.echo(to_json(rows))
+    elif fmt == "csv":
+        click.echo(pd.DataFrame(rows).to_csv(index=False), nl=False)
+    else:
+        click.echo(format_table(rows, COLUMNS))
