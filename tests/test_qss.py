@@ -257,3 +257,13 @@ def test_evaluator_overrides_validate_keys():
         QSSParams().with_overrides({"motor": {"copper_los": 1.0}})
     with pytest.raises(ParameterError, match="evaluator.battery.initial_soc"):
         QSSParams().with_overrides({"battery": {"initial_soc": 1.5}})
+
+
+def test_collided_gap_is_counted():
+    pr = preset("thesis")
+    v = np.full(21, 10.0)
+    gap = np.linspace(2.0, -2.0, 21)
+    r = evaluate(v, gap, TS, pr)
+    assert r.counts["nonpositive_gap_steps"] == 10
+    assert np.all(np.isfinite(r.steps["cd"]))
+    check_balance(r)

@@ -240,6 +240,7 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
         "over_speed_steps": int(np.sum(over_speed)),
         "over_battery_power_steps": int(np.sum(bat.over_power)),
         "over_battery_current_steps": int(np.sum(bat.over_current)),
+        "nonpositive_gap_steps": int(np.sum(vb.gap_mean_m <= 0)) if g is not None and not nominal_drag else 0,
     }
     messages = []
     if counts["over_torque_steps"]:
@@ -250,6 +251,8 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
         messages.append(f"{counts['over_speed_steps']} steps above the motor speed limit {p.motor_speed_max_radps:.1f} rad/s")
     if counts["over_battery_power_steps"]:
         messages.append(f"{counts['over_battery_power_steps']} steps beyond the battery's maximum power Voc²/4R")
+    if counts["nonpositive_gap_steps"]:
+        messages.append(f"{counts['nonpositive_gap_steps']} steps with gap ≤ 0 (collision): drag taken at d = 0 there")
     if counts["over_battery_current_steps"]:
         messages.append(f"{counts['over_battery_current_steps']} steps beyond the battery's current limits")
     return EnergyResult(steps, totals, counts, q, preset, float(ts_s), float(bat.soc_final), messages)

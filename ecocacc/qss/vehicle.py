@@ -56,7 +56,9 @@ def vehicle_block(speed_mps: np.ndarray, gap_m: np.ndarray | None, ts_s: float, 
     else:
         g = np.asarray(gap_m, float)
         gap_mean = 0.5 * (g[:-1] + g[1:])
-        cd = np.asarray(drag_coefficient(gap_mean, p), float)
+        # eq. 4.8 holds for gaps > 0; a trajectory that collided (gap ≤ 0) is evaluated at d = 0 there
+        # and the steps are counted by the chain (``nonpositive_gap_steps``).
+        cd = np.asarray(drag_coefficient(np.maximum(gap_mean, 0.0), p), float)
     drag = np.asarray(aero_drag_force_N(vm, cd, p), float)
     rolling = np.where(moving, rolling_resistance_N(p) + q.linear_road_load_N_per_mps * vm, 0.0)
     m_eff = p.mass_kg + q.wheel_inertia_kgm2 / p.wheel_radius_m**2
