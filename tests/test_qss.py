@@ -267,3 +267,19 @@ def test_collided_gap_is_counted():
     assert r.counts["nonpositive_gap_steps"] == 10
     assert np.all(np.isfinite(r.steps["cd"]))
     check_balance(r)
+
+
+def test_stored_map_is_what_the_script_makes():
+    import importlib.util
+
+    from .paths import ROOT
+
+    spec = importlib.util.spec_from_file_location("make_motor_map", ROOT / "scripts" / "make_motor_map.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    fresh = mod.build()
+    stored = read_map(QSSParams().motor.map_path())
+    shape = stored.groups["copper_W"].shape
+    for g, arr in stored.groups.items():
+        new = fresh.sort_values(["torque_Nm", "speed_radps"])[g].to_numpy().reshape(shape)
+        assert np.allclose(arr, new, rtol=1e-8, atol=1e-9), g

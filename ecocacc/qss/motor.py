@@ -153,7 +153,8 @@ class ScaledMotor:
         out = {}
         for g, f in self._interp.items():
             k = self._weights[g] if weighted else 1.0
-            vals = np.maximum(f(pts), 0.0) * (k * self.s_torque * self.s_speed) if k else np.zeros(t.shape)
+            vals = (np.maximum(f(pts.reshape(-1, 2)).reshape(t.shape), 0.0) * (k * self.s_torque * self.s_speed)
+                    if k else np.zeros(t.shape))
             out[g] = np.where(off, 0.0, vals)
         return out
 
