@@ -21,14 +21,15 @@ THESIS = {"4.19": "b1 = 1.005 (0.981, 1.03), b2 = 0.18 (0.165, 0.21)",
 
 def _table(fit) -> str:
     lines = [f"eq. {fit.equation}",
-             f"  {'coef':<5} {'value':>12}   {'95 % confidence interval':<30} unit"]
+             f"  {'coef':<5} {'value':>12}   {'95 % confidence interval':<28} unit"]
     for n, v, (lo, hi) in zip(fit.names, fit.values, fit.ci95):
-        lines.append(f"  {n.replace('p', chr(39)):<5} {v:12.5g}   ({lo:.5g}, {hi:.5g}){'':<4} {UNITS[n]}")
+        ci = f"({lo:.5g}, {hi:.5g})"
+        lines.append(f"  {n.replace('p', chr(39)):<5} {v:12.5g}   {ci:<28} {UNITS[n]}")
     lines.append(f"  {fit.n_points} map points, RMSE {fit.rmse_W:.0f} W, R² {fit.r2:.5f}")
     return "\n".join(lines)
 
 
-@click.command("fit-powertrain")
+@click.command("fit-powertrain", short_help="Fit the controller power model (eqs. 4.19, 4.18) to the evaluator's map.")
 @click.option("--vehicle", type=click.Choice(sorted(PRESETS)), default="thesis", show_default=True,
               help="Vehicle preset: the map is scaled to its motor and its transmission efficiency folded in.")
 @click.option("--map", "map_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
