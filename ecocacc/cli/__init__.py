@@ -9,9 +9,11 @@ from __future__ import annotations
 import click
 
 from .common import main_group
+from .offline import offline
 from .simulate import simulate
 
 main: click.Group = main_group
 main.add_command(simulate)
+main.add_command(offline)
 
 __all__ = ["main"]
