@@ -7,37 +7,20 @@ half-written folder behind.
 
 from __future__ import annotations
 
-import json
 import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-import numpy as np
 import pandas as pd
 
 from .runner import RunResult
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating,)):
-        x = float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+from .tables import to_json
 
 
 def write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    path.write_text(to_json(data) + "\n")
 
 
 @contextmanager
@@ -65,12 +48,13 @@ def timeseries_frame(result: RunResult) -> pd.DataFrame:
 
 
 def write_run(result: RunResult, out: Path, plots: bool = True) -> Path:
-    """Write summary.json, timeseries.parquet (and the evaluator's files) and plots."""
+    """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots."""
     with atomic_dir(out) as tmp:
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
         for name, frame in result.frames.items():
             frame.to_parquet(tmp / f"{name}.parquet", index=False)
         write_json(tmp / "summary.json", result.summary())
+        (tmp / "scenario.yaml").write_text(result.scenario.path.read_text())
         if plots:
             from .plots import plot_run
 
