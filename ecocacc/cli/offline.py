@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -34,14 +33,14 @@ def offline(config: Path, out: Path | None, no_plots: bool, fmt: str):
     """
     from ..offline.problem import load_config
     from ..offline.run import format_table, run_offline, write_report
-    from ..report import _jsonable
+    from ..tables import to_json
 
     cfg = load_config(config)
     report = run_offline(cfg)
     out = out or Path("runs") / cfg.spec.name
     write_report(report, out, plots=not no_plots)
     if fmt == "json":
-        click.echo(json.dumps(_jsonable(report.summary()), indent=2, allow_nan=False))
+        click.echo(to_json(report.summary()))
     else:
         click.echo(format_table(report))
         click.echo(f"wrote {out}")

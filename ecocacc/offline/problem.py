@@ -27,9 +27,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import InputError
 from ..params import Frozen, ParameterError, PowerModelParams, VehicleParams, vehicle_from_spec
@@ -98,14 +98,7 @@ class OfflineSpec(BaseModel):
     pmp: PmpSpec = PmpSpec()
     dp: DpSpec = DpSpec()
     nlp: NlpSpec = NlpSpec()
-    methods: tuple[str, ...] = Field(("pmp", "dp", "nlp"), description="Which solvers to run.")
-
-    @model_validator(mode="after")
-    def _methods_known(self):
-        bad = [m for m in self.methods if m not in ("pmp", "dp", "nlp")]
-        if bad:
-            raise ValueError(f"unknown method {bad[0]!r}; accepted: pmp, dp, nlp")
-        return self
+    methods: tuple[Literal["pmp", "dp", "nlp"], ...] = Field(("pmp", "dp", "nlp"), description="Which solvers to run.")
 
 
 @dataclass(frozen=True)
