@@ -1,0 +1,231 @@
+"""``offline-optimal``: the full-information optimum as a closed-loop controller.
+
+At its first step the controller solves one NLP over the whole target trace
+(:mod:`.full_info`: the Eco-CACC's model, stage cost and constraints, perfect
+knowledge of the target's whole future, no terminal costs). It then drives
+the plant along that plan. Replaying the planned torques open loop would
+drift (the plant has the nonlinear cd(d), the plan the linear fit), so every
+step it asks the plant model for the command that puts the ego's speed at
+the end of the step at::
+
+    v_des = v*_{k+1} + c·(s*_k − s_k),   c = 2·(3 − 2√2)/Ts
+
+(the inverse-plant approach of :mod:`ecocacc.acc.fixed_gap`, applied to the
+planned state). With exact inversion the position error then obeys
+e_{k+1} = (1 − a)·e_k − a·e_{k−1}, a = c·Ts/2 = 3 − 2√2, a double pole at
+0.41: errors die out in a few steps without overshoot. The command keeps
+the plan's split between motor and brake: the correction goes to the brake
+while the plan brakes, otherwise to the motor torque.
+
+The plan is solved with the gap and speed-difference bounds tightened by
+``tracking_margin_gap_m`` / ``tracking_margin_dv_mps`` so that the millimetre
+tracking errors cannot cross the real bounds.
+
+Failure policy: if the NLP does not converge (status recorded in every
+step's ``extra["plan_status"]`` and in ``Command.status``), the controller
+falls back to the fixed-gap law at the middle of [dmin, dmax] for the whole
+run (``fallback`` set on every step) instead of crashing the run.
+
+Spec field names and defaults match the Eco-CACC's (``ecocacc/mpc/spec.py``):
+dmin_m, dmax_m, dv_max_mps, gap_penalty_J_per_m, dv_penalty_J_per_mps,
+power_model, slack_tol.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Literal, Mapping, Union
+
+import numpy as np
+from pydantic import Field, model_validator
+from scipy.optimize import brentq
+
+from ..control import Command, Observation
+from ..params import Frozen, PowerModelParams, VehiclePreset
+from ..plant import Plant, TargetMotion
+from ..traces import TargetTrace
+
+TRACK_A = 3.0 - 2.0 * math.sqrt(2.0)
+
+
+class PowerModelCoefficients(Frozen):
+    """Eq. 4.18 coefficients given in the scenario (as the Eco-CACC's entry)."""
+
+    b1: float = Field(gt=0, description="Eq. 4.18 b1 (-).")
+    b2: float = Field(ge=0, description="Eq. 4.18 b2, W/(N·m)².")
+    b1p: float = Field(0.0, description="Eq. 4.18 b1', W/(N·m).")
+    b0: float = Field(0.0, description="Eq. 4.18 b0, W·s/rad.")
+    b0p: float = Field(0.0, description="Eq. 4.18 b0', W.")
+
+
+class OfflineOptimalSpec(Frozen):
+    """Scenario entry ``{type: offline-optimal}``; names and defaults as ``eco-cacc``."""
+
+    type: Literal["offline-optimal"] = "offline-optimal"
+    dmin_m: float = Field(2.0, gt=0, description="Minimum gap, eq. 6.2. Thesis Table II (2 m).")
+    dmax_m: float = Field(20.0, gt=0, description="Maximum gap, eq. 6.2. Thesis Table II (20 m).")
+    dv_max_mps: float = Field(
+        4.0, gt=0, description="δ of eq. 6.3. Thesis: not given; 4 m/s, the Eco-CACC's default (ecocacc/mpc/spec.py).")
+    power_model: Union[Literal["thesis"], PowerModelCoefficients] = Field(
+        "thesis", description="Controller power model: thesis (the vehicle preset's) or {b1, b2, b1p, b0, b0p}.")
+    gap_penalty_J_per_m: float = Field(
+        1.0e6, gt=0, description="L1 exact-penalty weight on gap slack per sample (the Eco-CACC's default).")
+    dv_penalty_J_per_mps: float = Field(
+        1.0e6, gt=0, description="L1 exact-penalty weight on speed-difference slack (the Eco-CACC's default).")
+    slack_tol: float = Field(
+        1e-3, gt=0, description="Plan slack (m or m/s) above which the plan counts as infeasible (as eco-cacc).")
+    tracking_margin_gap_m: float = Field(
+        0.05, ge=0, description="The plan keeps this far inside [dmin, dmax], so closed-loop tracking errors "
+        "(mm) cannot cross the bounds. Our choice.")
+    tracking_margin_dv_mps: float = Field(
+        0.02, ge=0, description="The same for |Δv| ≤ δ. Our choice.")
+    max_iter: int = Field(1000, ge=10, le=20000, description="IPOPT iteration limit of the one big solve.")
+    tolerance: float = Field(1e-8, gt=0, lt=1e-2, description="IPOPT tol (our choice).")
+    linear_solver: str = Field("mumps", description="IPOPT linear solver (ma27 needs HSL; mumps always present).")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not self.dmax_m > self.dmin_m + 2 * self.tracking_margin_gap_m:
+            raise ValueError(f"dmax_m ({self.dmax_m}) must exceed dmin_m ({self.dmin_m}) plus twice the margin")
+        if not self.dv_max_mps > self.tracking_margin_dv_mps:
+            raise ValueError("dv_max_mps must exceed tracking_margin_dv_mps")
+        return self
+
+
+def resolve_power_model(spec: OfflineOptimalSpec, preset: VehiclePreset) -> PowerModelParams:
+    if spec.power_model == "thesis":
+        return preset.power_model
+    return PowerModelParams(**spec.power_model.model_dump(), source="scenario power_model coefficients")
+
+
+class OfflineOptimal:
+    """Full-information optimum, tracked through the plant."""
+
+    horizon_steps = 0
+
+    def __init__(self, name: str, spec: OfflineOptimalSpec, preset: VehiclePreset, trace: TargetTrace,
+                 ts_s: float, guess: Mapping[str, np.ndarray] | None = None):
+        self.name = name
+        self.spec = spec
+        self.p = preset.vehicle
+        self.power = resolve_power_model(spec, preset)
+        self.trace = trace
+        self.ts = float(ts_s)
+        self.plant = Plant(self.p, self.ts)
+        self.guess = guess
+        self.plan = None
+        self.plan_pos_m: np.ndarray | None = None
+        self._fallback = None
+        self.gain = 2.0 * TRACK_A / self.ts
+
+    def reset(self) -> None:
+        self.plan = None
+        self.plan_pos_m = None
+        self._fallback = None
+
+    # ------------------------------------------------------------------
+    def _solve(self, obs: Observation) -> None:
+        from .full_info import solve_full_info
+
+        offset = obs.target_pos_m - float(self.trace.pos_m[obs.k])
+        target_pos = self.trace.pos_m + offset
+        s = self.spec
+        self.plan = solve_full_info(
+            self.p, self.power, self.ts, target_pos[obs.k:], self.trace.speed_mps[obs.k:],
+            max(obs.ego_speed_mps, 0.0), obs.gap_m, s.dmin_m, s.dmax_m, s.dv_max_mps,
+            s.tracking_margin_gap_m, s.tracking_margin_dv_mps, s.gap_penalty_J_per_m, s.dv_penalty_J_per_mps,
+            s.max_iter, s.tolerance, s.linear_solver, guess=self.guess)
+        self._k0 = obs.k
+        self._target_pos = target_pos
+        if self.plan.success:
+            self.plan_pos_m = target_pos[obs.k:] - self.plan.gap_m
+        else:
+            from ..acc.fixed_gap import FixedGapACC, FixedGapSpec
+
+            self._fallback = FixedGapACC(f"{self.name}-fallback", FixedGapSpec(gap_m=0.5 * (s.dmin_m + s.dmax_m)),
+                                         self.p, self.ts)
+
+    def _split(self, delta_N: float, torque0: float, brake0: float, lim: float) -> tuple[float, float]:
+        """Planned (torque0, brake0) with a wheel-force correction delta: brake first while braking."""
+        scale = self.p.gear_ratio / self.p.wheel_radius_m
+        if brake0 > 0.0:
+            brake = brake0 - delta_N
+            if brake < 0.0:
+                torque = torque0 - brake / scale
+                brake = 0.0
+            elif brake > self.p.brake_force_max_N:
+                torque = torque0 - (brake - self.p.brake_force_max_N) / scale
+                brake = self.p.brake_force_max_N
+            else:
+                torque = torque0
+        else:
+            torque, brake = torque0 + delta_N / scale, 0.0
+        if torque > lim:
+            torque = lim
+        elif torque < -lim:
+            brake = min(brake + (-lim - torque) * scale, self.p.brake_force_max_N)
+            torque = -lim
+        return torque, brake
+
+    def step(self, t: float, obs: Observation) -> Command:
+        t0 = time.perf_counter()
+        first = self.plan is None
+        if first:
+            self._solve(obs)
+        plan = self.plan
+        extra = {"plan_status": plan.status, "plan_iterations": plan.iterations,
+                 "plan_solve_time_s": plan.solve_time_s, "plan_max_slack": plan.max_slack} if first else {}
+        if self._fallback is not None:
+            from ..forecast import PerfectForecast
+
+            fc = PerfectForecast(self.trace)(obs.k, 1)
+            offset = obs.target_pos_m - float(self.trace.pos_m[obs.k])
+            obs1 = Observation(obs.k, obs.ego_pos_m, obs.ego_speed_mps, obs.target_pos_m, obs.target_speed_mps,
+                               type(fc)(fc.pos_m + offset, fc.speed_mps))
+            cmd = self._fallback.step(t, obs1)
+            cmd.status, cmd.fallback, cmd.infeasible = "fallback-safe", True, True
+            cmd.extra.update(extra, plan_status=plan.status)
+            cmd.iterations = plan.iterations if first else 0
+            cmd.solve_time_s = time.perf_counter() - t0
+            return cmd
+        j = obs.k - self._k0
+        n = len(plan.torque_Nm)
+        if j >= n:  # past the plan's end (only if the run is longer than the trace)
+            return Command(0.0, 0.0, status="end-of-plan", solve_time_s=time.perf_counter() - t0)
+        T0, F0 = float(plan.torque_Nm[j]), float(plan.brake_N[j])
+        err = float(self.plan_pos_m[j] - obs.ego_pos_m)
+        v_des = max(float(plan.speed_mps[j + 1]) + self.gain * err, 0.0)
+        from ..vehicle import motor_speed_radps, motor_torque_limit_Nm
+
+        lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, self.p), self.p))
+        vt1 = float(self.trace.speed_mps[min(obs.k + 1, self.trace.steps)])
+        motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, vt1)
+        status = "ok"
+        if v_des <= 1e-9 and obs.ego_speed_mps <= 0.0 and T0 * self.p.gear_ratio / self.p.wheel_radius_m <= F0 + 1e-9:
+            torque, brake = self._split(0.0, T0, F0, lim)
+        else:
+            v_aim = max(v_des, 1e-7)
+
+            def residual(delta):
+                tq, br = self._split(delta, T0, F0, lim)
+                return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, tq, br, motion).speed_mps - v_aim
+
+            big = 2.0 * (lim * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
+            r_lo, r_hi = residual(-big), residual(big)
+            if r_hi <= 0:
+                delta, status = big, "saturated"
+            elif r_lo >= 0:
+                delta, status = -big, "saturated"
+            else:
+                delta = brentq(residual, -big, big, xtol=1e-9, rtol=1e-12)
+            torque, brake = self._split(delta, T0, F0, lim)
+        slack = plan.max_slack > self.spec.slack_tol
+        cmd = Command(torque, brake, status="slack" if (slack and status == "ok") else status,
+                      iterations=plan.iterations if first else 0, infeasible=bool(slack), extra=extra)
+        if first:
+            cmd.plan = {"t_s": t + self.ts * np.arange(n + 1), "ego_speed_mps": plan.speed_mps,
+                        "gap_m": plan.gap_m, "motor_torque_Nm": np.append(plan.torque_Nm, np.nan),
+                        "brake_force_N": np.append(plan.brake_N, np.nan)}
+        cmd.solve_time_s = time.perf_counter() - t0
+        return cmd
