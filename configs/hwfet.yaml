@@ -12,3 +12,4 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  optimal: {type: offline-optimal}

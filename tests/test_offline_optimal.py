@@ -1,0 +1,101 @@
+"""``offline-optimal``: the full-information optimum through the plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecocacc.acc.fixed_gap import FixedGapACC, FixedGapSpec
+from ecocacc.closedloop import simulate
+from ecocacc.errors import InputError
+from ecocacc.forecast import PerfectForecast
+from ecocacc.metrics import kinematic_summary, model_energy_J
+from ecocacc.offline.optimal import OfflineOptimal, OfflineOptimalSpec
+from ecocacc.params import preset
+from ecocacc.runner import run_scenario
+from ecocacc.scenario import load_scenario
+from ecocacc.traces import trace_from_arrays
+
+from .paths import CONFIGS
+
+
+@pytest.fixture(scope="module")
+def stop_and_go():
+    """60 s: accelerate to 15 m/s, cruise, brake to rest, stand, pull away again."""
+    t = [0, 10, 25, 35, 42, 50, 60]
+    v = [0, 15, 15, 0, 0, 10, 10]
+    return trace_from_arrays(t, v, 0.1)
+
+
+@pytest.fixture(scope="module")
+def runs(stop_and_go):
+    pr = preset("thesis")
+    fc = PerfectForecast(stop_and_go)
+    acc = simulate(FixedGapACC("acc", FixedGapSpec(), pr.vehicle, 0.1), stop_and_go, pr, fc, 12.0)
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(), pr, stop_and_go, 0.1)
+    opt = simulate(ctrl, stop_and_go, pr, fc, 12.0)
+    return acc, opt, ctrl
+
+
+def test_constraints_hold_in_closed_loop(runs):
+    _, opt, ctrl = runs
+    assert ctrl.plan.success, ctrl.plan.message
+    c = opt.columns
+    s = kinematic_summary(opt)
+    assert 2.0 <= s["min_gap_m"] and s["max_gap_m"] <= 20.0
+    assert s["max_abs_dv_mps"] <= 4.0
+    assert np.all(c["ego_speed_mps"] >= 0)
+    assert s["fallback_steps"] == 0 and s["infeasible_steps"] == 0
+    lim = 700.0
+    assert np.all(np.abs(c["motor_torque_Nm"][:-1]) <= lim + 1e-9)
+    assert np.all(np.abs(c["motor_torque_Nm"][:-1] * c["ego_speed_mps"][:-1] / 0.3) <= 60_000 * (1 + 1e-6))
+
+
+def test_tracks_its_plan_and_energy_matches(runs):
+    _, opt, ctrl = runs
+    c = opt.columns
+    plan_pos = ctrl.plan_pos_m
+    err = np.abs(c["ego_pos_m"] - plan_pos)
+    assert err.max() < 0.01, f"largest tracking error {err.max():.4f} m"
+    e_cl = model_energy_J(opt)
+    assert abs(e_cl - ctrl.plan.cost_J) < 0.005 * abs(ctrl.plan.cost_J) + 2e3, (e_cl, ctrl.plan.cost_J)
+
+
+def test_beats_the_acc(runs):
+    acc, opt, _ = runs
+    assert model_energy_J(opt) < model_energy_J(acc)
+
+
+def test_solver_failure_falls_back_without_crashing(stop_and_go):
+    pr = preset("thesis")
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(max_iter=10), pr, stop_and_go, 0.1)
+    traj = simulate(ctrl, stop_and_go, pr, PerfectForecast(stop_and_go), 12.0)
+    s = kinematic_summary(traj)
+    assert not ctrl.plan.success
+    assert s["fallback_steps"] == traj.steps
+    assert set(traj.columns["solver_status"][:-1]) <= {"fallback-safe"}
+    assert s["min_gap_m"] > 0
+
+
+def test_spec_errors(tmp_path):
+    text = (CONFIGS / "highway1.yaml").read_text().replace("{type: offline-optimal}",
+                                                            "{type: offline-optimal, dv_max_mps: -1}")
+    path = tmp_path / "h.yaml"
+    path.write_text(text.replace("../traces/", str(CONFIGS.parent / "traces") + "/"))
+    with pytest.raises(InputError) as exc:
+        load_scenario(path)
+    assert "controllers.optimal.dv_max_mps" in str(exc.value) and "-1" in str(exc.value)
+    with pytest.raises(ValueError):
+        OfflineOptimalSpec(dmin_m=10, dmax_m=5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["hwfet", "udds"])
+def test_full_cycles_beat_the_acc(name):
+    res = run_scenario(load_scenario(CONFIGS / f"{name}.yaml"))
+    acc, opt = res.summaries["acc"], res.summaries["optimal"]
+    assert opt["fallback_steps"] == 0
+    assert 2.0 <= opt["min_gap_m"] and opt["max_gap_m"] <= 20.0 and opt["max_abs_dv_mps"] <= 4.0
+    assert opt["model_energy_kWh"] < acc["model_energy_kWh"]
+    if "eco" in res.summaries:
+        assert opt["model_energy_kWh"] <= res.summaries["eco"]["model_energy_kWh"] * (1 + 1e-3)
