@@ -190,7 +190,7 @@ class PmpModel:
         for _ in range(max_phases):
             # Classify the arc that starts here by the law a hair later (first-order step:
             # the torque is continuous in time, so the switching functions' signs there are right).
-            mode0, T0, br0 = self.law(v, lv)
+            _, T0, br0 = self.law(v, lv)
             a = self.accel(T0, br0)
             lv_n = lv - nudge * (self.b1 * self.k * T0 + self.b0 * self.k + lam_s)
             mode, _, brake = self.law(v + nudge * a, lv_n)
@@ -360,12 +360,13 @@ def solve_pmp(problem: OfflineProblem, spec: PmpSpec = PmpSpec(), t_eval=None) -
         t_eval = np.linspace(0.0, tf, int(round(tf / 0.01)) + 1)
     v, s, lam_v, T, w = traj.evaluate(t_eval)
     cost = traj.cost_J()
-    ok = bool(err < 1e-6)
+    complete = phases[-1].t1_s >= tf * (1 - 1e-9)
+    ok = bool(err < 1e-6 and complete)
     elapsed = time.perf_counter() - t_start
     merged = traj.merged_phases()
     return OfflineSolution(
         "pmp", np.asarray(t_eval), v, s, T, w * problem.vehicle.mass_kg, cost, ok,
-        "ok" if ok else "terminal_conditions_not_met", elapsed,
+        "ok" if ok else ("terminal_conditions_not_met" if complete else "max_phases_reached"), elapsed,
         f"scipy.optimize.root({method}): {sol.message}; scaled residual {err:.2e}",
         extra={"lambda_v0": float(lv0), "lambda_s": float(ls), "phases": merged,
                "switching_times_s": [p["t1_s"] for p in merged[:-1]], "costate_v": lam_v,
