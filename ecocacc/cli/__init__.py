@@ -12,16 +12,13 @@ from .common import main_group
 from .compare import compare
 from .evaluate import evaluate
 from .fit_powertrain import fit_powertrain
+from .offline import offline
 from .simulate import simulate
 from .validate import validate
 from .validate_measured import validate_measured
 
 main: click.Group = main_group
-main.add_command(simulate)
-main.add_command(evaluate)
-main.add_command(fit_powertrain)
-main.add_command(validate_measured)
-main.add_command(compare)
-main.add_command(validate)
+for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, offline):
+    main.add_command(_cmd)
 
 __all__ = ["main"]
