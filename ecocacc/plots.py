@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -30,6 +31,11 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
     ax1.set_ylabel("speed [m/s]")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
+    ax2.ticklabel_format(axis="y", useOffset=False)
+    lo, hi = ax2.get_ylim()
+    if hi - lo < 2.0:  # a gap held to the millimetre would otherwise show noise as a swing
+        mid = 0.5 * (lo + hi)
+        ax2.set_ylim(mid - 1.0, mid + 1.0)
     ax2.set_ylabel("gap [m]")
     ax2.set_xlabel("time [s]")
     ax2.grid(alpha=0.3)
@@ -96,6 +102,86 @@ def plot_solve_times(result: RunResult, path: Path) -> None:
     _save(fig, path)
 
 
+def plot_energy_cumulative(result: RunResult, path: Path) -> None:
+    """Cumulative battery (electrochemical) energy of every controller (thesis fig. 16)."""
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for name, r in result.energy.items():
+        s = r.steps
+        t = s["t_s"] + r.ts_s
+        ax.plot(t, np.cumsum(s["battery_chem_J"]) / 3.6e6 * 1000.0, lw=1.2, label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("battery energy [Wh]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{result.scenario.name}: cumulative battery energy (QSS evaluator)")
+    _save(fig, path)
+
+
+def plot_soc(result: RunResult, path: Path) -> None:
+    """Battery state of charge of every controller."""
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for name, r in result.energy.items():
+        s = r.steps
+        t = np.append(s["t_s"], s["t_s"][-1] + r.ts_s)
+        ax.plot(t, 100.0 * np.append(s["soc"], r.soc_final), lw=1.2, label=name)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("SOC [%]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{result.scenario.name}: state of charge")
+    _save(fig, path)
+
+
+def plot_energy_breakdown(result: RunResult, path: Path) -> None:
+    """Where the battery energy went, per controller (stacked bars; kinetic change may be negative)."""
+    from .qss import ENERGY_TERMS
+
+    names = list(result.energy)
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(names) + 3), 4.8))
+    x = np.arange(len(names))
+    pos = np.zeros(len(names))
+    neg = np.zeros(len(names))
+    for term in ENERGY_TERMS:
+        vals = np.array([result.energy[n].totals[term] for n in names]) / 3.6e6 * 1000.0
+        bottom = np.where(vals >= 0, pos, neg)
+        ax.bar(x, vals, 0.6, bottom=bottom, label=term[:-2].replace("_", " "))
+        pos += np.maximum(vals, 0)
+        neg += np.minimum(vals, 0)
+    tot = [result.energy[n].totals["battery_chem_J"] / 3.6e6 * 1000.0 for n in names]
+    ax.plot(x, tot, "k_", ms=30, mew=2, label="battery (electrochemical)")
+    ax.set_xticks(x, names)
+    ax.set_ylabel("energy [Wh]")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    ax.set_title(f"{result.scenario.name}: energy breakdown")
+    _save(fig, path)
+
+
+def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:
+    """Controller torque vs evaluator torque over time, and their scatter (thesis fig. 15)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = len(res)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 3.2 * n), squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 1]})
+    for (name, r), (ax_t, ax_s) in zip(res.items(), axes):
+        ax_t.plot(r["t_s"], r["controller_torque_Nm"], lw=1.0, label="controller")
+        ax_t.plot(r["t_s"], r["evaluator_torque_Nm"], lw=1.0, label="evaluator (QSS)")
+        ax_t.set_ylabel("motor torque [Nm]")
+        ax_t.set_title(f"{scenario} / {name}: RMSE {r['rmse_Nm']:.1f} Nm, bias {r['bias_Nm']:+.1f} Nm")
+        ax_t.grid(alpha=0.3)
+        ax_t.legend(fontsize=8)
+        lo = min(r["controller_torque_Nm"].min(), r["evaluator_torque_Nm"].min())
+        hi = max(r["controller_torque_Nm"].max(), r["evaluator_torque_Nm"].max())
+        ax_s.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax_s.plot(r["controller_torque_Nm"], r["evaluator_torque_Nm"], ".", ms=2)
+        ax_s.set_xlabel("controller [Nm]")
+        ax_s.set_ylabel("evaluator [Nm]")
+        ax_s.set_title(f"R² = {r['r2']:.4f}")
+        ax_s.grid(alpha=0.3)
+    axes[-1][0].set_xlabel("time [s]")
+    _save(fig, path)
+
+
 def plot_run(result: RunResult, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / "speed_gap.png"]
@@ -106,4 +192,9 @@ def plot_run(result: RunResult, folder: Path) -> list[Path]:
                             ("solve_times.png", plot_solve_times)):
             paths.append(folder / fname)
             func(result, paths[-1])
+    if result.energy:
+        for fname, fn in (("energy_cumulative.png", plot_energy_cumulative), ("soc.png", plot_soc),
+                          ("energy_breakdown.png", plot_energy_breakdown)):
+            paths.append(folder / fname)
+            fn(result, paths[-1])
     return paths

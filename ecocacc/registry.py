@@ -12,6 +12,7 @@ from typing import Any, Callable
 from .acc.fixed_gap import FixedGapACC, FixedGapSpec
 from .errors import InputError
 from .mpc.spec import EcoCACCSpec
+from .offline.optimal import OfflineOptimalSpec
 
 
 def _fixed_gap(name, spec, preset, trace, scenario):
@@ -33,7 +34,14 @@ def _eco_cacc(name, spec, preset, trace, scenario):
     return EcoCACC(name, spec, preset.vehicle, pm, ts)
 
 
+def _offline_optimal(name, spec, preset, trace, scenario):
+    from .offline.optimal import OfflineOptimal
+
+    return OfflineOptimal(name, spec, preset, trace, scenario.ts_s)
+
+
 CONTROLLER_TYPES: dict[str, tuple[type, Callable[..., Any]]] = {
     "fixed-gap": (FixedGapSpec, _fixed_gap),
     "eco-cacc": (EcoCACCSpec, _eco_cacc),
+    "offline-optimal": (OfflineOptimalSpec, _offline_optimal),
 }

@@ -7,37 +7,21 @@ half-written folder behind.
 
 from __future__ import annotations
 
-import json
+import os
 import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-import numpy as np
 import pandas as pd
 
 from .runner import RunResult
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating,)):
-        x = float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+from .tables import to_json
 
 
 def write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n")
+    path.write_text(to_json(data) + "\n")
 
 
 @contextmanager
@@ -60,17 +44,34 @@ def atomic_dir(dest: Path) -> Iterator[Path]:
         shutil.rmtree(old, ignore_errors=True)
 
 
+@contextmanager
+def atomic_file(dest: Path) -> Iterator[Path]:
+    """Yield a temporary path that replaces ``dest`` on success, vanishes on failure."""
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{dest.name}.tmp-", dir=dest.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, dest)
+
+
 def timeseries_frame(result: RunResult) -> pd.DataFrame:
     return pd.concat([t.to_pandas() for t in result.trajectories.values()], ignore_index=True)
 
 
 def write_run(result: RunResult, out: Path, plots: bool = True) -> Path:
-    """Write summary.json, timeseries.parquet (and the evaluator's files) and plots."""
+    """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots."""
     with atomic_dir(out) as tmp:
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
         for name, frame in result.frames.items():
             frame.to_parquet(tmp / f"{name}.parquet", index=False)
         write_json(tmp / "summary.json", result.summary())
+        (tmp / "scenario.yaml").write_text(result.scenario.path.read_text())
         if plots:
             from .plots import plot_run
 

@@ -21,6 +21,8 @@ class RunResult:
     summaries: dict[str, dict] = field(default_factory=dict)
     frames: dict[str, pd.DataFrame] = field(default_factory=dict)
     """Further per-step tables written as NAME.parquet (the evaluator's `energy`)."""
+    energy: dict = field(default_factory=dict)
+    """The evaluator's EnergyResult per controller (filled by ecocacc.evaluation.evaluate_run)."""
 
     def summary(self) -> dict:
         return {
@@ -28,6 +30,13 @@ class RunResult:
             "baseline": self.scenario.baseline,
             "ts_s": self.scenario.ts_s,
             "vehicle": self.scenario.preset.vehicle.name,
+            "vehicle_params": self.scenario.preset.vehicle.model_dump(),
+            "power_model": self.scenario.preset.power_model.model_dump(),
+            "scenario_file": str(self.scenario.path),
+            "trace": self.scenario.trace.source,
+            "forecast": self.scenario.spec.forecast.type,
+            **({"evaluator_params": self.scenario.qss_params.model_dump()}
+               if getattr(self.scenario, "qss_params", None) is not None else {}),
             "runs": self.summaries,
         }
 
@@ -38,8 +47,13 @@ def build_controller(scenario: Scenario, name: str):
     return factory(name, spec, scenario.preset, scenario.trace, scenario)
 
 
-def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None) -> RunResult:
-    """Simulate every controller of ``scenario``; kinematic summaries filled."""
+def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
+                 evaluate: bool = True) -> RunResult:
+    """Simulate every controller of ``scenario``; kinematic summaries filled.
+
+    With ``evaluate`` (default) the backward evaluator then fills the energy
+    keys of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`).
+    """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
     forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
@@ -50,4 +64,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
                         progress=progress)
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
-    return RunResult(scenario, trajectories, summaries)
+    result = RunResult(scenario, trajectories, summaries)
+    if evaluate:
+        from .evaluation import evaluate_run
+
+        evaluate_run(result)
+    return result

@@ -9,9 +9,16 @@ from __future__ import annotations
 import click
 
 from .common import main_group
+from .compare import compare
+from .evaluate import evaluate
+from .fit_powertrain import fit_powertrain
+from .offline import offline
 from .simulate import simulate
+from .validate import validate
+from .validate_measured import validate_measured
 
 main: click.Group = main_group
-main.add_command(simulate)
+for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, offline):
+    main.add_command(_cmd)
 
 __all__ = ["main"]
