@@ -15,4 +15,5 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  eco: {type: eco-cacc, horizon_s: 10, terminal_costs: [kinetic, distance]}
   optimal: {type: offline-optimal}

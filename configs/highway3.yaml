@@ -15,4 +15,5 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  eco: {type: eco-cacc, horizon_s: 12, terminal_costs: [kinetic, distance]}  # thesis: 12 s horizon here
   optimal: {type: offline-optimal}

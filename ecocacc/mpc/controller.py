@@ -15,11 +15,18 @@ Failure policy (every solve's status is checked):
   aimed at the middle of [dmin, dmax], which brakes (motor first, then
   friction brake, up to the limits) when the gap is short.
 
+Emergency braking (:mod:`ecocacc.mpc.safety`): every step, whatever the
+solve did, a monitor checks from the measured target motion whether the ego
+can still stop behind the target; when it cannot with margin, the input is
+full braking ("emergency") until the situation is comfortably safe again.
+This covers a forecast that is wrong (a target braking hard while the
+forecast says it keeps its speed), which no solver status reveals.
+
 Counters recorded per step in the Command (and summed by metrics.py):
 
 ``fallback``
     The applied input did not come from this step's converged solve
-    (previous plan or safety law).
+    (previous plan, safety law, or emergency braking).
 ``infeasible``
     The hard-constrained problem could not be met this step: either the
     solve failed, or it converged with a slack above ``slack_tol`` (the L1
@@ -27,8 +34,8 @@ Counters recorded per step in the Command (and summed by metrics.py):
     input sequence satisfies the hard constraints of eqs. 6.2-6.3 for this
     forecast, up to tolerances). A step can be both.
 
-``status`` is ``ok``, ``slack`` (converged, slack active), ``fallback-plan``
-or ``fallback-safe``; ``extra["solver_status"]`` is the solver's own return
+``status`` is ``ok``, ``slack`` (converged, slack active), ``fallback-plan``,
+``fallback-safe`` or ``emergency``; ``extra["solver_status"]`` is the solver's own return
 status.
 """
 
@@ -42,6 +49,7 @@ from ..acc.fixed_gap import FixedGapACC, FixedGapSpec
 from ..control import Command, Observation
 from ..params import PowerModelParams, VehicleParams
 from .ocp import EcoOcp, Solution
+from .safety import EmergencyMonitor
 from .spec import EcoCACCSpec
 
 
@@ -59,12 +67,14 @@ class EcoCACC:
         self.horizon_steps = self.ocp.N
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
                                 vehicle, self.ts)
+        self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=0.5 * spec.dmin_m)
         self.reset()
 
     def reset(self) -> None:
         self._last: Solution | None = None   # last converged solution
         self._age = 0                         # steps since it was computed
         self.safe.reset()
+        self.monitor.reset()
 
     # ------------------------------------------------------------------
     def _inside(self, obs: Observation) -> bool:
@@ -89,6 +99,7 @@ class EcoCACC:
 
     def step(self, t: float, obs: Observation) -> Command:
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         fc = obs.forecast
         if fc is None or len(fc.pos_m) != self.ocp.N + 1:
             raise ValueError(f"{self.name}: needs a forecast of {self.ocp.N + 1} samples")
@@ -121,5 +132,10 @@ class EcoCACC:
                 safe = self.safe.step(t, obs)
                 cmd = Command(safe.torque_Nm, safe.brake_N, status="fallback-safe", iterations=sol.iterations,
                               fallback=True, infeasible=True, extra=extra)
+        if self.monitor.update(obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps, vt):
+            cmd.torque_Nm, cmd.brake_N = self.monitor.command(obs.ego_speed_mps)
+            cmd.status, cmd.fallback = "emergency", True
+        cmd.extra["emergency_ratio"] = self.monitor.last_ratio
         cmd.solve_time_s = time.perf_counter() - t0
+        cmd.extra["cpu_time_s"] = time.thread_time() - c0
         return cmd
