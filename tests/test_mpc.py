@@ -185,12 +185,20 @@ def test_slack_only_when_hard_problem_infeasible():
     assert cmd.status == "ok" and not cmd.infeasible and not cmd.fallback
     assert cmd.extra["max_slack"] < 1e-6 and cmd.iterations > 0 and cmd.solve_time_s > 0
     assert set(cmd.plan) >= {"t_s", "ego_speed_mps", "gap_m", "motor_torque_Nm"} and len(cmd.plan["t_s"]) == n + 1
-    # 1 m behind a target that is 6 m/s slower: gap < dmin at the next samples whatever the ego does
+    # 1.5 m behind at equal speeds: gap < dmin at the next samples whatever the ego does, but no danger
+    ctrl.reset()
+    g, vt = cruise_forecast(n, v=22.0, gap=1.5)
+    cmd = ctrl.step(0.0, _obs(0, 1.5, 22.0, 22.0, g, vt))
+    assert cmd.status == "slack" and cmd.infeasible and not cmd.fallback
+    assert cmd.plan["gap_slack_m"][1] == pytest.approx(0.5, abs=0.05)   # violation only as large as needed
+    assert cmd.plan["gap_m"][-1] >= 2.0 - 1e-3                           # and back inside by the end
+    assert cmd.extra["solver_status"] == "Solve_Succeeded"
+    # 1 m behind a target 6 m/s slower: the plan needs slack, and the monitor brakes at full force
     ctrl.reset()
     g, vt = cruise_forecast(n, v=16.0, gap=1.0)
     cmd = ctrl.step(0.0, _obs(0, 1.0, 22.0, 16.0, g, vt))
-    assert cmd.status == "slack" and cmd.infeasible and not cmd.fallback
-    assert cmd.brake_N > 1000.0                          # brakes hard
+    assert cmd.status == "emergency" and cmd.infeasible and cmd.fallback
+    assert cmd.brake_N == THESIS.vehicle.brake_force_max_N and cmd.torque_Nm == pytest.approx(-700.0)
     assert cmd.plan["gap_slack_m"].max() > 0.5
 
 
@@ -212,11 +220,11 @@ def test_failed_solve_falls_back_to_plan_then_safety_law(monkeypatch):
     assert cmd.status == "fallback-plan" and cmd.fallback and cmd.infeasible
     assert cmd.torque_Nm == pytest.approx(ctrl._last.torque_Nm[1])
     assert cmd.extra["solver_status"] == "Maximum_Iterations_Exceeded"
-    # outside the constraints (gap 1 m): the previous plan is not trusted, the safety law brakes
-    g1, vt1 = cruise_forecast(n, v=18.0, gap=1.0)
-    cmd = ctrl.step(0.2, _obs(2, 1.0, 22.0, 18.0, g1, vt1))
+    # outside the constraints (gap 1.5 m): the previous plan is not trusted, the safety law brakes
+    g1, vt1 = cruise_forecast(n, v=22.0, gap=1.5)
+    cmd = ctrl.step(0.2, _obs(2, 1.5, 22.0, 22.0, g1, vt1))
     assert cmd.status == "fallback-safe" and cmd.fallback and cmd.infeasible
-    assert cmd.brake_N > 0.0 or cmd.torque_Nm < 0.0
+    assert cmd.torque_Nm < -100.0 or cmd.brake_N > 0.0
 
 
 # ---------------------------------------------------------------- short closed loop, every solver
@@ -244,3 +252,38 @@ def test_short_closed_loop_every_solver_agrees():
     for solver, (s, traj) in runs.items():
         assert s["model_energy_kWh"] == pytest.approx(ref_s["model_energy_kWh"], rel=1e-3), solver
         np.testing.assert_allclose(traj.columns["gap_m"], ref.columns["gap_m"], atol=0.01, err_msg=solver)
+
+
+# ---------------------------------------------------------------- emergency monitor
+def test_required_deceleration_analytical():
+    from ecocacc.mpc.safety import braking_capacity_mps2, required_deceleration_mps2
+    # target braking at 6 m/s² from 20 m/s stops in 33.3 m; ego at 20 m/s, gap 10, margin 1: room 42.33 m
+    assert required_deceleration_mps2(10.0, 20.0, 20.0, 6.0, 1.0) == pytest.approx(400.0 / (2 * (9.0 + 400.0 / 12)))
+    # target not braking: only the closing speed matters
+    assert required_deceleration_mps2(5.0, 22.0, 20.0, 0.0, 1.0) == pytest.approx(4.0 / 8.0)
+    assert required_deceleration_mps2(5.0, 20.0, 22.0, 0.0, 1.0) == 0.0
+    assert required_deceleration_mps2(0.5, 20.0, 20.0, 6.0, 1.0) > 0       # still finite with a braking target
+    assert required_deceleration_mps2(0.5, 22.0, 20.0, 0.0, 1.0) == np.inf
+    # capacity of the thesis car at 25 m/s: 6000 N + 700 Nm/0.3 m + rolling, over 1200 kg
+    p = THESIS.vehicle
+    assert braking_capacity_mps2(25.0, p) == pytest.approx((6000 + 700 / 0.3 + 0.008 * 1200 * 9.81) / 1200)
+
+
+def test_monitor_triggers_on_hard_braking_only():
+    from ecocacc.mpc.safety import EmergencyMonitor
+    mon = EmergencyMonitor(THESIS.vehicle, TS, margin_m=1.0)
+    # gentle following: target decelerating at 1.5 m/s², 3 m gap, ego 1 m/s faster
+    vt = 20.0
+    for _ in range(20):
+        assert not mon.update(3.0, vt + 1.0, vt)
+        vt -= 0.15
+    assert mon.last_ratio < 0.45
+    # the target brakes at 6 m/s², 7 m ahead, both at 25 m/s: emergency at once
+    mon.reset()
+    mon.update(7.0, 25.5, 25.0)
+    assert mon.update(7.0, 25.5, 24.4)
+    torque, brake = mon.command(25.5)
+    assert brake == THESIS.vehicle.brake_force_max_N and torque == pytest.approx(-700.0)
+    # hysteresis: stays active while the ratio is above `leave`, releases at rest
+    assert mon.update(6.9, 24.0, 23.8) == (mon.last_ratio > mon.leave)
+    assert not mon.update(5.0, 0.0, 0.0)

@@ -12,7 +12,7 @@ All variables are scaled (v/25 m/s, s/250 m, Tm/Tmax, Fb/Fbmax) and ordered
 stage by stage ``[x0 u0 | x1 u1 σ1 | ... | xN σN]`` so that fatrop can use
 the OCP structure. Per-step data enter only as parameters (the forecast of
 the target, relative to the ego: gap-to-target-position g_k and speed vt_k)
-and as bounds (initial speed, constraint bounds), so the solver is built
+and as row bounds (initial state, constraint bounds), so the solver is built
 once and reused every step.
 
 Model (the controller's model, thesis §4.1): eq. 4.11 with the linear fit

@@ -30,12 +30,16 @@ Defaults the thesis does not give, and why (see also ``ecocacc/mpc/README.md``):
     ends the §6.5 plan at 23.5 m/s and 4.8 m).
 Exact-penalty weights
     1e6 J per metre of gap violation and 1e6 J per m/s of speed-difference
-    violation, per sample. An L1 penalty is exact when its weight exceeds the
-    largest Lagrange multiplier of the hard constraint. Those multipliers
-    were measured on HWFET and UDDS with the hard problem (see README): the
-    largest were about 3e3 J/m (gap) and 2.6e4 J/(m/s) (Δv, of the order of
-    m·v: a 1 m/s speed change costs about m·v·b1 joules). 1e6 is 40× the
-    largest; it still leaves the scaled problem well conditioned.
+    violation, per sample. An L1 penalty is exact (its minimiser is the hard
+    problem's whenever that is feasible) when its weight exceeds the largest
+    Lagrange multiplier of the hard constraint. The multipliers were
+    measured on the whole HWFET cycle in closed loop (7650 solves, slack
+    inactive, so they are the hard problem's): the largest was 4.6e4 J/m for
+    a gap row (99th percentile 6.9e3) and 2.6e4 J/(m/s) for a Δv row
+    (99th percentile 1.7e4; of the order of m·v: a 1 m/s speed change costs
+    about m·v·b1 joules). 1e6 is 21× and 39× those; 1e5 would leave only a
+    factor 2 on the gap rows. Much larger weights slow IPOPT down on the
+    infeasible steps (e.g. a target braking harder than forecast).
 """
 
 from __future__ import annotations
@@ -97,8 +101,8 @@ class EcoCACCSpec(Frozen):
     )
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0,
-        description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 40× the largest "
-        "multiplier measured on HWFET/UDDS (module docstring).",
+        description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 21× the largest "
+        "gap multiplier measured on HWFET (module docstring).",
     )
     dv_penalty_J_per_mps: float = Field(
         1.0e6, gt=0,

@@ -1,0 +1,68 @@
+"""Eco-CACC closed-loop acceptance runs (issue 3). Slow: minutes each on two cores.
+
+    python -m pytest -q -m slow tests/test_mpc_closedloop.py
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecocacc.metrics import kinematic_summary
+from ecocacc.runner import run_scenario
+from ecocacc.scenario import load_scenario
+
+from .paths import CONFIGS
+
+pytest.importorskip("casadi")
+pytestmark = pytest.mark.slow
+
+
+def _run(name: str, only: tuple[str, ...]):
+    sc = load_scenario(CONFIGS / f"{name}.yaml")
+    sc.controllers = {k: v for k, v in sc.controllers.items() if k in only}
+    return sc, run_scenario(sc, evaluate=False)
+
+
+@pytest.mark.parametrize("cycle", ["hwfet", "udds"])
+def test_cycle_acceptance(cycle):
+    sc, res = _run(cycle, ("acc", "eco"))
+    traj = res.trajectories["eco"]
+    c = traj.columns
+    spec = sc.controllers["eco"]
+    s = kinematic_summary(traj)
+    dv = c["target_speed_mps"] - c["ego_speed_mps"]
+    assert np.all(c["gap_m"] >= spec.dmin_m - 0.01) and np.all(c["gap_m"] <= spec.dmax_m + 0.01)
+    assert np.max(np.abs(dv)) <= spec.dv_max_mps + 0.01
+    assert not s["collision"]
+    assert s["fallback_steps"] < 0.005 * s["steps"]
+    acc = kinematic_summary(res.trajectories["acc"])
+    assert s["model_energy_kWh"] < acc["model_energy_kWh"]
+
+
+def test_sudden_brake_without_warning_no_collision():
+    sc, res = _run("sudden_brake", ("acc", "eco"))
+    assert sc.spec.forecast.type == "constant-speed"
+    traj = res.trajectories["eco"]
+    s = kinematic_summary(traj)
+    assert traj.steps == sc.trace.steps                   # the run completed
+    assert np.all(traj.columns["gap_m"] > 0.0) and not s["collision"]
+    assert s["final_speed_mps"] == pytest.approx(0.0, abs=1e-6)
+    handled = s["fallback_steps"] + s["infeasible_steps"]
+    assert handled > 0                                    # the wrong forecast was noticed and counted
+    status = traj.columns["solver_status"][:-1]
+    assert np.sum(status == "emergency") == np.sum(traj.columns["fallback"][:-1] & (status == "emergency"))
+
+
+def test_terminal_costs_closed_loop():
+    sc, res = _run("terminal_costs", ("acc", "eco_none", "eco_kinetic", "eco_both"))
+    gap = {n: t.columns["gap_m"] for n, t in res.trajectories.items()}
+    speed = {n: t.columns["ego_speed_mps"] for n, t in res.trajectories.items()}
+    assert np.max(np.abs(gap["eco_both"] - 12.0)) < 0.1 and np.max(np.abs(speed["eco_both"] - 22.0)) < 0.05
+    assert gap["eco_kinetic"][-1] == pytest.approx(20.0, abs=0.05)    # falls back to dmax and stays
+    for name in ("eco_none", "eco_kinetic", "eco_both"):
+        plan = res.trajectories[name].plans[0]
+        assert len(plan["t_s"]) == 101
+    none_plan = res.trajectories["eco_none"].plans[0]
+    assert none_plan["gap_m"][-1] == pytest.approx(20.0, abs=0.01)
+    assert none_plan["ego_speed_mps"][-1] < 20.0
