@@ -18,6 +18,7 @@ from .paths import CONFIGS
 
 def test_hwfet_full_cycle_gap_and_speed_exact():
     sc = load_scenario(CONFIGS / "hwfet.yaml")
+    sc.controllers = {"acc": sc.controllers["acc"]}   # the other controllers take minutes here
     res = run_scenario(sc)
     c = res.trajectories["acc"].columns
     assert res.trajectories["acc"].steps == 7650

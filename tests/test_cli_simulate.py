@@ -92,9 +92,19 @@ def test_baseline_must_be_a_controller(tmp_path):
     assert "baseline" in res.output and "'cruise'" in res.output
 
 
+def _acc_only(tmp_path, name):
+    """A copy of a bundled scenario with its ACC only (the MPC takes a minute per controller here)."""
+    text = (CONFIGS / f"{name}.yaml").read_text().replace("../traces/", str(TRACES) + "/")
+    keep = [ln for ln in text.splitlines() if not ln.startswith("  ") or "type:" not in ln or "fixed-gap" in ln]
+    path = tmp_path / f"{name}.yaml"
+    path.write_text("\n".join(keep) + "\n")
+    return path
+
+
 def test_simulate_writes_run_folder(tmp_path):
     out = tmp_path / "run"
-    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q"])
+    scenario = _acc_only(tmp_path, "highway1")
+    res = _run(["simulate", str(scenario), "-o", str(out), "-q"])
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenario"] == "highway1" and summary["baseline"] == "acc"
@@ -110,7 +120,7 @@ def test_simulate_writes_run_folder(tmp_path):
     assert df.gap_m.sub(df.target_pos_m - df.ego_pos_m).abs().max() == 0
     assert (out / "plots" / "speed_gap.png").stat().st_size > 10_000
     # a second run replaces the folder cleanly
-    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--no-plots"])
+    res = _run(["simulate", str(scenario), "-o", str(out), "-q", "--no-plots"])
     assert res.exit_code == 0
     assert not (out / "plots").exists()
 
