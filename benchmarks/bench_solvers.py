@@ -49,6 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
+    ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
     args = ap.parse_args(argv)
 
     sc = load_scenario(args.scenario)
@@ -61,34 +62,55 @@ def main(argv=None) -> int:
     forecast = make_forecast(sc.spec.forecast.type, trace)
     _, factory = CONTROLLER_TYPES["eco-cacc"]
     rows = []
-    for solver in args.solvers.split(","):
-        spec = base_spec.replace(solver=solver)
+    variants = [(sv, False) for sv in args.solvers.split(",")]
+    if args.jit:
+        variants += [(sv, True) for sv in args.solvers.split(",")]
+    for solver, jit in variants:
+        label = solver + ("+jit" if jit else "")
+        spec = base_spec.replace(solver=solver, jit=jit)
         t_build = time.perf_counter()
         ctrl = factory(f"{name}-{solver}", spec, sc.preset, trace, sc)
         t_build = time.perf_counter() - t_build
+        cpu = []
+        step = ctrl.step
+
+        def timed_step(t, obs, step=step, cpu=cpu):
+            cmd = step(t, obs)
+            cpu.append(cmd.extra.get("cpu_time_s", np.nan))
+            return cmd
+
+        ctrl.step = timed_step
         traj = simulate(ctrl, trace, sc.preset, forecast, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
         s = kinematic_summary(traj)
         it = traj.columns["iterations"][:-1]
-        rows.append({"solver": solver, "build_s": t_build, "median": s["solve_ms_median"], "p95": s["solve_ms_p95"],
-                     "max": s["solve_ms_max"], "it_med": float(np.median(it)), "it_max": int(it.max()),
+        cpu_ms = 1e3 * np.asarray(cpu)
+        rows.append({"solver": label, "build_s": t_build, "median": s["solve_ms_median"], "p95": s["solve_ms_p95"],
+                     "max": s["solve_ms_max"], "cpu_med": float(np.median(cpu_ms)), "cpu_p95": float(np.percentile(cpu_ms, 95)),
+                     "it_med": float(np.median(it)), "it_max": int(it.max()),
                      "fallback": s["fallback_steps"], "infeasible": s["infeasible_steps"],
                      "energy_kWh": s["model_energy_kWh"], "min_gap": s["min_gap_m"], "max_dv": s["max_abs_dv_mps"],
                      "collision": s["collision"]})
-        print(f"  done {solver}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
+        print(f"  done {label}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
     ref = next((r for r in rows if r["solver"] == "ipopt"), rows[0])
     print(f"\n{sc.name}, controller {name}, {trace.steps} steps of Ts = {sc.ts_s} s, horizon {base_spec.horizon_s} s, "
-          f"forecast {sc.spec.forecast.type}; solve time = whole controller step; ratios vs {ref['solver']}")
-    hdr = (f"{'solver':9s} {'build s':>7s} {'median ms':>9s} {'p95 ms':>7s} {'max ms':>7s} {'x med':>6s} "
-           f"{'iter med':>8s} {'iter max':>8s} {'fallback':>8s} {'infeas':>6s} {'energy kWh':>10s} {'dE %':>8s} "
-           f"{'min gap':>7s} {'max|dv|':>7s}")
-    print(hdr)
+          f"forecast {sc.spec.forecast.type}; solve time = whole controller step; x cpu and dE vs {ref['solver']}")
+    hdr = (f"{'solver':12s} {'build s':>7s} {'wall med':>8s} {'wall p95':>8s} {'wall max':>8s} {'cpu med':>7s} "
+           f"{'cpu p95':>7s} {'x cpu':>6s} {'it med':>6s} {'it max':>6s} {'fallbk':>6s} {'infeas':>6s} "
+           f"{'energy kWh':>10s} {'dE %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
+    print(hdr + "   (times in ms per step)")
     print("-" * len(hdr))
     for r in rows:
         de = 100.0 * (r["energy_kWh"] - ref["energy_kWh"]) / abs(ref["energy_kWh"])
-        print(f"{r['solver']:9s} {r['build_s']:7.2f} {r['median']:9.2f} {r['p95']:7.2f} {r['max']:7.1f} "
-              f"{r['median'] / ref['median']:6.2f} {r['it_med']:8.1f} {r['it_max']:8d} {r['fallback']:8d} "
-              f"{r['infeasible']:6d} {r['energy_kWh']:10.5f} {de:+8.3f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
-              + ("  COLLISION" if r["collision"] else ""))
+        print(f"{r['solver']:12s} {r['build_s']:7.2f} {r['median']:8.2f} {r['p95']:8.2f} {r['max']:8.1f} "
+              f"{r['cpu_med']:7.2f} {r['cpu_p95']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.2f} {r['it_med']:6.1f} "
+              f"{r['it_max']:6d} {r['fallback']:6d} {r['infeasible']:6d} {r['energy_kWh']:10.5f} {de:+8.3f} "
+              f"{r['min_gap']:7.3f} {r['max_dv']:7.3f}" + ("  COLLISION" if r["collision"] else ""))
+    try:
+        import os
+        print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+              "(wall times include waiting for the CPU; cpu = thread CPU time of the controller step)")
+    except OSError:
+        pass
     return 0
 
 

@@ -184,7 +184,7 @@ class EcoOcp:
 
         z_parts, g_rows = [], []
         idx: dict[str, list[int]] = {k: [] for k in ("v", "s", "T", "F", "sg", "sv")}
-        gidx: dict[str, list[int]] = {k: [] for k in ("dv", "ds", "pw", "v0", "s0", "glo", "ghi", "dlo", "dhi")}
+        gidx: dict[str, list[int]] = {k: [] for k in ("dyn_v", "dyn_s", "pw", "v0", "s0", "glo", "ghi", "dlo", "dhi")}
         nz = 0
         ng = 0
 
@@ -230,8 +230,8 @@ class EcoOcp:
                 vh_next = new_var(f"v{k + 1}", "v")
                 sh_next = new_var(f"s{k + 1}", "s")
                 # gap-closing constraints first (fatrop stage layout), then path rows of stage k
-                new_row(vh_next - v1 / V_SCALE, "dv")
-                new_row(sh_next - s1 / S_SCALE, "ds")
+                new_row(vh_next - v1 / V_SCALE, "dyn_v")
+                new_row(sh_next - s1 / S_SCALE, "dyn_s")
             n_path = 0
             if k < N:
                 new_row(torque * v * omega_per_v / p.motor_power_max_W, "pw")
