@@ -287,3 +287,11 @@ def test_monitor_triggers_on_hard_braking_only():
     # hysteresis: stays active while the ratio is above `leave`, releases at rest
     assert mon.update(6.9, 24.0, 23.8) == (mon.last_ratio > mon.leave)
     assert not mon.update(5.0, 0.0, 0.0)
+
+
+def test_solver_error_is_a_failed_solve_not_a_crash():
+    ocp = EcoOcp(EcoCACCSpec(), THESIS.vehicle, THESIS.power_model, TS)
+    g, vt = cruise_forecast(ocp.N)
+    g[5] = np.nan                                        # CasADi rejects NaN bounds
+    sol = ocp.solve(22.0, g, vt)
+    assert not sol.success and sol.status.startswith("error")

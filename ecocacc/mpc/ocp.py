@@ -401,8 +401,11 @@ class EcoOcp:
         z0 = self._consistent_slacks(np.clip(z0, lbx, ubx), g, vt)
         solver = self.solver if guess is not None else self.solver_cold
         t0 = time.perf_counter()
-        res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
-                          lam_x0=lx0, lam_g0=lg0)
+        try:
+            res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                         lam_x0=lx0, lam_g0=lg0)
+        except RuntimeError as exc:  # CasADi refuses the call (e.g. NaN data): a failed solve, never a crash
+            return self._failed(f"error: {str(exc).strip().splitlines()[-1][:120]}", time.perf_counter() - t0, z0)
         dt = time.perf_counter() - t0
         stats = solver.stats()
         z = np.asarray(res["x"]).ravel()
@@ -420,6 +423,12 @@ class EcoOcp:
             gap_slack_m=z[ii["sg"]], dv_slack_mps=z[ii["sv"]],
             z=z, lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
         )
+
+    def _failed(self, status: str, dt: float, z: np.ndarray) -> Solution:
+        ii, n = self.idx, self.N
+        nan = np.full(n, np.nan)
+        return Solution(False, status, 0, dt, np.nan, z[ii["v"]] * V_SCALE, z[ii["s"]] * S_SCALE,
+                        nan.copy(), nan.copy(), np.zeros(n), np.zeros(n), z, np.zeros(self.nz), np.zeros(self.ng))
 
     def multipliers_J(self, sol: Solution) -> dict[str, np.ndarray]:
         """Constraint multipliers in physical units (J/m for gap rows, J/(m/s) for Δv rows)."""

@@ -33,13 +33,13 @@ Exact-penalty weights
     violation, per sample. An L1 penalty is exact (its minimiser is the hard
     problem's whenever that is feasible) when its weight exceeds the largest
     Lagrange multiplier of the hard constraint. The multipliers were
-    measured on the whole HWFET cycle in closed loop (7650 solves, slack
-    inactive, so they are the hard problem's): the largest was 4.6e4 J/m for
-    a gap row (99th percentile 6.9e3) and 2.6e4 J/(m/s) for a Δv row
-    (99th percentile 1.7e4; of the order of m·v: a 1 m/s speed change costs
-    about m·v·b1 joules). 1e6 is 21× and 39× those; 1e5 would leave only a
-    factor 2 on the gap rows. Much larger weights slow IPOPT down on the
-    infeasible steps (e.g. a target braking harder than forecast).
+    measured in closed loop over the whole HWFET and UDDS cycles (7650 and
+    13690 solves, slack inactive, so they are the hard problem's): the
+    largest were 4.5e4 J/m (HWFET) and 8.1e4 J/m (UDDS) for a gap row, and
+    2.6e4 and 4.2e4 J/(m/s) for a Δv row (of the order of m·v: a 1 m/s
+    speed change costs about m·v·b1 joules). 1e6 is 12× and 24× the largest;
+    1e5 would not be exact on UDDS. Much larger weights slow IPOPT down on
+    the infeasible steps (e.g. a target braking harder than forecast).
 """
 
 from __future__ import annotations
@@ -101,8 +101,8 @@ class EcoCACCSpec(Frozen):
     )
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0,
-        description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 21× the largest "
-        "gap multiplier measured on HWFET (module docstring).",
+        description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 12× the largest "
+        "gap multiplier measured on HWFET/UDDS (module docstring).",
     )
     dv_penalty_J_per_mps: float = Field(
         1.0e6, gt=0,
