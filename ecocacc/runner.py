@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import pandas as pd
 
+from .errors import InputError
 from .closedloop import Trajectory, simulate
 from .forecast import make_forecast
 from .metrics import kinematic_summary
@@ -47,17 +48,30 @@ def build_controller(scenario: Scenario, name: str):
     return factory(name, spec, scenario.preset, scenario.trace, scenario)
 
 
-def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
-                 evaluate: bool = True) -> RunResult:
-    """Simulate every controller of ``scenario``; kinematic summaries filled.
+def selected_controllers(scenario: Scenario, only: Sequence[str] | None) -> list[str]:
+    """The controllers to run: all, or ``only`` plus the baseline (savings need it), in scenario order."""
+    if not only:
+        return list(scenario.controllers)
+    unknown = [n for n in only if n not in scenario.controllers]
+    if unknown:
+        raise InputError(str(scenario.path), "controllers", unknown[0],
+                         f"one of the scenario's controllers: {', '.join(scenario.controllers)}")
+    keep = set(only) | {scenario.baseline}
+    return [n for n in scenario.controllers if n in keep]
 
-    With ``evaluate`` (default) the backward evaluator then fills the energy
-    keys of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`).
+
+def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
+                 evaluate: bool = True, only: Sequence[str] | None = None) -> RunResult:
+    """Simulate the controllers of ``scenario``; kinematic summaries filled.
+
+    ``only`` restricts the run to those controllers (and the baseline). With
+    ``evaluate`` (default) the backward evaluator then fills the energy keys
+    of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`).
     """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
     forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
-    for name in scenario.controllers:
+    for name in selected_controllers(scenario, only):
         ctrl = build_controller(scenario, name)
         traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,

@@ -6,3 +6,10 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 TRACES = ROOT / "traces"
 SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def closed_loop_scenarios() -> list[str]:
+    """Names of the bundled closed-loop scenario files (offline benchmark configs excluded)."""
+    import yaml
+
+    return sorted(p.name for p in CONFIGS.glob("*.yaml") if "controllers" in (yaml.safe_load(p.read_text()) or {}))

@@ -18,7 +18,7 @@ from .paths import CONFIGS
 
 def test_hwfet_full_cycle_gap_and_speed_exact():
     sc = load_scenario(CONFIGS / "hwfet.yaml")
-    res = run_scenario(sc)
+    res = run_scenario(sc, only=["acc"])
     c = res.trajectories["acc"].columns
     assert res.trajectories["acc"].steps == 7650
     gap_err = np.abs(c["gap_m"] - 12.0).max()

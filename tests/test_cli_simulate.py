@@ -94,7 +94,7 @@ def test_baseline_must_be_a_controller(tmp_path):
 
 def test_simulate_writes_run_folder(tmp_path):
     out = tmp_path / "run"
-    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q"])
+    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--only", "acc"])
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["scenario"] == "highway1" and summary["baseline"] == "acc"
@@ -110,9 +110,15 @@ def test_simulate_writes_run_folder(tmp_path):
     assert df.gap_m.sub(df.target_pos_m - df.ego_pos_m).abs().max() == 0
     assert (out / "plots" / "speed_gap.png").stat().st_size > 10_000
     # a second run replaces the folder cleanly
-    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--no-plots"])
+    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--no-plots", "--only", "acc"])
     assert res.exit_code == 0
     assert not (out / "plots").exists()
+
+
+def test_only_names_an_unknown_controller(tmp_path):
+    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(tmp_path / "o"), "--only", "nope"])
+    assert res.exit_code == 2
+    assert "controllers" in res.output and "'nope'" in res.output and "acc" in res.output
 
 
 def test_every_command_has_help_with_example():

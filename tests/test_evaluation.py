@@ -16,7 +16,7 @@ from ecocacc.report import write_run
 from ecocacc.runner import run_scenario
 from ecocacc.scenario import load_scenario
 
-from .paths import TRACES
+from .paths import TRACES, closed_loop_scenarios
 
 TWO = """\
 name: two
@@ -136,7 +136,7 @@ def test_bad_evaluator_override_is_an_input_error(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config", sorted(p.name for p in (TRACES.parent / "configs").glob("*.yaml")))
+@pytest.mark.parametrize("config", closed_loop_scenarios())
 def test_full_runs_of_bundled_scenarios_close_the_balance(config):
     result = run_scenario(load_scenario(TRACES.parent / "configs" / config))
     for name, r in result.energy.items():

@@ -14,7 +14,7 @@ from ecocacc.qss.motor import ScaledMotor, read_map
 from ecocacc.qss.params import BatteryParams, QSSParams
 from ecocacc.scenario import load_scenario
 
-from .paths import CONFIGS
+from .paths import CONFIGS, closed_loop_scenarios
 
 TS = 0.1
 
@@ -56,7 +56,7 @@ def check_balance(r, rel=1e-9):
     assert np.sum(s["kinetic_J"]) == pytest.approx(t["kinetic_J"], rel=1e-9, abs=1e-6)
 
 
-@pytest.mark.parametrize("config", sorted(p.name for p in CONFIGS.glob("*.yaml")))
+@pytest.mark.parametrize("config", closed_loop_scenarios())
 def test_balance_closes_on_every_bundled_scenario(config):
     sc = load_scenario(CONFIGS / config)
     tr = sc.trace
