@@ -43,6 +43,11 @@ V_SCALE = 25.0
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 ROLL_SMOOTH_MPS = 0.1
+# Symbolic type of the whole-trace NLP. SX: the expression graph is inlined and
+# IPOPT's callbacks are fast, but building the derivatives takes ~10-16 s for
+# 2200-7650 intervals; MX: built in ~1 s, callbacks slower (measured on
+# highway1: SX 11.1 s build + 3.4 s solve, MX 0.7 s + 7.0 s). SX by default.
+_SYM = "SX"
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
@@ -98,12 +103,13 @@ def solve_full_info(vehicle: VehicleParams, power: PowerModelParams, ts_s: float
     ds = h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s)
     step = ca.Function("step", [v, d, T, F, vt0, vt1], [v_next, ds]).map(N, "serial")
 
-    Vh = ca.SX.sym("V", N + 1)
-    Dh = ca.SX.sym("D", N + 1)
-    Th = ca.SX.sym("T", N)
-    Fh = ca.SX.sym("F", N)
-    SG = ca.SX.sym("SG", N)
-    SV = ca.SX.sym("SV", N)
+    X = ca.MX if _SYM == "MX" else ca.SX
+    Vh = X.sym("V", N + 1)
+    Dh = X.sym("D", N + 1)
+    Th = X.sym("T", N)
+    Fh = X.sym("F", N)
+    SG = X.sym("SG", N)
+    SV = X.sym("SV", N)
     Vv, Dv = Vh * V_SCALE, Dh * D_SCALE
     Tv, Fv = Th * p.motor_torque_max_Nm, Fh * p.brake_force_max_N
     vn, dsn = step(Vv[:-1].T, Dv[:-1].T, Tv.T, Fv.T, VT[:-1][None, :], VT[1:][None, :])
