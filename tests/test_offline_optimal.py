@@ -97,5 +97,6 @@ def test_full_cycles_beat_the_acc(name):
     assert opt["fallback_steps"] == 0
     assert 2.0 <= opt["min_gap_m"] and opt["max_gap_m"] <= 20.0 and opt["max_abs_dv_mps"] <= 4.0
     assert opt["model_energy_kWh"] < acc["model_energy_kWh"]
-    if "eco" in res.summaries:
-        assert opt["model_energy_kWh"] <= res.summaries["eco"]["model_energy_kWh"] * (1 + 1e-3)
+    for run in res.summaries.values():
+        if run["type"] == "eco-cacc":  # once the MPC is merged: the optimum is the lower bound
+            assert opt["model_energy_kWh"] <= run["model_energy_kWh"] * (1 + 1e-3)
