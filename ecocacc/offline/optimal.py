@@ -21,8 +21,11 @@ The plan is solved with the gap and speed-difference bounds tightened by
 ``tracking_margin_gap_m`` / ``tracking_margin_dv_mps`` so that the millimetre
 tracking errors cannot cross the real bounds.
 
-Failure policy: if the NLP does not converge (status recorded in every
-step's ``extra["plan_status"]`` and in ``Command.status``), the controller
+Status: the first step's ``solver_status`` carries the IPOPT status of the
+plan ("ok; plan Solve_Succeeded"); the others say how the step's command was
+found ("ok", or "saturated" when the actuators could not reach v_des).
+
+Failure policy: if the NLP does not converge, the controller
 falls back to the fixed-gap law at the middle of [dmin, dmax] for the whole
 run (``fallback`` set on every step) instead of crashing the run.
 
@@ -184,7 +187,8 @@ class OfflineOptimal:
             obs1 = Observation(obs.k, obs.ego_pos_m, obs.ego_speed_mps, obs.target_pos_m, obs.target_speed_mps,
                                type(fc)(fc.pos_m + offset, fc.speed_mps))
             cmd = self._fallback.step(t, obs1)
-            cmd.status, cmd.fallback, cmd.infeasible = "fallback-safe", True, True
+            cmd.status = f"fallback-safe; plan {plan.status}" if first else "fallback-safe"
+            cmd.fallback, cmd.infeasible = True, True
             cmd.extra.update(extra, plan_status=plan.status)
             cmd.iterations = plan.iterations if first else 0
             cmd.solve_time_s = time.perf_counter() - t0
@@ -221,7 +225,11 @@ class OfflineOptimal:
                 delta = brentq(residual, -big, big, xtol=1e-9, rtol=1e-12)
             torque, brake = self._split(delta, T0, F0, lim)
         slack = plan.max_slack > self.spec.slack_tol
-        cmd = Command(torque, brake, status="slack" if (slack and status == "ok") else status,
+        if slack and status == "ok":
+            status = "slack"
+        if first:  # the one NLP solve: its IPOPT status goes into the timeseries' solver_status
+            status = f"{status}; plan {plan.status}"
+        cmd = Command(torque, brake, status=status,
                       iterations=plan.iterations if first else 0, infeasible=bool(slack), extra=extra)
         if first:
             cmd.plan = {"t_s": t + self.ts * np.arange(n + 1), "ego_speed_mps": plan.speed_mps,
