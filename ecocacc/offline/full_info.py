@@ -43,11 +43,13 @@ V_SCALE = 25.0
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 ROLL_SMOOTH_MPS = 0.1
-# Symbolic type of the whole-trace NLP. SX: the expression graph is inlined and
-# IPOPT's callbacks are fast, but building the derivatives takes ~10-16 s for
-# 2200-7650 intervals; MX: built in ~1 s, callbacks slower (measured on
-# highway1: SX 11.1 s build + 3.4 s solve, MX 0.7 s + 7.0 s). SX by default.
-_SYM = "SX"
+# Symbolic type of the whole-trace NLP. SX inlines the mapped RK4 step into one
+# expression graph: fast IPOPT callbacks, but building its derivatives takes
+# 11-16 s on an idle machine (2200-7650 intervals) and 40 s under load. MX keeps
+# the mapped step as one node: built in 1-2 s, callbacks slower. Measured
+# back to back: highway1 SX 11.1 s build + 3.4 s solve vs MX 0.7 + 7.0 s;
+# HWFET (loaded machine) SX 42 + 49 s vs MX 2 + 71 s. MX by default.
+_SYM = "MX"
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
