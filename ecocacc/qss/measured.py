@@ -26,10 +26,10 @@ coefficients, not the car's road load.
 
 Calibration (:func:`calibrate`) — only what a datasheet would not give:
 
-- ``auxiliary.power_W`` and ``auxiliary.warmup_extra_W``: the auxiliary load
-  P_warm + ΔP·exp(−t/τ), fitted (least squares, ≥ 0) to the measured battery
-  power while the car stands still (≥ 2 s at rest either side), where the
-  motor delivers nothing;
+- ``auxiliary.power_W``: the mean measured battery power while the car
+  stands still (≥ 2 s at rest either side), where the motor delivers
+  nothing (a warm-up excess of the auxiliaries, exp(−t/τ), was tried and
+  dropped: it made the result depend on which phases calibrate);
 - ``motor.copper_loss_scale``, ``motor.speed_loss_scale`` (iron + friction),
   ``motor.inverter_loss_scale``: factors on the map's loss groups;
 - ``transmission.cold_drag_torque_Nm``: the cold-start excess (viscous
@@ -85,7 +85,7 @@ CALIBRATION_PHASES = (1, 3, 6)
 TS_S = 0.1
 ROAD_LOAD_AIR_DENSITY = 1.167   # kg/m³ at 20 °C, 98.21 kPa (SAE J2263 / EPA coast-down reference)
 DRIVEN_WHEELS_INERTIA = 2 * 0.7  # kg·m², the two driven wheels on the rollers (front wheels stand still)
-TAU_GRID_S = (300.0, 600.0, 900.0, 1200.0, 1800.0)
+TAU_GRID_S = (60.0, 120.0, 200.0, 300.0, 450.0, 600.0, 900.0, 1200.0, 1800.0, 3000.0)
 SMOOTH_STEPS = 10               # 1 s moving average for the calibration residuals
 STILL_MPS = 0.05                # "at rest" on the roller (the speed signal reads ~0.0004 m/s at rest)
 
@@ -233,14 +233,7 @@ def standstill_samples(strs: list[Stretch], settle_s: float = 2.0) -> tuple[np.n
     return (np.concatenate(ts), np.concatenate(ps)) if ts else (np.array([]), np.array([]))
 
 
-def fit_auxiliary(t_s: np.ndarray, power_W: np.ndarray, tau_s: float) -> tuple[float, float]:
-    """P_aux(t) = P_warm + ΔP·exp(−t/τ), both ≥ 0, least squares on standstill samples."""
-    X = np.stack([np.ones_like(t_s), np.exp(-np.maximum(t_s, 0.0) / tau_s)], axis=1)
-    res = lsq_linear(X, power_W, bounds=(0.0, np.inf))
-    return float(res.x[0]), float(res.x[1])
-
-
-def _linear_fit(blocks, tau: float, aux: tuple[float, float]):
+def _linear_fit(blocks, tau: float, aux_W: float):
     """Non-negative least squares of the smoothed residual (per stretch smoothing, none across gaps).
 
     Regressors: copper group, the other map groups, the cold-start drag power ω·exp(−t/τ); the
@@ -251,7 +244,7 @@ def _linear_fit(blocks, tau: float, aux: tuple[float, float]):
         e = np.exp(-np.maximum(b["t"], 0.0) / tau)
         cols = np.stack([b["cu"], b["speed"], b["inv"], b["w"] * e], axis=1)
         X.append(np.stack([_smooth(c) for c in cols.T], axis=1))
-        y.append(_smooth(b["meas"] - b["mech"] - (aux[0] + aux[1] * e)))
+        y.append(_smooth(b["meas"] - b["mech"] - aux_W))
     X = np.concatenate(X)
     y = np.concatenate(y)
     res = lsq_linear(X, y, bounds=(0.0, np.inf))
@@ -275,14 +268,14 @@ def calibrate(test: MeasuredTest, phases=CALIBRATION_PHASES, base: VehiclePreset
     if t_still.size < 10:
         raise InputError(test.source, COLUMNS["speed"], f"{t_still.size} standstill samples in phases {list(phases)}",
                          "calibration phases with some standstill (to measure the auxiliary load)")
-    auxes = {tau: fit_auxiliary(t_still, p_still, tau) for tau in TAU_GRID_S}
+    aux = float(np.mean(p_still))
 
     def objective(cap: float):
         cap = round(float(cap), 1)
         if cap not in cache:
             q = q0.with_overrides({**zero, "motor": {**zero["motor"], "regen_torque_max_Nm": cap}})
             blocks = _design(strs, pr, q)
-            best = min((_linear_fit(blocks, tau, auxes[tau]) + (tau,) for tau in TAU_GRID_S), key=lambda r: r[1])
+            best = min((_linear_fit(blocks, tau, aux) + (tau,) for tau in TAU_GRID_S), key=lambda r: r[1])
             cache[cap] = best
         return cache[cap][1]
 
@@ -290,13 +283,11 @@ def calibrate(test: MeasuredTest, phases=CALIBRATION_PHASES, base: VehiclePreset
     cap = round(float(opt.x), 1)
     objective(cap)
     (k_cu, k_speed, k_inv, cold), rms, tau = cache[cap]
-    aux, aux_extra = auxes[tau]
     values = {
         "motor.copper_loss_scale": float(k_cu),
         "motor.speed_loss_scale": float(k_speed),
         "motor.inverter_loss_scale": float(k_inv),
         "auxiliary.power_W": float(aux),
-        "auxiliary.warmup_extra_W": float(aux_extra),
         "transmission.cold_drag_torque_Nm": float(cold),
         "auxiliary.warmup_time_constant_s": float(tau),
         "motor.regen_torque_max_Nm": cap,
@@ -304,7 +295,7 @@ def calibrate(test: MeasuredTest, phases=CALIBRATION_PHASES, base: VehiclePreset
     q = q0.with_overrides({
         "motor": {"copper_loss_scale": k_cu, "speed_loss_scale": k_speed, "inverter_loss_scale": k_inv,
                   "regen_torque_max_Nm": cap},
-        "auxiliary": {"power_W": aux, "warmup_extra_W": aux_extra, "warmup_time_constant_s": tau},
+        "auxiliary": {"power_W": aux, "warmup_extra_W": 0.0, "warmup_time_constant_s": tau},
         "transmission": {"cold_drag_torque_Nm": cold},
     })
     q = q.replace(source=f"bmw-i3 on the dynamometer, calibrated on phases {list(phases)} of {Path(test.source).name}")

@@ -236,11 +236,12 @@ def _bmw_i3() -> QSSParams:
         vehicle=VehicleBlockParams(wheel_inertia_kgm2=4 * 0.7),
         # Calibrated (ecocacc validate-measured, phases 1, 3, 6 of Argonne D3 test 61505019; see
         # ecocacc.qss.measured): loss-group factors, regenerative torque cap and the warm auxiliary
-        # load. The cold-start terms of that test are left out of the preset.
+        # load (measured at standstill; the README says "about 250 W"). The cold-start drag of that
+        # test is left out of the preset.
         motor=MotorParams(rotor_inertia_kgm2=0.035, regen_fade_zero_mps=0.5, regen_fade_full_mps=2.5,
-                          copper_loss_scale=0.896, speed_loss_scale=0.584, inverter_loss_scale=0.231,
+                          copper_loss_scale=0.919, speed_loss_scale=0.583, inverter_loss_scale=0.170,
                           regen_torque_max_Nm=83.5),
-        auxiliary=AuxiliaryParams(power_W=200.0),
+        auxiliary=AuxiliaryParams(power_W=256.0),
         battery=BatteryParams(
             cells_series=96, cells_parallel=1, cell_capacity_Ah=94.0,
             cell_resistance_discharge_ohm=tuple(x * r for x in base.cell_resistance_discharge_ohm),
