@@ -61,7 +61,10 @@ def evaluate_trajectory(traj: Trajectory, qss_params: QSSParams | None = None, *
                         nominal_drag: bool = False) -> EnergyResult:
     """The evaluator on a closed-loop trajectory (its ego speed and gap, its preset)."""
     c = traj.columns
-    return evaluate(c["ego_speed_mps"], c["gap_m"], traj.ts_s, traj.preset, qss_params,
+    v = np.asarray(c["ego_speed_mps"], float)
+    # round-off below zero (|v| < 1 nm/s) is rest; anything more negative is an error the evaluator reports
+    v = np.where((v < 0) & (v > -1e-9), 0.0, v)
+    return evaluate(v, c["gap_m"], traj.ts_s, traj.preset, qss_params,
                     nominal_drag=nominal_drag, t0_s=float(c["t_s"][0]))
 
 
