@@ -236,7 +236,7 @@ def standstill_samples(strs: list[Stretch], settle_s: float = 2.0) -> tuple[np.n
 def _linear_fit(blocks, tau: float, aux_W: float):
     """Non-negative least squares of the smoothed residual (per stretch smoothing, none across gaps).
 
-    Regressors: copper group, the other map groups, the cold-start drag power ω·exp(−t/τ); the
+    Regressors: the copper, iron + friction and inverter groups, the cold-start drag power ω·exp(−t/τ); the
     auxiliary load is fixed beforehand (measured at standstill).
     """
     X, y = [], []
