@@ -45,8 +45,13 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
 
 
 def _mpc_trajectories(result: RunResult) -> dict:
-    """Trajectories that carry an open-loop plan at step 0 (the MPC controllers)."""
-    return {n: t for n, t in result.trajectories.items() if 0 in t.plans}
+    """Eco-CACC trajectories that carry an open-loop plan at step 0.
+
+    (The offline-optimal controller's "plan" spans the whole trace; it is not
+    a receding-horizon plan and is left out of these figures.)
+    """
+    types = {n: getattr(spec, "type", None) for n, spec in result.scenario.controllers.items()}
+    return {n: t for n, t in result.trajectories.items() if 0 in t.plans and types.get(n) == "eco-cacc"}
 
 
 def plot_relative_speed_gap(result: RunResult, path: Path) -> None:
