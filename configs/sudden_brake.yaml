@@ -1,4 +1,4 @@
-# Robustness: the target cruises at 25 m/s for 10 s, then brakes at -6 m/s²
+# Robustness: the target cruises at 25 m/s for 20 s, then brakes at -6 m/s²
 # to rest (traces/sudden_brake_6mps2.csv, scripts/make_sudden_brake_trace.py),
 # while the forecast says it keeps its present speed (constant-speed), so the
 # Eco-CACC learns about the braking one sample at a time. The run must stay

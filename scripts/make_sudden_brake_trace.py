@@ -1,4 +1,4 @@
-"""Write traces/sudden_brake_6mps2.csv: 25 m/s for 10 s, then -6 m/s² to rest, then 20 s at rest.
+"""Write traces/sudden_brake_6mps2.csv: 25 m/s for 20 s, then -6 m/s² to rest, then 20 s at rest.
 
 The trace is given by its four knots; the loader interpolates speed linearly
 onto the Ts grid and integrates position, so the braking is at -6 m/s²
@@ -11,7 +11,7 @@ from pathlib import Path
 
 V0_MPS = 25.0
 DECEL_MPS2 = 6.0
-T_BRAKE_S = 10.0
+T_BRAKE_S = 20.0
 T_REST_S = 20.0
 
 

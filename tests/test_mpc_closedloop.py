@@ -20,8 +20,7 @@ pytestmark = pytest.mark.slow
 
 def _run(name: str, only: tuple[str, ...]):
     sc = load_scenario(CONFIGS / f"{name}.yaml")
-    sc.controllers = {k: v for k, v in sc.controllers.items() if k in only}
-    return sc, run_scenario(sc, evaluate=False)
+    return sc, run_scenario(sc, evaluate=False, only=list(only))
 
 
 @pytest.mark.parametrize("cycle", ["hwfet", "udds"])
