@@ -20,18 +20,24 @@ physical inputs follow in closed form, as the cheapest split:
 Stage transition with constant acceleration is exact: ``v' = v + a·dt``,
 ``s' = s + v·dt + a·dt²/2``, and the stage energy is exact too because the
 power model is linear in v at constant torque (air drag, when on, is taken
-at the stage's mean speed, an approximation). States leaving the grid
-(v' < 0, v' > v_max, s' > sf: the car cannot reverse) are infeasible.
+at the stage's mean speed, an approximation). Controls that need more than
+the torque or brake limits, or would make v' < 0, are infeasible.
 
-Terminal condition: a penalty ``P·(|v − vf| + |s − sf|)`` whose kinks lie on
-grid lines (vf and sf are grid nodes), so its bilinear interpolation is
-exact; P is far above the marginal energy of a metre, so the forward pass
-lands on the target to within the grid. The reported cost is the energy only.
+Grids. At every stage the (speed, position) grid covers only the box of
+states that can still be feasible (speed reachable from the start and able to
+reach the final speed, position within the distance those speed bounds
+allow), with a fixed number of nodes. Near the end the box shrinks to the
+point (vf, sf), so the grid gets finest exactly where the cost-to-go is
+steepest. (A uniform grid over [0, v_max] x [0, sf] was still 1.7 % above
+the Pontryagin cost with 161 x 801 nodes; this one is 0.12 % above with
+121 x 401.) A query outside the next stage's box is clamped onto it and charged a
+penalty P per metre (or m/s) outside; at the last stage the box is the
+target itself, so this is the terminal condition. P is far above the
+marginal energy of a metre, so the forward pass lands on the target to
+within the grid. The reported cost is the energy only.
 
-Because the position offset ``v·dt + a·dt²/2`` of a transition does not
-depend on the position, each (speed, control) pair shifts a whole row of the
-position grid by the same fraction: the recursion is vectorised over
-(speed, position) with one numpy pass per control value.
+Vectorisation: for each control value one numpy pass over all (speed,
+position) nodes of a stage.
 """
 
 from __future__ import annotations

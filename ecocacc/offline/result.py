@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..powertrain import motor_power_model_W
 from ..vehicle import motor_speed_radps
 from .problem import OfflineProblem
 
@@ -72,20 +71,3 @@ def failed(method: str, message: str, compute_time_s: float = 0.0, status: str =
     empty = np.zeros(0)
     return OfflineSolution(method, empty, empty, empty, empty, empty, float("nan"), False, status,
                            compute_time_s, message)
-
-
-def piecewise_constant_cost_J(problem: OfflineProblem, t_s, speed_mps, torque_Nm) -> float:
-    """Energy of piecewise-constant torque on a no-drag model: exact (Simpson on each interval).
-
-    With constant torque and no air drag the speed is linear over an interval,
-    so the power model (linear in ω, constant in T) integrates exactly with
-    the trapezoidal rule on the interval ends. With drag it is a close
-    approximation.
-    """
-    pm = problem.power
-    w = motor_speed_radps(np.asarray(speed_mps), problem.vehicle)
-    T = np.asarray(torque_Nm)[:-1]
-    dt = np.diff(t_s)
-    p0 = motor_power_model_W(T, w[:-1], pm)
-    p1 = motor_power_model_W(T, w[1:], pm)
-    return float(np.sum(0.5 * (p0 + p1) * dt))
