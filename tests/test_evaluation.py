@@ -137,8 +137,8 @@ def test_bad_evaluator_override_is_an_input_error(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("config", closed_loop_scenarios())
-def test_full_runs_of_bundled_scenarios_close_the_balance(config):
-    result = run_scenario(load_scenario(TRACES.parent / "configs" / config))
+def test_full_runs_of_bundled_scenarios_close_the_balance(config, bundled_runs):
+    result = bundled_runs(config)
     for name, r in result.energy.items():
         assert r.totals["balance_relative"] < 1e-9, name
         assert result.summaries[name]["energy_kWh"] > 0

@@ -1,4 +1,4 @@
-"""Eco-CACC closed-loop acceptance runs (issue 3). Slow: minutes each on two cores.
+"""Eco-CACC closed-loop acceptance runs (issue 3). Slow: minutes each on two cores (runs shared via conftest).
 
     python -m pytest -q -m slow tests/test_mpc_closedloop.py
 """
@@ -9,23 +9,15 @@ import numpy as np
 import pytest
 
 from ecocacc.metrics import kinematic_summary
-from ecocacc.runner import run_scenario
-from ecocacc.scenario import load_scenario
-
-from .paths import CONFIGS
 
 pytest.importorskip("casadi")
 pytestmark = pytest.mark.slow
 
 
-def _run(name: str, only: tuple[str, ...]):
-    sc = load_scenario(CONFIGS / f"{name}.yaml")
-    return sc, run_scenario(sc, evaluate=False, only=list(only))
-
-
 @pytest.mark.parametrize("cycle", ["hwfet", "udds"])
-def test_cycle_acceptance(cycle):
-    sc, res = _run(cycle, ("acc", "eco"))
+def test_cycle_acceptance(cycle, bundled_runs):
+    res = bundled_runs(cycle)
+    sc = res.scenario
     traj = res.trajectories["eco"]
     c = traj.columns
     spec = sc.controllers["eco"]
@@ -39,8 +31,9 @@ def test_cycle_acceptance(cycle):
     assert s["model_energy_kWh"] < acc["model_energy_kWh"]
 
 
-def test_sudden_brake_without_warning_no_collision():
-    sc, res = _run("sudden_brake", ("acc", "eco"))
+def test_sudden_brake_without_warning_no_collision(bundled_runs):
+    res = bundled_runs("sudden_brake")
+    sc = res.scenario
     assert sc.spec.forecast.type == "constant-speed"
     traj = res.trajectories["eco"]
     s = kinematic_summary(traj)
@@ -53,8 +46,8 @@ def test_sudden_brake_without_warning_no_collision():
     assert np.sum(status == "emergency") == np.sum(traj.columns["fallback"][:-1] & (status == "emergency"))
 
 
-def test_terminal_costs_closed_loop():
-    sc, res = _run("terminal_costs", ("acc", "eco_none", "eco_kinetic", "eco_both"))
+def test_terminal_costs_closed_loop(bundled_runs):
+    res = bundled_runs("terminal_costs")
     gap = {n: t.columns["gap_m"] for n, t in res.trajectories.items()}
     speed = {n: t.columns["ego_speed_mps"] for n, t in res.trajectories.items()}
     assert np.max(np.abs(gap["eco_both"] - 12.0)) < 0.1 and np.max(np.abs(speed["eco_both"] - 22.0)) < 0.05

@@ -94,12 +94,33 @@ def test_spec_errors(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["hwfet", "udds"])
-def test_full_cycles_beat_the_acc(name):
-    res = run_scenario(load_scenario(CONFIGS / f"{name}.yaml"))
+def test_full_cycles_beat_the_acc(name, bundled_runs):
+    res = bundled_runs(name)
     acc, opt = res.summaries["acc"], res.summaries["optimal"]
     assert opt["fallback_steps"] == 0
     assert 2.0 <= opt["min_gap_m"] and opt["max_gap_m"] <= 20.0 and opt["max_abs_dv_mps"] <= 4.0
     assert opt["model_energy_kWh"] < acc["model_energy_kWh"]
     for run in res.summaries.values():
-        if run["type"] == "eco-cacc":  # once the MPC is merged: the optimum is the lower bound
+        if run["type"] == "eco-cacc":  # the optimum is the lower bound of what the MPC can reach
             assert opt["model_energy_kWh"] <= run["model_energy_kWh"] * (1 + 1e-3)
+
+
+@pytest.mark.slow
+def test_compare_prints_the_captured_fraction(bundled_runs, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from ecocacc.cli import main
+    from ecocacc.report import write_run
+
+    dirs = [str(write_run(bundled_runs(n), tmp_path / n, plots=False)) for n in ("hwfet", "udds")]
+    res = CliRunner().invoke(main, ["compare", *dirs, "--format", "json"])
+    assert res.exit_code == 0, res.output
+    rows = {(r["scenario"], r["controller"]): r for r in json.loads(res.output)}
+    for scen in ("hwfet", "udds"):
+        eco, opt = rows[(scen, "eco")], rows[(scen, "optimal")]
+        assert eco["captured_pct"] == pytest.approx(100 * eco["savings_corrected_pct"] / opt["savings_corrected_pct"])
+        assert opt["captured_pct"] is None
+    table = CliRunner().invoke(main, ["compare", *dirs])
+    assert "of optimum %" in table.output
