@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ecocacc.evaluation import (EndState, corrected_savings, end_state_correction, evaluate_run, savings_pct)
+from ecocacc.evaluation import (EndState, corrected_savings, end_state_correction, savings_pct)
 from ecocacc.params import preset
 from ecocacc.qss import evaluate, qss_params_for
 from ecocacc.report import write_run

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from ecocacc.cli import main
 from ecocacc.errors import InputError
-from ecocacc.qss.measured import COLUMNS, read_argonne, stretches
+from ecocacc.qss.measured import read_argonne, stretches
 
 from .paths import SHARED_DATA
 

@@ -15,10 +15,11 @@ import pytest
 from ecocacc.control import Observation
 from ecocacc.errors import InputError
 from ecocacc.forecast import Forecast
-from ecocacc.params import PowerModelParams, preset
+from ecocacc.params import preset
 from ecocacc.plant import Plant, TargetMotion
 from ecocacc.powertrain import motor_power_model_W
-from ecocacc.mpc.spec import EcoCACCSpec, resolve_power_model
+from ecocacc.mpc.spec import EcoCACCSpec
+from ecocacc.power_models import resolve_power_model
 from ecocacc.scenario import load_scenario
 from ecocacc.vehicle import motor_speed_radps, road_load_force_N
 
@@ -95,21 +96,15 @@ def test_horizon_must_be_multiple_of_ts(tmp_path):
     assert "controllers.eco.horizon_s" in str(e.value) and "1.05" in str(e.value)
 
 
-def test_power_model_choices(monkeypatch):
-    assert resolve_power_model(EcoCACCSpec(), THESIS) == THESIS.power_model
-    pm = resolve_power_model(EcoCACCSpec(power_model={"b1": 1.1, "b2": 0.05, "b0p": 300.0}), THESIS)
+def test_power_model_choices():
+    from ecocacc.qss.fit import fitted_power_model
+
+    assert resolve_power_model(EcoCACCSpec().power_model, THESIS) == THESIS.power_model
+    pm = resolve_power_model(EcoCACCSpec(power_model={"b1": 1.1, "b2": 0.05, "b0p": 300.0}).power_model, THESIS)
     assert (pm.b1, pm.b2, pm.b1p, pm.b0, pm.b0p) == (1.1, 0.05, 0.0, 0.0, 300.0)
-    # `fitted` is a hook: a clean InputError while ecocacc.qss.fit.fitted_power_model is missing ...
-    import types
-    monkeypatch.setitem(sys.modules, "ecocacc.qss.fit", types.ModuleType("ecocacc.qss.fit"))
-    with pytest.raises(InputError) as e:
-        resolve_power_model(EcoCACCSpec(power_model="fitted"), THESIS, "x.yaml", "controllers.eco.power_model")
-    assert "x.yaml: controllers.eco.power_model" in str(e.value) and "not available" in str(e.value)
-    # ... and its result once it exists
-    mod = types.ModuleType("ecocacc.qss.fit")
-    mod.fitted_power_model = lambda p: PowerModelParams(b1=1.02, b2=0.01, source="fit")
-    monkeypatch.setitem(sys.modules, "ecocacc.qss.fit", mod)
-    assert resolve_power_model(EcoCACCSpec(power_model="fitted"), THESIS).b2 == 0.01
+    fitted = resolve_power_model(EcoCACCSpec(power_model="fitted").power_model, THESIS)
+    assert fitted == fitted_power_model(THESIS)
+    assert fitted.b2 < THESIS.power_model.b2  # the evaluator's map is far less lossy than eq. 4.21
 
 
 def test_casadi_not_loaded_without_mpc():

@@ -12,7 +12,6 @@ from ecocacc.forecast import PerfectForecast
 from ecocacc.metrics import kinematic_summary, model_energy_J
 from ecocacc.offline.optimal import OfflineOptimal, OfflineOptimalSpec
 from ecocacc.params import preset
-from ecocacc.runner import run_scenario
 from ecocacc.scenario import load_scenario
 from ecocacc.traces import trace_from_arrays
 

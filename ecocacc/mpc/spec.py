@@ -44,25 +44,15 @@ Exact-penalty weights
 
 from __future__ import annotations
 
-from typing import Literal, Union
+from typing import Literal
 
 from pydantic import Field, model_validator
 
-from ..errors import InputError
-from ..params import Frozen, PowerModelParams, VehiclePreset
+from ..params import Frozen
+from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
 
 TERMINAL_COSTS = ("kinetic", "distance")
 SOLVERS = ("ipopt", "fatrop", "sqp-ipqp")
-
-
-class PowerModelCoefficients(Frozen):
-    """Eq. 4.18 coefficients given in the scenario (missing ones: 0, i.e. eq. 4.19 for b1p, b0, b0p)."""
-
-    b1: float = Field(gt=0, description="Eq. 4.18 b1 (-).")
-    b2: float = Field(ge=0, description="Eq. 4.18 b2, W/(N·m)².")
-    b1p: float = Field(0.0, description="Eq. 4.18 b1', W/(N·m).")
-    b0: float = Field(0.0, description="Eq. 4.18 b0, W·s/rad.")
-    b0p: float = Field(0.0, description="Eq. 4.18 b0', W.")
 
 
 class EcoCACCSpec(Frozen):
@@ -94,11 +84,7 @@ class EcoCACCSpec(Frozen):
         "sqp-ipqp (CasADi sqpmethod, exact Hessian, no convexification, QPs by ipqp with sparse QR). "
         "sqp with qrqp is not offered: it broke down on this two-input problem (README).",
     )
-    power_model: Union[Literal["thesis", "fitted"], PowerModelCoefficients] = Field(
-        "thesis",
-        description="Controller power model: thesis (the vehicle preset's PowerModelParams), fitted "
-        "(ecocacc.qss.fit.fitted_power_model), or a mapping {b1, b2, b1p, b0, b0p}.",
-    )
+    power_model: PowerModelChoice = Field("thesis", description=POWER_MODEL_DESCRIPTION)
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0,
         description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 12× the largest "
@@ -131,27 +117,3 @@ class EcoCACCSpec(Frozen):
         if len(set(self.terminal_costs)) != len(self.terminal_costs):
             raise ValueError(f"terminal_costs lists a cost twice: {self.terminal_costs}")
         return self
-
-
-def resolve_power_model(spec: EcoCACCSpec, preset: VehiclePreset, file: str | None = None,
-                        key: str = "power_model") -> PowerModelParams:
-    """The controller's power model named by ``spec.power_model``.
-
-    ``fitted`` is a hook for the evaluator-fitted model: it is accepted only
-    when ``ecocacc.qss.fit.fitted_power_model(preset)`` exists (it returns a
-    :class:`PowerModelParams`); otherwise a clean InputError.
-    """
-    choice = spec.power_model
-    if choice == "thesis":
-        return preset.power_model
-    if choice == "fitted":
-        try:
-            from ..qss.fit import fitted_power_model  # type: ignore[attr-defined]
-        except ImportError:
-            raise InputError(file, key, "fitted", "thesis or a mapping {b1, b2, b1p, b0, b0p}: the fitted "
-                             "power model (ecocacc.qss.fit.fitted_power_model) is not available in this build") from None
-        pm = fitted_power_model(preset)
-        if not isinstance(pm, PowerModelParams):
-            raise InputError(file, key, "fitted", "fitted_power_model must return PowerModelParams")
-        return pm
-    return PowerModelParams(**choice.model_dump(), source="scenario power_model coefficients")

@@ -38,28 +38,19 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Literal, Mapping, Union
+from typing import Literal, Mapping
 
 import numpy as np
 from pydantic import Field, model_validator
 from scipy.optimize import brentq
 
 from ..control import Command, Observation
-from ..params import Frozen, PowerModelParams, VehiclePreset
+from ..params import Frozen, VehiclePreset
+from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice, resolve_power_model
 from ..plant import Plant, TargetMotion
 from ..traces import TargetTrace
 
 TRACK_A = 3.0 - 2.0 * math.sqrt(2.0)
-
-
-class PowerModelCoefficients(Frozen):
-    """Eq. 4.18 coefficients given in the scenario (as the Eco-CACC's entry)."""
-
-    b1: float = Field(gt=0, description="Eq. 4.18 b1 (-).")
-    b2: float = Field(ge=0, description="Eq. 4.18 b2, W/(N·m)².")
-    b1p: float = Field(0.0, description="Eq. 4.18 b1', W/(N·m).")
-    b0: float = Field(0.0, description="Eq. 4.18 b0, W·s/rad.")
-    b0p: float = Field(0.0, description="Eq. 4.18 b0', W.")
 
 
 class OfflineOptimalSpec(Frozen):
@@ -70,8 +61,7 @@ class OfflineOptimalSpec(Frozen):
     dmax_m: float = Field(20.0, gt=0, description="Maximum gap, eq. 6.2. Thesis Table II (20 m).")
     dv_max_mps: float = Field(
         4.0, gt=0, description="δ of eq. 6.3. Thesis: not given; 4 m/s, the Eco-CACC's default (ecocacc/mpc/spec.py).")
-    power_model: Union[Literal["thesis"], PowerModelCoefficients] = Field(
-        "thesis", description="Controller power model: thesis (the vehicle preset's) or {b1, b2, b1p, b0, b0p}.")
+    power_model: PowerModelChoice = Field("thesis", description=POWER_MODEL_DESCRIPTION)
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0, description="L1 exact-penalty weight on gap slack per sample (the Eco-CACC's default).")
     dv_penalty_J_per_mps: float = Field(
@@ -96,12 +86,6 @@ class OfflineOptimalSpec(Frozen):
         return self
 
 
-def resolve_power_model(spec: OfflineOptimalSpec, preset: VehiclePreset) -> PowerModelParams:
-    if spec.power_model == "thesis":
-        return preset.power_model
-    return PowerModelParams(**spec.power_model.model_dump(), source="scenario power_model coefficients")
-
-
 class OfflineOptimal:
     """Full-information optimum, tracked through the plant."""
 
@@ -112,7 +96,7 @@ class OfflineOptimal:
         self.name = name
         self.spec = spec
         self.p = preset.vehicle
-        self.power = resolve_power_model(spec, preset)
+        self.power = resolve_power_model(spec.power_model, preset)
         self.trace = trace
         self.ts = float(ts_s)
         self.plant = Plant(self.p, self.ts)

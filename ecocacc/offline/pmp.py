@@ -342,7 +342,7 @@ def solve_pmp(problem: OfflineProblem, spec: PmpSpec = PmpSpec(), t_eval=None) -
     for method, start in (("hybr", g / scale), ("lm", g / scale), ("hybr", 0.5 * g / scale), ("hybr", 2 * g / scale)):
         try:
             sol = root(residual, start, method=method, tol=spec.tolerance)
-        except (ValueError, FloatingPointError, ZeroDivisionError) as exc:  # pragma: no cover - defensive
+        except (ValueError, FloatingPointError, ZeroDivisionError):  # pragma: no cover - defensive
             continue
         err = float(np.max(np.abs(residual(sol.x))))
         if best is None or err < best[1]:
