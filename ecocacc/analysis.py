@@ -50,9 +50,9 @@ def savings_rows(runs: list[RunDir]) -> list[dict[str, Any]]:
         base = s[run.baseline]
         e_b = base.get("energy_kWh")
         if e_b is None:
-            from .errors import InputError
+            from .errors import InputError, Problem
 
-            raise InputError(str(run.path / "summary.json"), f"runs.{run.baseline}.energy_kWh", "missing",
+            raise InputError(str(run.path / "summary.json"), f"runs.{run.baseline}.energy_kWh", Problem("missing"),
                              "a run evaluated by the energy evaluator (re-run `ecocacc simulate`)")
         e0_b = base.get("energy_nominal_drag_kWh")
         optimal = [n for n, r in s.items() if r.get("type") == OPTIMAL_TYPE]

@@ -5,6 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 
+class Problem(str):
+    """What is wrong, when there is no value to quote (a missing file, a missing key): printed as is."""
+
+
 class InputError(ValueError):
     """Bad user input. The CLI prints ``str(err)`` on one line and exits with status 2."""
 
@@ -17,9 +21,10 @@ class InputError(ValueError):
 
     def _format(self) -> str:
         where = ": ".join(str(x) for x in (self.file, self.key) if x)
-        value = _short(self.value)
         head = f"{where}: " if where else ""
-        return f"{head}{value} is not accepted; {self.accepted}"
+        if isinstance(self.value, Problem):
+            return f"{head}{self.value}; expected {self.accepted}"
+        return f"{head}{_short(self.value)} is not accepted; {self.accepted}"
 
 
 def _short(value: Any, limit: int = 80) -> str:

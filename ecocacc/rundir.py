@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .errors import InputError
+from .errors import InputError, Problem
 from .params import PowerModelParams, VehicleParams, VehiclePreset
 
 
@@ -38,7 +38,7 @@ class RunDir:
     def table(self, name: str) -> pd.DataFrame:
         f = self.path / f"{name}.parquet"
         if not f.exists():
-            raise InputError(str(self.path), f"{name}.parquet", "missing file",
+            raise InputError(str(self.path), f"{name}.parquet", Problem("missing file"),
                              f"a run folder written by `ecocacc simulate` (it has no {name}.parquet)")
         return pd.read_parquet(f)
 
@@ -54,15 +54,15 @@ class RunDir:
 def load_run(path: str | Path) -> RunDir:
     path = Path(path)
     if not path.is_dir():
-        raise InputError(str(path), None, "not a folder", "a run folder written by `ecocacc simulate`")
+        raise InputError(str(path), None, Problem("not a folder"), "a run folder written by `ecocacc simulate`")
     f = path / "summary.json"
     if not f.exists():
-        raise InputError(str(path), "summary.json", "missing file", "a run folder written by `ecocacc simulate`")
+        raise InputError(str(path), "summary.json", Problem("missing file"), "a run folder written by `ecocacc simulate`")
     try:
         summary = json.loads(f.read_text())
     except json.JSONDecodeError as exc:
         raise InputError(str(f), f"line {exc.lineno}", exc.msg, "valid JSON written by `ecocacc simulate`") from None
     for key in ("scenario", "baseline", "runs", "vehicle_params", "power_model"):
         if key not in summary:
-            raise InputError(str(f), key, "missing", "a summary.json written by this version of `ecocacc simulate`")
+            raise InputError(str(f), key, Problem("missing"), "a summary.json written by this version of `ecocacc simulate`")
     return RunDir(path, summary)

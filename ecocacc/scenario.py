@@ -12,7 +12,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import InputError
+from .errors import InputError, Problem
 from .params import Frozen, ParameterError, VehiclePreset, vehicle_from_spec
 from .registry import CONTROLLER_TYPES
 from .traces import TargetTrace, load_trace
@@ -111,11 +111,11 @@ def _from_validation(path: str, exc: ValidationError, prefix: str = "") -> Input
     typ = err.get("type", "")
     msg = err.get("msg", "invalid")
     if typ == "extra_forbidden":
-        msg = "unknown key"
-        value = loc[-1] if loc else value
+        value = Problem("unknown key")
+        msg = "only the keys this section defines (check the spelling; see README or --help)"
     elif typ == "missing":
-        value = "missing"
-        msg = "this key is required"
+        value = Problem("missing key")
+        msg = "a value for this required key"
     elif msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
     return InputError(path, key, value, msg)
@@ -125,15 +125,15 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     name = str(path)
     if not path.exists():
-        raise InputError(name, None, "missing file", "the path of an existing scenario YAML file")
+        raise InputError(name, None, Problem("missing file"), "the path of an existing scenario YAML file")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise _yaml_error(name, exc) from None
     except UnicodeDecodeError:
-        raise InputError(name, None, "binary file", "a UTF-8 YAML text file") from None
+        raise InputError(name, None, Problem("binary file"), "a UTF-8 YAML text file") from None
     if data is None:
-        raise InputError(name, None, "empty file", "a YAML mapping with name, target, baseline and controllers")
+        raise InputError(name, None, Problem("empty file"), "a YAML mapping with name, target, baseline and controllers")
     if not isinstance(data, dict):
         raise InputError(name, "(top level)", type(data).__name__, "a YAML mapping with name, target, baseline and controllers")
     return data

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import InputError
+from .errors import InputError, Problem
 
 REQUIRED = ("t_s", "speed_mps")
 
@@ -59,19 +59,19 @@ def read_table(path: Path) -> pd.DataFrame:
     """Read a CSV or Parquet file; InputError on a missing, empty or unreadable file."""
     name = str(path)
     if not path.exists():
-        raise InputError(name, None, "missing file", "give the path of an existing CSV or Parquet file")
+        raise InputError(name, None, Problem("missing file"), "the path of an existing CSV or Parquet file")
     suffix = path.suffix.lower()
     try:
         if suffix == ".parquet":
             return pd.read_parquet(path)
         if suffix in (".csv", ".txt", ""):
             if path.stat().st_size == 0:
-                raise InputError(name, None, "empty file", f"a header with columns {', '.join(REQUIRED)} and data rows")
+                raise InputError(name, None, Problem("empty file"), f"a header with columns {', '.join(REQUIRED)} and data rows")
             return pd.read_csv(path)
     except InputError:
         raise
     except pd.errors.EmptyDataError:
-        raise InputError(name, None, "empty file", f"a header with columns {', '.join(REQUIRED)} and data rows") from None
+        raise InputError(name, None, Problem("empty file"), f"a header with columns {', '.join(REQUIRED)} and data rows") from None
     except Exception as exc:  # parser errors of pandas/pyarrow
         raise InputError(name, None, f"unreadable file ({type(exc).__name__}: {exc})", "a valid CSV or Parquet file") from None
     raise InputError(name, None, suffix, "file extension .csv or .parquet")
@@ -81,7 +81,7 @@ def validate_samples(df: pd.DataFrame, name: str, min_samples: int = 2) -> tuple
     """Check a t_s/speed_mps table; return the two columns as float arrays."""
     for col in REQUIRED:
         if col not in df.columns:
-            raise InputError(name, col, "missing column", f"columns {', '.join(REQUIRED)} (found: {', '.join(map(str, df.columns)) or 'none'})")
+            raise InputError(name, col, Problem("missing column"), f"columns {', '.join(REQUIRED)} (found: {', '.join(map(str, df.columns)) or 'none'})")
     if len(df) < min_samples:
         raise InputError(name, "t_s", f"{len(df)} samples", f"at least {min_samples} samples")
     arrays = []

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import InputError
+from ..errors import InputError, Problem
 from ..params import PRESETS, preset as get_preset
 from ..qss.fit import fit_power_models
 from ..qss.params import qss_params_for
@@ -52,7 +52,7 @@ def fit_powertrain(vehicle: str, map_file: Path | None, fmt: str):
     q = qss_params_for(pr)
     if map_file is not None:
         if not map_file.exists():
-            raise InputError(str(map_file), "--map", "missing file", "an existing motor map CSV (see configs/maps/)")
+            raise InputError(str(map_file), "--map", Problem("missing file"), "an existing motor map CSV (see configs/maps/)")
         q = q.with_overrides({"motor": {"map_file": str(map_file.resolve())}}, "--map")
     f419, f418, pts = fit_power_models(pr, q)
     if fmt == "json":

@@ -61,7 +61,7 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import lsq_linear, minimize_scalar
 
-from ..errors import InputError
+from ..errors import InputError, Problem
 from ..params import VehiclePreset, preset as get_preset
 from .chain import J_PER_KWH, EnergyResult, evaluate
 from .params import QSSParams, qss_params_for
@@ -129,18 +129,18 @@ def read_argonne(path: str | Path) -> MeasuredTest:
     path = Path(path)
     name = str(path)
     if not path.exists():
-        raise InputError(name, None, "missing file", "the path of an Argonne D3 test file (tab-separated .txt)")
+        raise InputError(name, None, Problem("missing file"), "the path of an Argonne D3 test file (tab-separated .txt)")
     try:
         df = pd.read_csv(path, sep="\t")
     except pd.errors.EmptyDataError:
-        raise InputError(name, None, "empty file", "a tab-separated header line and data rows") from None
+        raise InputError(name, None, Problem("empty file"), "a tab-separated header line and data rows") from None
     except Exception as exc:
         raise InputError(name, None, f"unreadable ({type(exc).__name__})", "a tab-separated Argonne D3 text file") from None
     cols = {}
     for key, col in COLUMNS.items():
         if col not in df.columns:
             found = ", ".join(map(str, df.columns[:8])) or "none"
-            raise InputError(name, col, "missing column", f"the D3 columns {', '.join(COLUMNS.values())} (found: {found})")
+            raise InputError(name, col, Problem("missing column"), f"the D3 columns {', '.join(COLUMNS.values())} (found: {found})")
         a = pd.to_numeric(df[col], errors="coerce").to_numpy(float)
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:

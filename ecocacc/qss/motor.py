@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy.interpolate import RegularGridInterpolator
 
-from ..errors import InputError
+from ..errors import InputError, Problem
 from ..params import VehicleParams
 from .params import MotorParams
 
@@ -81,7 +81,7 @@ def read_map(path: str | Path) -> MotorMap:
 def _read_map_cached(name: str, _mtime: float) -> MotorMap:
     path = Path(name)
     if not path.exists():
-        raise InputError(name, None, "missing file", "an existing motor map CSV (see configs/maps/)")
+        raise InputError(name, None, Problem("missing file"), "an existing motor map CSV (see configs/maps/)")
     meta: dict[str, float] = {}
     with path.open() as fh:
         for line in fh:
@@ -102,7 +102,7 @@ def _read_map_cached(name: str, _mtime: float) -> MotorMap:
         raise InputError(name, None, f"unreadable ({type(exc).__name__})", "a CSV map made like scripts/make_motor_map.py") from None
     for col in ("torque_Nm", "speed_radps", *GROUPS):
         if col not in df.columns:
-            raise InputError(name, col, "missing column", f"columns torque_Nm, speed_radps, {', '.join(GROUPS)}")
+            raise InputError(name, col, Problem("missing column"), f"columns torque_Nm, speed_radps, {', '.join(GROUPS)}")
         vals = pd.to_numeric(df[col], errors="coerce").to_numpy(float)
         bad = np.flatnonzero(~np.isfinite(vals))
         if bad.size:
