@@ -54,12 +54,10 @@ def _mpc_trajectories(result: RunResult) -> dict:
     return {n: t for n, t in result.trajectories.items() if 0 in t.plans and types.get(n) == "eco-cacc"}
 
 
-def plot_relative_speed_gap(result: RunResult, path: Path) -> None:
-    """Relative speed (target − ego) and gap in closed loop of every MPC controller (thesis figs. 9-10)."""
-    trajs = _mpc_trajectories(result)
+def _plot_relative_speed_gap(series: dict, title: str, path: Path) -> None:
+    """Relative speed (target − ego) and gap of each named series (mappings with t_s, speeds, gap_m)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    for name, traj in trajs.items():
-        c = traj.columns
+    for name, c in series.items():
         ax1.plot(c["t_s"], c["target_speed_mps"] - c["ego_speed_mps"], lw=1.2, label=name)
         ax2.plot(c["t_s"], c["gap_m"], lw=1.2, label=name)
     ax1.set_ylabel("target − ego speed [m/s]")
@@ -68,26 +66,20 @@ def plot_relative_speed_gap(result: RunResult, path: Path) -> None:
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    ax1.set_title(f"{result.scenario.name}: closed loop, relative speed and gap")
+    ax1.set_title(title)
     _save(fig, path)
+
+
+def plot_relative_speed_gap(result: RunResult, path: Path) -> None:
+    """Relative speed (target − ego) and gap in closed loop of every MPC controller (thesis figs. 9-10)."""
+    series = {n: t.columns for n, t in _mpc_trajectories(result).items()}
+    _plot_relative_speed_gap(series, f"{result.scenario.name}: closed loop, relative speed and gap", path)
 
 
 def plot_open_loop_plans(result: RunResult, path: Path) -> None:
     """The open-loop plan of each MPC controller at t = 0: relative speed and gap over the horizon."""
-    trajs = _mpc_trajectories(result)
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    for name, traj in trajs.items():
-        plan = traj.plans[0]
-        ax1.plot(plan["t_s"], plan["target_speed_mps"] - plan["ego_speed_mps"], lw=1.2, label=name)
-        ax2.plot(plan["t_s"], plan["gap_m"], lw=1.2, label=name)
-    ax1.set_ylabel("target − ego speed [m/s]")
-    ax2.set_ylabel("gap [m]")
-    ax2.set_xlabel("time [s]")
-    for ax in (ax1, ax2):
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    ax1.set_title(f"{result.scenario.name}: open-loop plans at t = 0")
-    _save(fig, path)
+    series = {n: t.plans[0] for n, t in _mpc_trajectories(result).items()}
+    _plot_relative_speed_gap(series, f"{result.scenario.name}: open-loop plans at t = 0", path)
 
 
 def plot_solve_times(result: RunResult, path: Path) -> None:
