@@ -12,7 +12,9 @@ cd(d) = cd0 (no slipstream):
 Both parts are in percent of the same E_b, so they add up to the savings.
 Where a scenario also ran an ``offline-optimal`` controller, ``captured_pct``
 is the share of its (end-state corrected) savings that each other controller
-reaches.
+reaches. It is left empty when the optimum saves nothing by the evaluator
+(possible: the optimum minimises the controller's own power model, not the
+evaluator's energy), since a ratio of two losses is no share.
 
 Torque validation (``validate``, thesis fig. 15): the motor torque the
 controller applied against the motor torque the evaluator needs for the same
@@ -79,7 +81,8 @@ def savings_rows(runs: list[RunDir]) -> list[dict[str, Any]]:
             if not is_base and e0_b is not None and r.get("energy_nominal_drag_kWh") is not None:
                 row["smoothing_pct"] = 100.0 * (e0_b - r["energy_nominal_drag_kWh"]) / e_b
                 row["slipstream_pct"] = row["savings_pct"] - row["smoothing_pct"]
-            if (not is_base and opt_sav and name not in optimal and row["savings_corrected_pct"] is not None):
+            if (not is_base and opt_sav is not None and opt_sav > 0 and name not in optimal
+                    and row["savings_corrected_pct"] is not None):
                 row["captured_pct"] = 100.0 * row["savings_corrected_pct"] / opt_sav
             rows.append(row)
     return rows
