@@ -12,7 +12,8 @@ cd(d) = cd0 (no slipstream):
 Both parts are in percent of the same E_b, so they add up to the savings.
 Where a scenario also ran an ``offline-optimal`` controller, ``captured_pct``
 is the share of its (end-state corrected) savings that each other controller
-reaches. It is left empty when the optimum saves nothing by the evaluator
+reaches. ``model_savings_pct`` is the saving by the controllers' own power
+model (eq. 4.19), for comparison with the evaluator's. It is left empty when the optimum saves nothing by the evaluator
 (possible: the optimum minimises the controller's own power model, not the
 evaluator's energy), since a ratio of two losses is no share.
 
@@ -75,9 +76,13 @@ def savings_rows(runs: list[RunDir]) -> list[dict[str, Any]]:
                 "smoothing_pct": None,
                 "slipstream_pct": None,
                 "captured_pct": None,
+                "model_savings_pct": None,
                 "min_gap_m": r.get("min_gap_m"),
                 "fallback_steps": r.get("fallback_steps"),
             }
+            m_b, m = base.get("model_energy_kWh"), r.get("model_energy_kWh")
+            if not is_base and m_b and m is not None:
+                row["model_savings_pct"] = 100.0 * (m_b - m) / m_b
             if not is_base and e0_b is not None and r.get("energy_nominal_drag_kWh") is not None:
                 row["smoothing_pct"] = 100.0 * (e0_b - r["energy_nominal_drag_kWh"]) / e_b
                 row["slipstream_pct"] = row["savings_pct"] - row["smoothing_pct"]

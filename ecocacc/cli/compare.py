@@ -17,7 +17,7 @@ COLUMNS = [
     ("scenario", "scenario", 0), ("controller", "controller", 0), ("energy_kWh", "energy kWh", 4),
     ("wh_per_km", "Wh/km", 1), ("savings_pct", "savings %", 1), ("savings_corrected_pct", "corrected %", 1),
     ("slipstream_pct", "slipstream %", 1), ("smoothing_pct", "smoothing %", 1),
-    ("captured_pct", "of optimum %", 1), ("min_gap_m", "min gap m", 2), ("fallback_steps", "fallbacks", 0),
+    ("captured_pct", "of optimum %", 1), ("model_savings_pct", "model %", 1), ("min_gap_m", "min gap m", 2), ("fallback_steps", "fallbacks", 0),
 ]
 
 
@@ -32,8 +32,9 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
 
     One row per scenario and controller: battery energy by the evaluator,
     Wh/km, savings, savings at equal end state, the split of the savings
-    into slipstream and smoothing, and (where the scenario ran an
-    offline-optimal controller) the share of the attainable savings reached.
+    into slipstream and smoothing, (where the scenario ran an offline-optimal
+    controller) the share of the attainable savings reached, and the saving
+    by the controller's own power model ("model %").
 
     \b
     Example:
