@@ -71,8 +71,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
     forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
-    for name in selected_controllers(scenario, only):
-        ctrl = build_controller(scenario, name)
+    # Build every controller before running any, so a bad entry (say a horizon
+    # that is not a multiple of Ts) stops the run at once, not after minutes.
+    controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
+    for name, ctrl in controllers.items():
         traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
                         progress=progress)
