@@ -158,6 +158,9 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     name = str(path)
     raw = read_yaml(path)
+    if "problem" in raw and "controllers" not in raw:
+        raise InputError(name, "problem", Problem("an offline benchmark config"),
+                         f"a closed-loop scenario (with target and controllers); run this one with `ecocacc offline {name}`")
     try:
         spec = ScenarioSpec.model_validate(raw)
     except ValidationError as exc:

@@ -121,6 +121,12 @@ def test_only_names_an_unknown_controller(tmp_path):
     assert "controllers" in res.output and "'nope'" in res.output and "acc" in res.output
 
 
+def test_offline_config_points_to_the_offline_command(tmp_path):
+    res = _run(["simulate", str(CONFIGS / "offline_200m_24s.yaml"), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "ecocacc offline" in res.output and res.output.count("\n") == 1
+
+
 def test_every_command_has_help_with_example():
     for cmd in main.commands:
         res = _run([cmd, "--help"])
