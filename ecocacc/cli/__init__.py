@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import click
 
+from .calibrate import calibrate
 from .common import main_group
 from .compare import compare
 from .evaluate import evaluate
@@ -18,7 +19,7 @@ from .validate import validate
 from .validate_measured import validate_measured
 
 main: click.Group = main_group
-for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, offline):
+for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, calibrate, offline):
     main.add_command(_cmd)
 
 __all__ = ["main"]

@@ -47,14 +47,15 @@ def pack_ocv_V(soc, q: BatteryParams):
     return q.cells_series * np.interp(soc, q.soc_breakpoints, q.cell_ocv_V)
 
 
-def pack_resistance_ohm(soc, discharging, q: BatteryParams):
+def pack_resistance_ohm(soc, discharging, q: BatteryParams, factor: float = 1.0):
+    """Pack resistance; ``factor`` is the temperature factor R(T)/R(T_ref) (ecocacc.qss.thermal)."""
     rd = np.interp(soc, q.soc_breakpoints, q.cell_resistance_discharge_ohm)
     rc = np.interp(soc, q.soc_breakpoints, q.cell_resistance_charge_ohm)
-    return q.cells_series / q.cells_parallel * np.where(discharging, rd, rc)
+    return factor * q.cells_series / q.cells_parallel * np.where(discharging, rd, rc)
 
 
 def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
-                  initial_soc: float | None = None) -> BatteryResult:
+                  initial_soc: float | None = None, resistance_factor: float = 1.0) -> BatteryResult:
     P = np.asarray(terminal_power_W, float)
     n = len(P)
     cap_As = q.capacity_Ah * 3600.0
@@ -66,7 +67,7 @@ def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
     for _ in range(6):
         sc = np.clip(soc, 0.0, 1.0)
         voc = pack_ocv_V(sc, q)
-        res = pack_resistance_ohm(sc, P >= 0, q)
+        res = pack_resistance_ohm(sc, P >= 0, q, resistance_factor)
         disc = voc * voc - 4.0 * res * P
         over_p = disc < 0.0
         with np.errstate(invalid="ignore"):

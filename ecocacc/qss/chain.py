@@ -31,6 +31,7 @@ from .auxiliary import auxiliary_power_W, warmup_factor
 from .battery import battery_block
 from .motor import MotorMap, ScaledMotor
 from .params import QSSParams, qss_params_for
+from .thermal import ThermalProfile, battery_resistance_factor, thermal_profile
 from .vehicle import vehicle_block
 
 J_PER_KWH = 3.6e6
@@ -85,12 +86,16 @@ def _as_array(x, name: str) -> np.ndarray:
 
 def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: QSSParams | None = None, *,
              nominal_drag: bool = False, initial_soc: float | None = None, t0_s: float = 0.0,
-             motor_map: MotorMap | None = None) -> EnergyResult:
+             motor_map: MotorMap | None = None, thermal: ThermalProfile | None = None) -> EnergyResult:
     """Evaluate one speed trace sampled every ``ts_s`` (speed ≥ 0; gap None = no slipstream).
 
     ``nominal_drag=True`` evaluates with cd(d) = cd0 whatever the gap (for the
     slipstream / smoothing decomposition). ``initial_soc`` overrides the
-    battery's initial SOC.
+    battery's initial SOC. The ambient temperature ``qss_params.ambient_C`` acts
+    through :mod:`ecocacc.qss.thermal` (climate load in the auxiliary load,
+    parasitic drag at the shaft, battery resistance); ``thermal`` gives that
+    profile precomputed (a measured test with parked periods), otherwise it is
+    computed for key-on at t = 0.
     """
     p = preset.vehicle
     q = qss_params or qss_params_for(preset)
@@ -124,8 +129,12 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     t_cap = t_env if q.motor.regen_torque_max_Nm is None else np.minimum(t_env, q.motor.regen_torque_max_Nm)
     t_regen_env = -t_cap * fade                                  # most negative shaft torque by envelope/cap/fade
     t_steps = t0_s + ts_s * np.arange(n)
-    aux = auxiliary_power_W(t_steps, q.auxiliary)
+    th = thermal.at(t_steps) if thermal is not None else thermal_profile(t_steps, q)
+    climate = th.climate_power_W
+    aux = auxiliary_power_W(t_steps, q.auxiliary) + climate
     cold = warmup_factor(t_steps, q.auxiliary) if q.transmission.cold_drag_torque_Nm else 0.0
+    # temperature-dependent parasitic force, as a drag torque at the motor shaft (while the wheels turn)
+    extra = th.drag_force_N * p.wheel_radius_m / p.gear_ratio
     # battery charge power: P_e + P_aux ≥ −P_charge_max
     pe_floor = -q.battery.charge_power_max_W - aux
     pe_env = motor.electric_power_W(t_regen_env, w)
@@ -134,14 +143,14 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     if np.any(need):
         t_regen[need] = motor.regen_torque_for_power_Nm(w[need], pe_floor[need], t_regen_env[need])
     # the wheel torque the motor can absorb at that shaft torque (rotor inertia is on the motor side)
-    tw_min = np.minimum(tx.wheel_torque_for_shaft_Nm(t_regen - rotor_torque, w, p, q.transmission, cold), 0.0)
+    tw_min = np.minimum(tx.wheel_torque_for_shaft_Nm(t_regen - rotor_torque, w, p, q.transmission, cold, extra), 0.0)
     tw_motor = np.where(tw_demand < tw_min, tw_min, tw_demand)
     tw_motor = np.where(moving, tw_motor, 0.0)
     brake_torque = tw_motor - np.where(moving, tw_demand, 0.0)   # ≥ 0
     brake_force = brake_torque / p.wheel_radius_m
 
     # --- transmission
-    t_shaft = np.where(moving, tx.shaft_torque_Nm(tw_motor, w, p, q.transmission, cold), 0.0)
+    t_shaft = np.where(moving, tx.shaft_torque_Nm(tw_motor, w, p, q.transmission, cold, extra), 0.0)
     t_motor = t_shaft + rotor_torque
     wheel_power = tw_motor * vb.wheel_speed_radps
     trans_loss = (t_shaft * w - wheel_power) * ts_s
@@ -164,7 +173,9 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
 
     # --- battery
     p_term = p_elec + aux
-    bat = battery_block(p_term, ts_s, q.battery, initial_soc)
+    r_factor = battery_resistance_factor(q.ambient_C, q.battery.resistance_activation_energy_J_per_mol,
+                                         q.battery.resistance_reference_C)
+    bat = battery_block(p_term, ts_s, q.battery, initial_soc, resistance_factor=r_factor)
 
     # --- energies per step
     drag_J = vb.drag_force_N * vb.speed_mean_mps * ts_s
@@ -193,6 +204,8 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
         "motor_friction_loss_W": groups["friction_W"],
         "motor_inverter_loss_W": groups["inverter_W"],
         "auxiliary_power_W": aux,
+        "climate_power_W": climate,
+        "parasitic_drag_N": th.drag_force_N,
         "battery_power_W": p_term,
         "battery_current_A": bat.current_A,
         "battery_voc_V": bat.voc_V,

@@ -60,6 +60,37 @@ class TransmissionParams(Frozen):
         "decaying as exp(−t/τ) with τ = auxiliary.warmup_time_constant_s and t the trace's time since "
         "key-on. 0 by default; calibrated for the i3 cold-start test.",
     )
+    temperature_drag_N: float = Field(
+        0.0, ge=0,
+        description="Scale F_T of the temperature-dependent parasitic force at the wheels (tyres, gear oil, "
+        "bearing grease): F = F_T·(exp(−b·(θ − T_ref)) − 1) with θ the driveline temperature minus its warm "
+        "rise (= ambient once warm). An exponential in temperature approximates the Andrade/Vogel "
+        "viscosity law of gear oil and the tyres' rolling-resistance temperature correction (ISO 28580 "
+        "uses 0.008/K) over −10 to 40 °C. 0 by default (no temperature effect); bmw-i3: fitted "
+        "(ecocacc calibrate, configs/presets/bmw-i3.yaml). Applied as a shaft drag torque F·rw/gr while "
+        "the wheels turn; negative above T_ref (less loss than at the calibration temperature).",
+    )
+    temperature_drag_per_K: float = Field(
+        0.025, ge=0,
+        description="b of temperature_drag_N (1/K). Default 0.025/K, our round value for the viscosity of "
+        "a 75W gear oil, whose viscosity about halves per 25-30 K; bmw-i3: fitted.",
+    )
+    temperature_reference_C: float = Field(
+        23.0,
+        description="T_ref of temperature_drag_N: the (warm) temperature at which the calibrated loss "
+        "factors hold. 23 °C, the evaluator's default ambient, so the default result is unchanged.",
+    )
+    warm_rise_K: float = Field(
+        0.0, ge=0,
+        description="ΔT_w: after a cold start (climate.cold_start) the driveline is colder than when warm "
+        "by ΔT_w·exp(−t/τ_w): θ = ambient − ΔT_w·exp(−t/τ_w). 0 by default; bmw-i3: fitted (the cold-start "
+        "excess of UDDS bag 1 in all three Argonne tests).",
+    )
+    warm_time_constant_s: float = Field(
+        600.0, gt=0,
+        description="τ_w of warm_rise_K (first-order lumped warm-up, also the cool-down while parked). "
+        "Default 600 s, our choice; bmw-i3: fitted.",
+    )
 
 
 class MotorParams(Frozen):
@@ -136,6 +167,61 @@ class AuxiliaryParams(Frozen):
     )
 
 
+class ClimateParams(Frozen):
+    """Cabin climate load: a lumped (one-node) cabin thermal model with heating and cooling set points.
+
+    C·dT_cab/dt = Q_hvac − UA·(T_cab − T_amb) (the one-node cabin of FASTSim's LumpedCabin and of
+    Kambly & Bradley, J. Power Sources 259 (2014), without solar load: the dynamometer cell has none).
+    The HVAC delivers what brings the cabin to the heating set point (below it) or the cooling set point
+    (above it) within one step, capped at heater_max_W / cooling_max_W; between the set points it only
+    ventilates (the blower is in the auxiliary load). Electric power at the battery: Q/η_heater when
+    heating (resistive PTC heater), |Q|/COP when cooling (vapour-compression A/C). A warm start
+    (cold_start false) begins at the set point; a cold start (the car soaked at ambient) begins at
+    ambient and shows the warm-up (pull-down) transient at full capacity.
+    """
+
+    enabled: bool = Field(True, description="False: no climate load (the auxiliary load alone).")
+    heating_set_point_C: float = Field(
+        22.0, description="Cabin heating set point. 22 °C ≈ the 72 °F automatic setting of the EPA/SAE "
+        "cold and hot climate tests (SAE J1634, EPA 5-cycle).",
+    )
+    cooling_set_point_C: float = Field(
+        23.0, description="Cabin cooling set point. 23 °C, our choice: a 1 K comfort band above the heating "
+        "set point in which the climate only ventilates (the 22.7 °C Argonne test shows the auxiliary "
+        "load alone at standstill), so the default ambient 23 °C has no climate load.",
+    )
+    cabin_conductance_W_per_K: float = Field(
+        60.0, gt=0, description="UA, cabin to ambient including ventilation air. Default 60 W/K, the order "
+        "of lumped cabin models of compact cars (Kambly & Bradley 2014); bmw-i3: fitted.",
+    )
+    cabin_capacity_J_per_K: float = Field(
+        1.0e5, gt=0, description="C, cabin air, seats and trim. Default 1e5 J/K, our order-of-magnitude "
+        "estimate (≈ 100 kg of interior at ~1 kJ/(kg·K)); bmw-i3: fitted.",
+    )
+    heater_max_W: float = Field(
+        5500.0, gt=0, description="Largest heating power (thermal). Default 5.5 kW, the i3's high-voltage "
+        "PTC heater rating; bmw-i3: fitted (includes the battery heater at a cold start).",
+    )
+    heater_efficiency: float = Field(
+        1.0, gt=0, le=5,
+        description="Heat delivered per electric power: 1 for a resistive PTC heater (all electric power "
+        "becomes heat; the 2016 i3 without heat-pump option), a COP of 2-3 for a heat pump.",
+    )
+    cooling_cop: float = Field(
+        2.0, gt=0, description="Coefficient of performance of the A/C (heat removed per electric power, "
+        "compressor and fans). Default 2, typical of automotive A/C at 35 °C; bmw-i3: fitted.",
+    )
+    cooling_max_W: float = Field(
+        4000.0, gt=0, description="Largest cooling power (thermal). Default 4 kW, our estimate for a compact "
+        "car's A/C; bmw-i3: fitted.",
+    )
+    cold_start: bool = Field(
+        False, description="True: the car was soaked at ambient (cabin at ambient, driveline cold) at t = 0, "
+        "as in the Argonne tests. False (default): a warmed-up car, cabin at the set point, driveline "
+        "warm (a scenario window taken from the middle of a trip).",
+    )
+
+
 class BatteryParams(Frozen):
     """Battery pack: cells in series/parallel, OCV and resistance vs SOC."""
 
@@ -162,6 +248,17 @@ class BatteryParams(Frozen):
         description="Cell internal resistance when charging (regeneration), slightly higher (our estimate).",
     )
     initial_soc: float = Field(0.8, ge=0, le=1, description="SOC at t = 0. Our choice (0.8).")
+    resistance_activation_energy_J_per_mol: float = Field(
+        0.0, ge=0,
+        description="Arrhenius temperature dependence of the internal resistance, "
+        "R(T) = R(T_ref)·exp(Ea/R_gas·(1/T − 1/T_ref)) (Waag, Käbitz & Sauer, Applied Energy 102 (2013): "
+        "Li-ion impedance vs temperature), with the battery at the ambient temperature (soaked; self-heating "
+        "not modelled). 0: no temperature dependence. bmw-i3: fitted to the 1-s voltage response to "
+        "current steps of the three Argonne tests (ecocacc calibrate).",
+    )
+    resistance_reference_C: float = Field(
+        23.0, description="T_ref at which the resistance tables hold. 23 °C (our choice: the default ambient).",
+    )
     cell_current_max_discharge_A: float = Field(
         330.0, gt=0, description="Cell discharge current limit (10 C for the 33 Ah cell; bmw-i3: ≈ 4 C ≈ 400 A pack). Checked, not clipped.")
     cell_current_max_charge_A: float = Field(
@@ -203,6 +300,13 @@ class QSSParams(Frozen):
     motor: MotorParams = MotorParams()
     auxiliary: AuxiliaryParams = AuxiliaryParams()
     battery: BatteryParams = BatteryParams()
+    climate: ClimateParams = ClimateParams()
+    ambient_C: float = Field(
+        23.0, ge=-40, le=50,
+        description="Ambient (and soaked battery) temperature. Default 23 °C: the middle of the "
+        "FTP test-cell range 20-30 °C; drives the climate load, the battery resistance and the "
+        "temperature-dependent drag.",
+    )
     source: str = Field("defaults", description="Where this parameter set came from.")
 
     def with_overrides(self, overrides: Mapping[str, Any] | None, prefix: str = "evaluator") -> "QSSParams":
@@ -218,15 +322,38 @@ class QSSParams(Frozen):
         return build(QSSParams, data, prefix)
 
 
+PRESETS_DIR = Path(__file__).resolve().parents[2] / "configs" / "presets"
+BMW_I3_PRESET_FILE = PRESETS_DIR / "bmw-i3.yaml"
+"""The one place of the bmw-i3's calibrated values, written by the command in its ``source`` key."""
+
+
+def _i3_calibrated() -> dict:
+    """The evaluator overrides of configs/presets/bmw-i3.yaml ({} when the file is absent)."""
+    import yaml
+
+    if not BMW_I3_PRESET_FILE.exists():
+        return {}
+    return dict((yaml.safe_load(BMW_I3_PRESET_FILE.read_text()) or {}).get("evaluator") or {})
+
+
 def _thesis() -> QSSParams:
-    return QSSParams(
+    q = QSSParams(
         motor=MotorParams(
             # 0.035 kg·m² rotor behind a notional 9:1 reduction, seen at the wheel-equivalent shaft.
             rotor_inertia_kgm2=0.035 * 9.0**2,
         ),
         source="thesis preset: transmission η 0.9 (thesis §4.2); 12 kW map scaled to 60 kW/700 Nm; "
-        "battery, inertia and regeneration values are documented estimates",
+        "battery, inertia and regeneration values are documented estimates; climate, battery activation "
+        "energy and temperature drag from the bmw-i3 calibration (a car of the same class)",
     )
+    # The thesis car has no measured climate: it borrows the i3's cabin model, the battery's activation
+    # energy and the driveline's temperature law (the parasitic force scaled by mass, like rolling resistance).
+    cal = _i3_calibrated()
+    tr = {k: v for k, v in (cal.get("transmission") or {}).items() if k.startswith(("temperature_", "warm_"))}
+    if "temperature_drag_N" in tr:
+        tr["temperature_drag_N"] = tr["temperature_drag_N"] * 1200.0 / 1443.0
+    bat = {k: v for k, v in (cal.get("battery") or {}).items() if k.startswith("resistance_")}
+    return q.with_overrides({"climate": cal.get("climate") or {}, "transmission": tr, "battery": bat})
 
 
 def _bmw_i3() -> QSSParams:
@@ -234,14 +361,12 @@ def _bmw_i3() -> QSSParams:
     base = BatteryParams()
     return QSSParams(
         vehicle=VehicleBlockParams(wheel_inertia_kgm2=4 * 0.7),
-        # Calibrated (ecocacc validate-measured, phases 1, 3, 6 of Argonne D3 test 61505019; see
-        # ecocacc.qss.measured): loss-group factors, regenerative torque cap and the warm auxiliary
-        # load (measured at standstill; the README says "about 250 W"). The cold-start drag of that
-        # test is left out of the preset.
+        # Loss-group factors, auxiliary load, climate, temperature drag and the battery's activation
+        # energy: configs/presets/bmw-i3.yaml (ecocacc calibrate on the three Argonne tests), applied
+        # below. The regenerative torque cap 83.5 Nm is the earlier fit on test 61505019 (phases 1, 3, 6,
+        # bounded search), kept fixed by the three-test calibration.
         motor=MotorParams(rotor_inertia_kgm2=0.035, regen_fade_zero_mps=0.5, regen_fade_full_mps=2.5,
-                          copper_loss_scale=0.919, speed_loss_scale=0.583, inverter_loss_scale=0.170,
                           regen_torque_max_Nm=83.5),
-        auxiliary=AuxiliaryParams(power_W=256.0),
         battery=BatteryParams(
             cells_series=96, cells_parallel=1, cell_capacity_Ah=94.0,
             cell_resistance_discharge_ohm=tuple(x * r for x in base.cell_resistance_discharge_ohm),
@@ -250,9 +375,10 @@ def _bmw_i3() -> QSSParams:
             charge_power_max_W=50_000.0,
         ),
         source="bmw-i3 preset: datasheet facts of shared/data/argonne-bmw-i3/README.md; motor loss "
-        "factors, regenerative cap and auxiliary load calibrated on Argonne D3 test 61505019 phases 1, 3, 6; "
+        "factors, auxiliary load, climate, temperature drag and battery activation energy from "
+        "configs/presets/bmw-i3.yaml (ecocacc calibrate on Argonne D3 tests 61505019, 61505024, 61505039); "
         "inertia, resistance and regeneration fade are documented estimates",
-    )
+    ).with_overrides(_i3_calibrated())
 
 
 QSS_PRESETS = {"thesis": _thesis, "bmw-i3": _bmw_i3}
