@@ -56,7 +56,9 @@ class ScenarioSpec(BaseModel):
     evaluator: dict[str, Any] = Field(
         default_factory=dict,
         description="Overrides of the backward evaluator's parameters, {block: {field: value}} "
-        "(ecocacc.qss.params.QSSParams; blocks vehicle, transmission, motor, auxiliary, battery).",
+        "(ecocacc.qss.params.QSSParams; blocks vehicle, transmission, motor, auxiliary, battery, climate), "
+        "ambient_C (default 23 °C) and preset (an evaluator preset file from `ecocacc calibrate`, relative "
+        "to the scenario file, applied before the other keys).",
     )
 
     @model_validator(mode="after")
@@ -170,9 +172,14 @@ def load_scenario(path: str | Path) -> Scenario:
     except ParameterError as exc:
         raise InputError(name, exc.key, exc.value, exc.accepted) from None
     from .qss.params import qss_params_for
+    from .qss.presets import apply_preset_file, split_preset
 
+    preset_file, evaluator_over = split_preset(spec.evaluator, path.parent, name)
+    qss_params = qss_params_for(preset)
+    if preset_file is not None:
+        qss_params = apply_preset_file(qss_params, preset_file)
     try:
-        qss_params = qss_params_for(preset).with_overrides(spec.evaluator, "evaluator")
+        qss_params = qss_params.with_overrides(evaluator_over, "evaluator")
     except ParameterError as exc:
         raise InputError(name, exc.key, exc.value, exc.accepted) from None
     controllers = {cname: parse_controller(name, cname, craw) for cname, craw in spec.controllers.items()}

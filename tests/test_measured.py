@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 from click.testing import CliRunner
 
 from ecocacc.cli import main
@@ -65,40 +66,94 @@ def test_reader_errors(tmp_path, case, words):
     assert r.exit_code == 2 and "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
 
 
+TESTS = {name: SHARED_DATA / "argonne-bmw-i3" / f"{name}.txt" for name in ("61505019", "61505024", "61505039")}
+README_KWH = {  # the data README's measured energies (integral of V·I per phase)
+    "61505019": {1: 0.677, 2: 0.572, 3: 1.898, 4: 0.616, 5: 0.538, 6: 0.454, 7: 1.528},
+    "61505024": {1: 0.835, 2: 0.681, 3: 1.936, 4: 0.724, 5: 0.648, 6: 0.511, 7: 1.620},
+    "61505039": {1: 1.797, 2: 1.338, 3: 2.837, 4: 1.238, 5: 1.129, 6: 0.666, 7: 1.985},
+}
+needs_data = pytest.mark.skipif(not D3.exists(), reason="shared Argonne data not present")
+
+
 @pytest.fixture(scope="module")
 def measured_json():
-    r = CliRunner().invoke(main, ["validate-measured", str(D3), "--vehicle", "bmw-i3", "--format", "json"])
-    assert r.exit_code == 0, r.output
-    return json.loads(r.output)
+    out = {}
+    for name, path in TESTS.items():
+        r = CliRunner().invoke(main, ["validate-measured", str(path), "--vehicle", "bmw-i3", "--format", "json"])
+        assert r.exit_code == 0, r.output
+        out[name] = json.loads(r.output)
+    return out
 
 
-@pytest.mark.skipif(not D3.exists(), reason="shared Argonne data not present")
-def test_validate_measured_bmw_i3_within_acceptance(measured_json):
-    d = measured_json
+@needs_data
+@pytest.mark.parametrize("name", list(TESTS))
+def test_validate_measured_bmw_i3_within_acceptance(measured_json, name):
+    """The shipped preset predicts each of the three climates: every phase within ±5 %, the total within ±3 %."""
+    d = measured_json[name]
     assert set(d["phases"]) == {str(p) for p in range(1, 8)}
     for p, row in d["phases"].items():
         assert {"predicted_kWh", "measured_kWh", "error_pct"} <= set(row)
-        assert abs(row["error_pct"]) <= 5.0, (p, row)
+        assert abs(row["error_pct"]) <= 5.0, (name, p, row)
+        assert row["measured_kWh"] == pytest.approx(README_KWH[name][int(p)], abs=0.0015)
+    assert {"predicted_kWh", "measured_kWh", "error_pct"} <= set(d["total"])
     assert abs(d["total"]["error_pct"]) <= 3.0
-    # the README's measured energies (integral of V·I per phase)
-    readme = {1: 0.677, 2: 0.572, 3: 1.898, 4: 0.616, 5: 0.538, 6: 0.454, 7: 1.528}
-    for p, e in readme.items():
-        assert d["phases"][str(p)]["measured_kWh"] == pytest.approx(e, abs=0.0015)
-    # the calibration used only phases 1, 3, 6; the others are validation
-    assert d["calibration"]["phases"] == [1, 3, 6]
-    assert {row["role"] for p, row in d["phases"].items() if int(p) in (2, 4, 5, 7)} == {"validation"}
     # the tractive-effort fit's inertia is the test mass
     assert d["road_load_fit"]["inertia_kg"] == pytest.approx(1443, rel=0.03)
 
 
-@pytest.mark.skipif(not D3.exists(), reason="shared Argonne data not present")
-def test_preset_carries_the_calibrated_values(measured_json):
-    from ecocacc.qss.params import qss_params_for
+@needs_data
+def test_climate_load_follows_the_ambient(measured_json):
+    clim = {n: sum(r["predicted_climate_kWh"] for r in d["phases"].values()) for n, d in measured_json.items()}
+    assert clim["61505019"] == 0.0                   # 22.7 °C: ventilation only
+    assert 0 < clim["61505024"] < clim["61505039"]   # cooling at 35 °C, more heating at −6 °C
+    assert measured_json["61505039"]["ambient_C"] == pytest.approx(-5.97, abs=0.01)
 
-    cal = measured_json["calibration"]["values"]
-    q = qss_params_for("bmw-i3")
-    assert q.motor.copper_loss_scale == pytest.approx(cal["motor.copper_loss_scale"], abs=0.01)
-    assert q.motor.speed_loss_scale == pytest.approx(cal["motor.speed_loss_scale"], abs=0.01)
-    assert q.motor.inverter_loss_scale == pytest.approx(cal["motor.inverter_loss_scale"], abs=0.01)
-    assert q.motor.regen_torque_max_Nm == pytest.approx(cal["motor.regen_torque_max_Nm"], abs=1.0)
-    assert q.auxiliary.power_W == pytest.approx(cal["auxiliary.power_W"], abs=2.0)
+
+@needs_data
+def test_validate_measured_only_predicts(tmp_path):
+    """No fit on the file: the shipped preset named explicitly gives the same numbers, another preset others."""
+    from ecocacc.qss.params import BMW_I3_PRESET_FILE
+
+    args = ["validate-measured", str(D3), "--vehicle", "bmw-i3", "--format", "json"]
+    a = json.loads(CliRunner().invoke(main, args).output)
+    b = json.loads(CliRunner().invoke(main, args + ["--preset", str(BMW_I3_PRESET_FILE)]).output)
+    assert a["total"]["predicted_kWh"] == b["total"]["predicted_kWh"]
+    other = tmp_path / "p.yaml"
+    other.write_text(BMW_I3_PRESET_FILE.read_text().replace("power_W: 210.533", "power_W: 310.533"))
+    c = json.loads(CliRunner().invoke(main, args + ["--preset", str(other)]).output)
+    extra_kWh = 100.0 * sum(r["duration_s"] for r in a["phases"].values()) / 3.6e6
+    assert c["total"]["predicted_kWh"] - a["total"]["predicted_kWh"] == pytest.approx(extra_kWh, rel=1e-3)
+    assert c["total"]["measured_kWh"] == a["total"]["measured_kWh"]
+
+
+@needs_data
+def test_calibrate_writes_a_preset_that_validate_measured_uses(tmp_path):
+    """`calibrate` on one test: prints values with intervals and phase errors, writes a usable preset file."""
+    out = tmp_path / "warm.yaml"
+    r = CliRunner().invoke(main, ["calibrate", str(D3), "--vehicle", "bmw-i3", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "motor.copper_loss_scale" in r.output and "95 % interval" in r.output and "RMS" in r.output
+    raw = yaml.safe_load(out.read_text())
+    assert raw["vehicle"] == "bmw-i3" and raw["fit"]["files"] == ["61505019.txt"]
+    assert raw["fit"]["phases"] == list(range(1, 8))
+    v = CliRunner().invoke(main, ["validate-measured", str(D3), "--vehicle", "bmw-i3", "--preset", str(out),
+                                  "--format", "json"])
+    assert v.exit_code == 0, v.output
+    d = json.loads(v.output)
+    assert d["total"]["error_pct"] == pytest.approx(raw["fit"]["phase_error_pct"]["61505019.txt"]["total"], abs=1e-9)
+
+
+@needs_data
+@pytest.mark.slow
+def test_shipped_preset_is_reproduced_by_its_command(tmp_path):
+    """The command in configs/presets/bmw-i3.yaml's `source` reproduces its values (about a minute)."""
+    from ecocacc.qss.params import BMW_I3_PRESET_FILE
+
+    shipped = yaml.safe_load(BMW_I3_PRESET_FILE.read_text())
+    out = tmp_path / "i3.yaml"
+    r = CliRunner().invoke(main, ["calibrate", *(str(p) for p in TESTS.values()), "--vehicle", "bmw-i3", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    new = yaml.safe_load(out.read_text())
+    for block, fields in shipped["evaluator"].items():
+        for k, val in fields.items():
+            assert new["evaluator"][block][k] == pytest.approx(val, rel=1e-3), (block, k)

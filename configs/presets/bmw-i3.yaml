@@ -5,20 +5,20 @@ evaluator:
   auxiliary:
     power_W: 210.533
   motor:
-    copper_loss_scale: 1.44166
-    speed_loss_scale: 0.311484
-    inverter_loss_scale: 0.376291
+    copper_loss_scale: 1.41395
+    speed_loss_scale: 0.306139
+    inverter_loss_scale: 0.443385
   transmission:
-    temperature_drag_N: 7.34773
-    temperature_drag_per_K: 0.0627648
-    warm_rise_K: 30.809
-    warm_time_constant_s: 3696.18
+    temperature_drag_N: 7.82011
+    temperature_drag_per_K: 0.0674739
+    warm_rise_K: 27.8047
+    warm_time_constant_s: 2978.58
   climate:
-    cabin_conductance_W_per_K: 60.0016
-    cabin_capacity_J_per_K: 95069.1
-    heater_max_W: 5474.11
-    cooling_cop: 1.61274
-    cooling_max_W: 3833.9
+    cabin_conductance_W_per_K: 55.9786
+    cabin_capacity_J_per_K: 85936.5
+    heater_max_W: 5054.41
+    cooling_cop: 1.49402
+    cooling_max_W: 3480.0
   battery:
     resistance_activation_energy_J_per_mol: 19744.0
 fit:
@@ -44,65 +44,65 @@ fit:
     auxiliary.power_W:
       value: 210.533
     motor.copper_loss_scale:
-      value: 1.44166
+      value: 1.41395
       ci95:
-      - 1.17347
-      - 1.70986
+      - 1.14528
+      - 1.68263
     motor.speed_loss_scale:
-      value: 0.311484
+      value: 0.306139
       ci95:
-      - 0.222275
-      - 0.400693
+      - 0.227995
+      - 0.384283
     motor.inverter_loss_scale:
-      value: 0.376291
+      value: 0.443385
       ci95:
-      - 0.229092
-      - 0.52349
+      - 0.285708
+      - 0.601062
     transmission.temperature_drag_N:
-      value: 7.34773
+      value: 7.82011
       ci95:
-      - 1.93993
-      - 12.7555
+      - 3.09362
+      - 12.5466
     climate.cabin_conductance_W_per_K:
-      value: 60.0016
+      value: 55.9786
       ci95:
-      - 58.9372
-      - 61.066
+      - 53.0728
+      - 58.8843
     climate.cabin_capacity_J_per_K:
-      value: 95069.1
+      value: 85936.5
       ci95:
-      - 94309.9
-      - 95828.4
+      - 81627.7
+      - 90245.2
     climate.heater_max_W:
-      value: 5474.11
+      value: 5054.41
       ci95:
-      - 5471.16
-      - 5477.07
+      - 4803.13
+      - 5305.7
     climate.cooling_cop:
-      value: 1.61274
+      value: 1.49402
       ci95:
-      - 1.45846
-      - 1.76703
+      - 1.3394
+      - 1.64864
     climate.cooling_max_W:
-      value: 3833.9
+      value: 3480.0
       ci95:
-      - 3757.48
-      - 3910.32
+      - 3295.95
+      - 3664.06
     transmission.temperature_drag_per_K:
-      value: 0.0627648
+      value: 0.0674739
       ci95:
-      - 0.048884
-      - 0.0766456
+      - 0.0533267
+      - 0.081621
     transmission.warm_rise_K:
-      value: 30.809
+      value: 27.8047
       ci95:
-      - 21.7423
-      - 39.8758
+      - 21.26
+      - 34.3493
     transmission.warm_time_constant_s:
-      value: 3696.18
+      value: 2978.58
       ci95:
-      - 2130.38
-      - 5261.97
+      - 2022.76
+      - 3934.41
     battery.resistance_activation_energy_J_per_mol:
       value: 19744.0
       ci95:
@@ -115,9 +115,9 @@ fit:
     climate.heater_efficiency: 1.0
     transmission.temperature_reference_C: 23.0
   rms_W:
-    61505019.txt: 372.033
-    61505024.txt: 456.29
-    61505039.txt: 1169.1
+    61505019.txt: 375.456
+    61505024.txt: 456.28
+    61505039.txt: 1159.21
   battery_resistance:
     activation_energy_J_per_mol: 19744.0
     points:
@@ -138,29 +138,29 @@ fit:
     - 60956.8
   phase_error_pct:
     61505019.txt:
-      '1': -3.46108
-      '2': 1.44998
-      '3': -0.443714
-      '4': 0.39842
-      '5': 2.63534
-      '6': 2.39434
-      '7': 3.31903
-      total: 0.8701
+      '1': -3.05638
+      '2': 2.30873
+      '3': -0.762697
+      '4': 0.716614
+      '5': 3.81052
+      '6': 2.63392
+      '7': 3.177
+      total: 1.01006
     61505024.txt:
-      '1': 1.97518
-      '2': -3.96876
-      '3': -0.246391
-      '4': 0.0590022
-      '5': -0.523878
-      '6': -4.74733
-      '7': -0.828934
-      total: -0.804908
+      '1': 1.62816
+      '2': -3.10547
+      '3': -0.362628
+      '4': 0.39302
+      '5': 0.49608
+      '6': -4.48058
+      '7': -0.89014
+      total: -0.65924
     61505039.txt:
-      '1': -0.207793
-      '2': 1.34069
-      '3': -0.170124
-      '4': 2.17298
-      '5': 0.381583
-      '6': -4.04683
-      '7': 0.148334
-      total: 0.151083
+      '1': -0.222864
+      '2': 0.74495
+      '3': 0.0727209
+      '4': 1.26027
+      '5': -0.203769
+      '6': -4.25906
+      '7': 0.350651
+      total: -0.00047146

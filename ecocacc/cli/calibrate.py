@@ -33,9 +33,11 @@ def calibration_report(cal, checks) -> dict:
               help="Vehicle preset of the tested car (its datasheet values are not fitted).")
 @click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Evaluator preset YAML to write (name it with --preset or a scenario's evaluator: {preset: FILE}).")
+@click.option("--phases", default="1,2,3,4,5,6,7", show_default=True,
+              help="Drive phases to fit on, comma-separated (the others are left for validation).")
 @format_option("table", "json")
 @handle_errors
-def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, fmt: str):
+def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, phases: str, fmt: str):
     """Fit the evaluator on the drive phases (1-7) of one or more Argonne D3 tests and write a preset.
 
     Fitted jointly on all FILES: motor loss-group factors, the parasitic
@@ -55,12 +57,20 @@ def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, fmt: str):
     if out.exists() and out.is_dir():
         from ..errors import InputError, Problem
         raise InputError(str(out), None, Problem("a directory"), "the path of a YAML file to write")
+    try:
+        chosen = tuple(sorted({int(x) for x in phases.split(",") if x.strip()}))
+    except ValueError:
+        chosen = ()
+    if not chosen or any(p not in DRIVE_PHASES for p in chosen):
+        from ..errors import InputError
+        raise InputError(None, "--phases", phases, f"comma-separated drive phases among {', '.join(map(str, DRIVE_PHASES))}")
     tests = [read_argonne(f) for f in files]
     pr = get_preset(vehicle)
-    cal = fit(tests, pr, qss_params_for(pr), DRIVE_PHASES)
+    cal = fit(tests, pr, qss_params_for(pr), chosen)
     checks = {Path(t.source).name: validate(t, pr, cal.qss) for t in tests}
     rep = calibration_report(cal, checks)
-    command = f"ecocacc calibrate {' '.join(Path(f).name for f in files)} --vehicle {vehicle}"
+    command = (f"ecocacc calibrate {' '.join(Path(f).name for f in files)} --vehicle {vehicle}"
+               + ("" if chosen == DRIVE_PHASES else f" --phases {','.join(map(str, chosen))}"))
     write_preset_file(out, vehicle, command, cal.overrides(), rep)
     if fmt == "json":
         click.echo(to_json(rep))
@@ -77,7 +87,8 @@ def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, fmt: str):
         for p in cal.resistance.get("points", []):
             click.echo(f"  battery 1-s resistance {p['file']}: {p['resistance_mohm']:.1f} mΩ at {p['ambient_C']:.1f} °C")
         click.echo("RMS of the 10-s residuals: " + ", ".join(f"{f} {r:.0f} W" for f, r in cal.rms_W.items()))
-        click.echo("phase errors with the fitted preset (fit check, %):")
+        click.echo("phase errors with the fitted preset (%; fit check on the fitted phases"
+                   + ("" if chosen == DRIVE_PHASES else f" {','.join(map(str, chosen))}, validation on the others") + "):")
         for f, res in checks.items():
             click.echo(f"  {f}: " + "  ".join(f"{r['phase']}: {r['error_pct']:+.2f}" for r in res.rows)
                        + f"  total: {res.total['error_pct']:+.2f}")

@@ -25,6 +25,7 @@ def energy_report(r) -> dict:
         "soc_initial": t["soc_initial"],
         "soc_final": t["soc_final"],
         "breakdown_kWh": {k[:-2]: t[k] / J_PER_KWH for k in ENERGY_TERMS},
+        "climate_kWh": float(r.steps["climate_power_W"].sum()) * r.ts_s / J_PER_KWH,
         "balance_relative": t["balance_relative"],
         **r.counts,
         "messages": r.messages,
@@ -56,11 +57,17 @@ def energy_table(rep: dict, title: str) -> str:
 @click.option("--ts-s", type=float, default=0.1, show_default=True, help="Evaluation step; the trace is resampled onto it.")
 @click.option("--initial-soc", type=click.FloatRange(0, 1), default=None, help="Initial SOC (default: the preset's).")
 @click.option("--nominal-drag", is_flag=True, help="Ignore the gap: cd = cd0 (no slipstream).")
+@click.option("--ambient-C", "ambient_C", type=click.FloatRange(-40, 50), default=None,
+              help="Ambient temperature (climate load, battery resistance, drag); default 23 °C.")
+@click.option("--cold-start", is_flag=True, help="The car starts soaked at ambient (cabin and driveline warm-up).")
+@click.option("--preset", "preset_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Evaluator preset YAML (from `ecocacc calibrate`).")
 @format_option("table", "json")
 @click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the per-step results (.parquet or .csv).")
 @handle_errors
-def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: bool, fmt: str, out: Path | None):
+def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: bool, ambient_C, cold_start: bool,
+             preset_file: Path | None, fmt: str, out: Path | None):
     """Battery energy and its breakdown for a speed TRACE (CSV/Parquet: t_s, speed_mps[, gap_m]).
 
     Without a gap_m column there is no slipstream (cd = cd0).
@@ -69,16 +76,26 @@ def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: 
     Example:
       ecocacc evaluate traces/udds.csv --vehicle bmw-i3
       ecocacc evaluate runs/x/trace.parquet --format json -o energy.parquet
+      ecocacc evaluate traces/udds.csv --vehicle bmw-i3 --ambient-C -7 --cold-start
     """
     if out is not None:
         check_output_path(out)
     tr = load_speed_trace(trace, ts_s)
     pr = get_preset(vehicle)
-    r = qss_evaluate(tr.speed_mps, tr.gap_m, tr.ts_s, pr, qss_params_for(pr), nominal_drag=nominal_drag,
+    q = qss_params_for(pr)
+    if preset_file is not None:
+        from ..qss.presets import apply_preset_file
+
+        q = apply_preset_file(q, preset_file, vehicle)
+    if ambient_C is not None:
+        q = q.with_overrides({"ambient_C": ambient_C})
+    if cold_start:
+        q = q.with_overrides({"climate": {"cold_start": True}})
+    r = qss_evaluate(tr.speed_mps, tr.gap_m, tr.ts_s, pr, q, nominal_drag=nominal_drag,
                      initial_soc=initial_soc, t0_s=float(tr.t_s[0]))
     if out is not None:
         write_table_atomic(r.to_pandas(), out)
-    rep = {"trace": str(trace), "vehicle": vehicle, **energy_report(r)}
+    rep = {"trace": str(trace), "vehicle": vehicle, "ambient_C": q.ambient_C, **energy_report(r)}
     if fmt == "json":
         click.echo(to_json(rep))
     else:

@@ -4,8 +4,9 @@ Three relations, each with its source in the Field descriptions of
 :mod:`ecocacc.qss.params`:
 
 - cabin (:class:`~ecocacc.qss.params.ClimateParams`): one thermal node,
-  ``C·dT/dt = Q − UA·(T − T_amb)``; Q brings the cabin to the heating or the
-  cooling set point within one step, capped at the heater's / A/C's capacity;
+  ``C·dT/dt = Q − UA·(T − T_amb)``; below the heating set point the heater,
+  above the cooling one the A/C, delivers the Q that brings the cabin to its
+  set point within one step, capped at its capacity (and never reversed);
   electric power Q/η_heater (heating) or |Q|/COP (cooling);
 - driveline (:class:`~ecocacc.qss.params.TransmissionParams`): the parasitic
   force ``F_T·(exp(−b·(θ − T_ref)) − 1)`` at the wheels, θ = T_amb − ΔT_w·w,
@@ -121,6 +122,9 @@ def thermal_profile(t_s, q: QSSParams, on=None, ambient_C: float | None = None) 
     UA, C = c.cabin_conductance_W_per_K, c.cabin_capacity_J_per_K
     qh, qc = c.heater_max_W, c.cooling_max_W
     T = amb if cold else steady_cabin
+    # the mode follows the ambient (an automatic climate heats below the heating set point, cools above
+    # the cooling one); the heat flow never reverses within a mode
+    heating, cooling = amb < heat_sp, amb > cool_sp
     cabin = np.empty(n)
     power = np.zeros(n)
     for k in range(n):
@@ -129,11 +133,11 @@ def thermal_profile(t_s, q: QSSParams, on=None, ambient_C: float | None = None) 
         loss = UA * (T - amb)
         Q = 0.0
         if on_mask[k] and h > 0:
-            if T < heat_sp:
-                Q = min(loss + C * (heat_sp - T) / h, qh)
+            if heating:
+                Q = min(max(loss + C * (heat_sp - T) / h, 0.0), qh)
                 power[k] = Q / c.heater_efficiency
-            elif T > cool_sp:
-                Q = max(loss + C * (cool_sp - T) / h, -qc)
+            elif cooling:
+                Q = max(min(loss + C * (cool_sp - T) / h, 0.0), -qc)
                 power[k] = -Q / c.cooling_cop
         T = T + (Q - loss) * h / C
     return ThermalProfile(t, power, cabin, drag, w)
