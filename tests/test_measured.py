@@ -147,7 +147,7 @@ def test_calibrate_writes_a_preset_that_validate_measured_uses(tmp_path):
 @needs_data
 @pytest.mark.slow
 def test_shipped_preset_is_reproduced_by_its_command(tmp_path):
-    """The command in configs/presets/bmw-i3.yaml's `source` reproduces its values (about a minute)."""
+    """The command in configs/presets/bmw-i3.yaml's `source` reproduces its values (20-60 s)."""
     from ecocacc.qss.params import BMW_I3_PRESET_FILE
 
     shipped = yaml.safe_load(BMW_I3_PRESET_FILE.read_text())
@@ -158,3 +158,18 @@ def test_shipped_preset_is_reproduced_by_its_command(tmp_path):
     for block, fields in shipped["evaluator"].items():
         for k, val in fields.items():
             assert new["evaluator"][block][k] == pytest.approx(val, rel=1e-3), (block, k)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--phases", "9"], ["--phases", "9"]),
+    (["--phases", "x"], ["--phases"]),
+])
+def test_calibrate_cli_errors_are_one_line(tmp_path, args, words):
+    p = synthetic(tmp_path)
+    r = CliRunner().invoke(main, ["calibrate", str(p), "-o", str(tmp_path / "o.yaml"), *args])
+    assert r.exit_code == 2 and "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+    for w in words:
+        assert w in r.output
+    assert not (tmp_path / "o.yaml").exists()
+    r = CliRunner().invoke(main, ["calibrate", str(tmp_path / "none.txt"), "-o", str(tmp_path / "o.yaml")])
+    assert r.exit_code == 2 and "missing file" in r.output and not (tmp_path / "o.yaml").exists()

@@ -20,6 +20,7 @@ def calibration_report(cal, checks) -> dict:
         "parameters": {k: {"value": v, **({"ci95": list(cal.ci95[k])} if k in cal.ci95 else {})}
                        for k, v in cal.values.items()},
         "fixed": cal.fixed,
+        "not_informed": cal.unidentified,
         "rms_W": cal.rms_W,
         "battery_resistance": cal.resistance,
         "phase_error_pct": {f: {str(r["phase"]): r["error_pct"] for r in res.rows} | {"total": res.total["error_pct"]}
@@ -81,8 +82,9 @@ def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, phases: str, fmt
         click.echo("parameters (value, 95 % interval; intervals assume independent 10-s residuals, so are optimistic):")
         for k, v in cal.values.items():
             ci = cal.ci95.get(k)
-            click.echo(f"  {k:<48} {v:12.5g}" + (f"   [{ci[0]:.4g}, {ci[1]:.4g}]" if ci else "   (measured at standstill)"
-                                                 if k == "auxiliary.power_W" else ""))
+            note = ("   (measured at standstill)" if k == "auxiliary.power_W" else
+                    "   (not informed by these tests: left at its start value)" if k in cal.unidentified else "")
+            click.echo(f"  {k:<48} {v:12.5g}" + (f"   [{ci[0]:.4g}, {ci[1]:.4g}]" if ci else note))
         click.echo("fixed (not fitted): " + ", ".join(f"{k} = {v:g}" for k, v in cal.fixed.items()))
         for p in cal.resistance.get("points", []):
             click.echo(f"  battery 1-s resistance {p['file']}: {p['resistance_mohm']:.1f} mΩ at {p['ambient_C']:.1f} °C")

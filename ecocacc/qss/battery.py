@@ -13,6 +13,9 @@ P > Voc²/(4R) (no real current; the step is given the maximum-power
 current I = Voc/(2R) and the unmet power is reported), the pack's
 discharge and charge current limits.
 
+R is multiplied by the Arrhenius temperature factor of
+:func:`ecocacc.qss.thermal.battery_resistance_factor` (1 at the reference 23 °C).
+
 Voc and R are taken at the SOC at the start of each step (explicit
 integration; at 0.1 s steps the SOC changes by ~1e-6 per step).
 """

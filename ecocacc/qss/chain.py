@@ -12,6 +12,9 @@ balance, per step and in total (all J, ``battery_chem_J = Σ Voc·I·Ts``):
                    + motor_loss + battery_loss + auxiliary − battery_unmet
 
 ``kinetic`` is the change of the kinetic energy of car, wheels and rotor.
+``auxiliary`` includes the cabin climate load and ``transmission_loss`` the
+temperature-dependent parasitic drag (:mod:`ecocacc.qss.thermal`; also per
+step as ``climate_power_W`` and ``parasitic_drag_N``).
 ``battery_unmet`` is non-zero only on steps beyond the battery's maximum
 power Voc²/4R (reported). Every term is computed from its own physical
 expression, and :attr:`EnergyResult.balance_residual_J` checks the sum.

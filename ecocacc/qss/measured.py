@@ -1,7 +1,8 @@
 """Check the evaluator against a real car's measured battery energy (Argonne D3 dynamometer data).
 
-Data: ``shared/data/argonne-bmw-i3/61505019.txt`` (2016 BMW i3 94 Ah on a
-chassis dynamometer, 10 Hz; see its README). Read in place, never copied.
+Data: ``shared/data/argonne-bmw-i3/615050{19,24,39}.txt`` (one 2016 BMW i3 94 Ah on a
+chassis dynamometer, 10 Hz, at 22.7, 35 and −7 °C nominal; see its README). Read in
+place, never copied.
 
 What is compared. For each drive phase (whole-number ``Phase_#`` 1-7; the
 fractional values are transition rows and are left out; a phase may consist
@@ -15,7 +16,9 @@ Road load. The dynamometer is set so that the car's powertrain works against
 its on-road load: the roller's programmed (set) load is the target road
 load minus the car's own losses on the rollers (tyres, driveline), so the
 measured ``Dyno_Tractive_Effort`` is *less* than what the powertrain
-supplies. The evaluator therefore uses the car's physical road load from
+supplies (the roller's set load is the same in every climate, so the car's
+own losses that grow in the cold reach the battery: the evaluator's
+temperature-dependent drag). The evaluator therefore uses the car's physical road load from
 the datasheet facts (m = 1443 kg, Af = 2.38 m², cd = 0.29, cr = 0.0064) with
 the air density of the road-load reference conditions, ρ = 1.167 kg/m³
 (SAE J2263 / EPA coast-down correction to 20 °C, 98.21 kPa), and only the
@@ -295,6 +298,8 @@ class Calibration:
     method: str
     ambient_C: dict[str, float] = field(default_factory=dict)
     resistance: dict = field(default_factory=dict)
+    unidentified: list[str] = field(default_factory=list)
+    """Parameters the tests do not inform (kept at their prior value, no interval)."""
 
     def overrides(self) -> dict:
         """The fitted values as evaluator overrides {block: {field: value}}."""
@@ -499,7 +504,12 @@ def calibrate(tests: list[MeasuredTest], base: VehiclePreset | None = None, qss:
         half = 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0))
     allnames = list(LINEAR) + names
     values = {"auxiliary.power_W": aux, **{n: float(v) for n, v in zip(allnames, full)}}
-    ci = {n: (float(v - h), float(v + h)) for n, v, h in zip(allnames, full, half)}
+    # a parameter the data do not move (its Jacobian column ~ 0, e.g. the A/C without a hot test) has no
+    # interval: it stays at its prior value
+    col = np.linalg.norm(J, axis=0) * np.maximum(np.abs(full), 1e-3)
+    informed = col > 1e-6 * col.max()
+    ci = {n: (float(v - h), float(v + h)) for n, v, h, ok in zip(allnames, full, half, informed) if ok}
+    unidentified = [n for n, ok in zip(allnames, informed) if not ok]
     resis = fit_resistance_temperature(tests)
     if resis:
         values["battery.resistance_activation_energy_J_per_mol"] = resis["activation_energy_J_per_mol"]
@@ -516,7 +526,7 @@ def calibrate(tests: list[MeasuredTest], base: VehiclePreset | None = None, qss:
     return Calibration(values, ci, fixed, q, files, tuple(phases), rms,
                        "variable projection: non-negative linear least squares inside scipy least_squares, "
                        f"10-s means of battery power, weak priors ({PRIOR_W:g} W per prior sd)",
-                       {Path(t.source).name: ambient_of(t) for t in tests}, resis)
+                       {Path(t.source).name: ambient_of(t) for t in tests}, resis, unidentified)
 
 
 
