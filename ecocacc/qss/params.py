@@ -12,6 +12,7 @@ the thesis values).
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
@@ -329,6 +330,13 @@ BMW_I3_PRESET_FILE = PRESETS_DIR / "bmw-i3.yaml"
 
 def _i3_calibrated() -> dict:
     """The evaluator overrides of configs/presets/bmw-i3.yaml ({} when the file is absent)."""
+    import copy
+
+    return copy.deepcopy(_read_i3_calibrated())
+
+
+@lru_cache(maxsize=1)
+def _read_i3_calibrated() -> dict:
     import yaml
 
     if not BMW_I3_PRESET_FILE.exists():
