@@ -5,20 +5,20 @@ evaluator:
   auxiliary:
     power_W: 210.533
   motor:
-    copper_loss_scale: 1.41395
-    speed_loss_scale: 0.306139
-    inverter_loss_scale: 0.443385
+    copper_loss_scale: 1.41482
+    speed_loss_scale: 0.305988
+    inverter_loss_scale: 0.432
   transmission:
-    temperature_drag_N: 7.82011
-    temperature_drag_per_K: 0.0674739
-    warm_rise_K: 27.8047
-    warm_time_constant_s: 2978.58
+    temperature_drag_N: 9.41751
+    temperature_drag_per_K: 0.0642217
+    warm_rise_K: 28.1141
+    warm_time_constant_s: 2763.75
   climate:
-    cabin_conductance_W_per_K: 55.9786
-    cabin_capacity_J_per_K: 85936.5
-    heater_max_W: 5054.41
-    cooling_cop: 1.49402
-    cooling_max_W: 3480.0
+    cabin_conductance_W_per_K: 55.8822
+    cabin_capacity_J_per_K: 85459.7
+    heater_max_W: 5029.22
+    cooling_cop: 1.48276
+    cooling_max_W: 3462.19
   battery:
     resistance_activation_energy_J_per_mol: 19744.0
 fit:
@@ -39,70 +39,70 @@ fit:
     61505024.txt: 35.4321
     61505039.txt: -5.97364
   method: 'variable projection: non-negative linear least squares inside scipy least_squares, 10-s means of battery
-    power, weak priors (100 W per prior sd)'
+    power, weak priors (1000 W per prior sd)'
   parameters:
     auxiliary.power_W:
       value: 210.533
     motor.copper_loss_scale:
-      value: 1.41395
+      value: 1.41482
       ci95:
-      - 1.14528
-      - 1.68263
+      - 1.14615
+      - 1.68349
     motor.speed_loss_scale:
-      value: 0.306139
+      value: 0.305988
       ci95:
-      - 0.227995
-      - 0.384283
+      - 0.228328
+      - 0.383647
     motor.inverter_loss_scale:
-      value: 0.443385
+      value: 0.432
       ci95:
-      - 0.285708
-      - 0.601062
+      - 0.274327
+      - 0.589673
     transmission.temperature_drag_N:
-      value: 7.82011
+      value: 9.41751
       ci95:
-      - 3.09362
-      - 12.5466
+      - 4.25774
+      - 14.5773
     climate.cabin_conductance_W_per_K:
-      value: 55.9786
+      value: 55.8822
       ci95:
-      - 53.0728
-      - 58.8843
+      - 52.9739
+      - 58.7905
     climate.cabin_capacity_J_per_K:
-      value: 85936.5
+      value: 85459.7
       ci95:
-      - 81627.7
-      - 90245.2
+      - 81151.6
+      - 89767.7
     climate.heater_max_W:
-      value: 5054.41
+      value: 5029.22
       ci95:
-      - 4803.13
-      - 5305.7
+      - 4777.87
+      - 5280.56
     climate.cooling_cop:
-      value: 1.49402
+      value: 1.48276
       ci95:
-      - 1.3394
-      - 1.64864
+      - 1.32975
+      - 1.63578
     climate.cooling_max_W:
-      value: 3480.0
+      value: 3462.19
       ci95:
-      - 3295.95
-      - 3664.06
+      - 3278.35
+      - 3646.02
     transmission.temperature_drag_per_K:
-      value: 0.0674739
+      value: 0.0642217
       ci95:
-      - 0.0533267
-      - 0.081621
+      - 0.0513734
+      - 0.0770701
     transmission.warm_rise_K:
-      value: 27.8047
+      value: 28.1141
       ci95:
-      - 21.26
-      - 34.3493
+      - 22.0595
+      - 34.1688
     transmission.warm_time_constant_s:
-      value: 2978.58
+      value: 2763.75
       ci95:
-      - 2022.76
-      - 3934.41
+      - 1938.4
+      - 3589.1
     battery.resistance_activation_energy_J_per_mol:
       value: 19744.0
       ci95:
@@ -114,10 +114,11 @@ fit:
     climate.cooling_set_point_C: 23.0
     climate.heater_efficiency: 1.0
     transmission.temperature_reference_C: 23.0
+  not_informed: []
   rms_W:
-    61505019.txt: 375.456
-    61505024.txt: 456.28
-    61505039.txt: 1159.21
+    61505019.txt: 370.402
+    61505024.txt: 458.418
+    61505039.txt: 1159.58
   battery_resistance:
     activation_energy_J_per_mol: 19744.0
     points:
@@ -138,29 +139,29 @@ fit:
     - 60956.8
   phase_error_pct:
     61505019.txt:
-      '1': -3.05638
-      '2': 2.30873
-      '3': -0.762697
-      '4': 0.716614
-      '5': 3.81052
-      '6': 2.63392
-      '7': 3.177
-      total: 1.01006
+      '1': -2.3791
+      '2': 2.5294
+      '3': -0.664749
+      '4': 0.814247
+      '5': 3.64911
+      '6': 2.55154
+      '7': 3.17302
+      total: 1.12154
     61505024.txt:
-      '1': 1.62816
-      '2': -3.10547
-      '3': -0.362628
-      '4': 0.39302
-      '5': 0.49608
-      '6': -4.48058
-      '7': -0.89014
-      total: -0.65924
+      '1': 1.85864
+      '2': -3.15455
+      '3': -0.4572
+      '4': 0.333221
+      '5': 0.245029
+      '6': -4.63281
+      '7': -1.01264
+      total: -0.73204
     61505039.txt:
-      '1': -0.222864
-      '2': 0.74495
-      '3': 0.0727209
-      '4': 1.26027
-      '5': -0.203769
-      '6': -4.25906
-      '7': 0.350651
-      total: -0.00047146
+      '1': -0.179485
+      '2': 0.575448
+      '3': -0.0701815
+      '4': 1.34468
+      '5': -0.20686
+      '6': -4.22343
+      '7': 0.48641
+      total: -0.0150255

@@ -251,22 +251,26 @@ def standstill_samples(strs: list[Stretch], settle_s: float = 2.0) -> tuple[np.n
 BLOCK_S = 10.0
 """The fit's residuals are 10-s averages of battery power (within a stretch): fewer, less correlated residuals."""
 
-# name, start, lower, upper, prior sd: the nonlinear (outer) parameters of the joint fit. The weak priors
-# (each weighs like one 10-s residual of PRIOR_W) keep a parameter that a subset of the tests does not
-# inform (the A/C's COP without the hot test) at its literature value instead of drifting.
+# name, start, lower, upper, prior sd: the nonlinear (outer) parameters of the joint fit. The priors
+# (one prior sd weighs like one 10-s residual of PRIOR_W) keep a parameter that a subset of the tests does
+# not inform (the A/C's COP without the hot test) at its literature value, and the driveline's warm-up
+# law, which the tests inform weakly, near physical values: without them a fit on the 23 and 35 °C tests
+# alone over-predicts the −6 °C test by 12 % (leave-one-test-out; with them, 0.5 %).
 OUTER = (
     ("climate.cabin_conductance_W_per_K", 60.0, 10.0, 300.0, 40.0),
     ("climate.cabin_capacity_J_per_K", 1.0e5, 1.0e4, 2.0e6, 1.0e5),
     ("climate.heater_max_W", 5500.0, 1000.0, 12000.0, 2000.0),
     ("climate.cooling_cop", 2.0, 0.5, 6.0, 1.0),
     ("climate.cooling_max_W", 4000.0, 300.0, 10000.0, 2000.0),
-    ("transmission.temperature_drag_per_K", 0.025, 0.0, 0.1, 0.02),
-    ("transmission.warm_rise_K", 20.0, 0.0, 80.0, 20.0),
-    ("transmission.warm_time_constant_s", 600.0, 30.0, 5000.0, 600.0),
+    # driveline: gear-oil viscosity about halves per 20-25 K (b ≈ 0.03/K); a gearbox runs some 20 K above
+    # ambient once warm and warms up over some 20 minutes (our estimates, as priors)
+    ("transmission.temperature_drag_per_K", 0.03, 0.0, 0.1, 0.01),
+    ("transmission.warm_rise_K", 20.0, 0.0, 80.0, 10.0),
+    ("transmission.warm_time_constant_s", 1200.0, 30.0, 5000.0, 600.0),
 )
 LINEAR = ("motor.copper_loss_scale", "motor.speed_loss_scale", "motor.inverter_loss_scale",
           "transmission.temperature_drag_N")
-PRIOR_W = 100.0
+PRIOR_W = 1000.0
 PHASE_WEIGHT = 3.0
 """Besides the 10-s residuals, each phase's mean residual (its energy error) enters with this weight."""
 FIXED = ("motor.regen_torque_max_Nm", "climate.heating_set_point_C", "climate.cooling_set_point_C",
