@@ -72,12 +72,9 @@ PHASE_NAMES = {
     5: "UDDS bag 2 (hot)", 6: "US06 city part", 7: "US06 highway part",
 }
 DRIVE_PHASES = tuple(PHASE_NAMES)
-CALIBRATION_PHASES = (1, 3, 6)
 TS_S = 0.1
 ROAD_LOAD_AIR_DENSITY = 1.167   # kg/m³ at 20 °C, 98.21 kPa (SAE J2263 / EPA coast-down reference)
 DRIVEN_WHEELS_INERTIA = 2 * 0.7  # kg·m², the two driven wheels on the rollers (front wheels stand still)
-TAU_GRID_S = (60.0, 120.0, 200.0, 300.0, 450.0, 600.0, 900.0, 1200.0, 1800.0, 3000.0)
-SMOOTH_STEPS = 10               # 1 s moving average for the calibration residuals
 STILL_MPS = 0.05                # "at rest" on the roller (the speed signal reads ~0.0004 m/s at rest)
 
 

@@ -59,7 +59,7 @@ class TransmissionParams(Frozen):
         0.0, ge=0,
         description="Extra drag torque at the motor shaft after a cold start (viscous gear oil), "
         "decaying as exp(−t/τ) with τ = auxiliary.warmup_time_constant_s and t the trace's time since "
-        "key-on. 0 by default; calibrated for the i3 cold-start test.",
+        "key-on. 0 by default (the i3 preset models its cold start with warm_rise_K and temperature_drag_N).",
     )
     temperature_drag_N: float = Field(
         0.0, ge=0,
@@ -161,7 +161,7 @@ class AuxiliaryParams(Frozen):
     warmup_extra_W: float = Field(
         0.0, ge=0,
         description="Extra load after a cold start (thermal management), decaying as exp(−t/τ) with "
-        "t the trace's time since key-on (t_s). 0 by default; calibrated for the i3 cold-start test.",
+        "t the trace's time since key-on (t_s). 0 by default (the i3 preset models its warm-up with the climate block).",
     )
     warmup_time_constant_s: float = Field(
         600.0, gt=0, description="τ of the warm-up decay (aux and transmission cold drag). Our default 600 s.",
