@@ -13,6 +13,9 @@ P > Voc²/(4R) (no real current; the step is given the maximum-power
 current I = Voc/(2R) and the unmet power is reported), the pack's
 discharge and charge current limits.
 
+R is multiplied by the Arrhenius temperature factor of
+:func:`ecocacc.qss.thermal.battery_resistance_factor` (1 at the reference 23 °C).
+
 Voc and R are taken at the SOC at the start of each step (explicit
 integration; at 0.1 s steps the SOC changes by ~1e-6 per step).
 """
@@ -47,14 +50,15 @@ def pack_ocv_V(soc, q: BatteryParams):
     return q.cells_series * np.interp(soc, q.soc_breakpoints, q.cell_ocv_V)
 
 
-def pack_resistance_ohm(soc, discharging, q: BatteryParams):
+def pack_resistance_ohm(soc, discharging, q: BatteryParams, factor: float = 1.0):
+    """Pack resistance; ``factor`` is the temperature factor R(T)/R(T_ref) (ecocacc.qss.thermal)."""
     rd = np.interp(soc, q.soc_breakpoints, q.cell_resistance_discharge_ohm)
     rc = np.interp(soc, q.soc_breakpoints, q.cell_resistance_charge_ohm)
-    return q.cells_series / q.cells_parallel * np.where(discharging, rd, rc)
+    return factor * q.cells_series / q.cells_parallel * np.where(discharging, rd, rc)
 
 
 def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
-                  initial_soc: float | None = None) -> BatteryResult:
+                  initial_soc: float | None = None, resistance_factor: float = 1.0) -> BatteryResult:
     P = np.asarray(terminal_power_W, float)
     n = len(P)
     cap_As = q.capacity_Ah * 3600.0
@@ -66,7 +70,7 @@ def battery_block(terminal_power_W: np.ndarray, ts_s: float, q: BatteryParams,
     for _ in range(6):
         sc = np.clip(soc, 0.0, 1.0)
         voc = pack_ocv_V(sc, q)
-        res = pack_resistance_ohm(sc, P >= 0, q)
+        res = pack_resistance_ohm(sc, P >= 0, q, resistance_factor)
         disc = voc * voc - 4.0 * res * P
         over_p = disc < 0.0
         with np.errstate(invalid="ignore"):
