@@ -16,6 +16,7 @@ from typing import Iterator
 
 import pandas as pd
 
+from .outputs import _umask, check_output_dir, normal_permissions, replace_dir, write_marker
 from .runner import RunResult
 from .tables import to_json
 
@@ -24,24 +25,46 @@ def write_json(path: Path, data: dict) -> None:
     path.write_text(to_json(data) + "\n")
 
 
+def _make_parents(folder: Path) -> list[Path]:
+    """mkdir -p ``folder``; return the folders created (deepest last), to remove them on failure."""
+    made = []
+    p = folder
+    while not p.exists():
+        made.append(p)
+        p = p.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    return made[::-1]
+
+
+def _remove_made(made: list[Path]) -> None:
+    for p in reversed(made):
+        try:
+            p.rmdir()
+        except OSError:
+            break
+
+
 @contextmanager
-def atomic_dir(dest: Path) -> Iterator[Path]:
-    """Yield a temporary folder that replaces ``dest`` on success, vanishes on failure."""
+def atomic_dir(dest: Path, kind: str = "simulate", overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder that becomes the run folder ``dest`` on success, vanishes on failure.
+
+    The folder is marked as a ``kind`` run (:mod:`ecocacc.outputs`). ``dest`` may
+    be new, empty, or (only with ``overwrite``) a run folder of the same kind;
+    anything else is refused with an InputError and left untouched.
+    """
     dest = Path(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
+    check_output_dir(dest, kind, overwrite)
+    made = _make_parents(dest.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.tmp-", dir=dest.parent))
     try:
+        normal_permissions(tmp)
         yield tmp
+        write_marker(tmp, kind)
+        replace_dir(tmp, dest, kind, overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        _remove_made(made)
         raise
-    old = None
-    if dest.exists():
-        old = dest.parent / f".{dest.name}.old-{tmp.name[-8:]}"
-        dest.rename(old)
-    tmp.rename(dest)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 @contextmanager
@@ -53,6 +76,7 @@ def atomic_file(dest: Path) -> Iterator[Path]:
     os.close(fd)
     tmp = Path(name)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())
         yield tmp
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -64,9 +88,12 @@ def timeseries_frame(result: RunResult) -> pd.DataFrame:
     return pd.concat([t.to_pandas() for t in result.trajectories.values()], ignore_index=True)
 
 
-def write_run(result: RunResult, out: Path, plots: bool = True) -> Path:
-    """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots."""
-    with atomic_dir(out) as tmp:
+def write_run(result: RunResult, out: Path, plots: bool = True, overwrite: bool = False) -> Path:
+    """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots.
+
+    ``out`` must be new or empty, or a previous simulate run folder with ``overwrite``.
+    """
+    with atomic_dir(out, "simulate", overwrite) as tmp:
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
         for name, frame in result.frames.items():
             frame.to_parquet(tmp / f"{name}.parquet", index=False)

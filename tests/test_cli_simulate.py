@@ -49,9 +49,9 @@ BAD_CASES = {
     "wrong type": (GOOD.replace("ts_s: 0.1", "ts_s: fast"), None, "s.yaml", ["ts_s", "'fast'"]),
     "negative gap": (GOOD.replace("initial_gap_m: 12", "initial_gap_m: -3"), None, "s.yaml",
                      ["target.initial_gap_m", "-3", "greater than 0"]),
-    "trace NaN": (GOOD, "t_s,speed_mps\n0,1\n1,nan\n2,2\n", "trace.csv", ["speed_mps[row 1]", "nan", "finite"]),
-    "time backwards": (GOOD, "t_s,speed_mps\n0,1\n2,1\n1,1\n", "trace.csv", ["t_s[row 2]", "1.0", "increasing"]),
-    "negative speed": (GOOD, "t_s,speed_mps\n0,1\n1,-0.5\n", "trace.csv", ["speed_mps[row 1]", "-0.5", "≥ 0"]),
+    "trace NaN": (GOOD, "t_s,speed_mps\n0,1\n1,nan\n2,2\n", "trace.csv", ["speed_mps (line 3)", "nan", "finite"]),
+    "time backwards": (GOOD, "t_s,speed_mps\n0,1\n2,1\n1,1\n", "trace.csv", ["t_s (line 4)", "1.0", "increasing"]),
+    "negative speed": (GOOD, "t_s,speed_mps\n0,1\n1,-0.5\n", "trace.csv", ["speed_mps (line 3)", "-0.5", "≥ 0"]),
     "empty file": ("", None, "s.yaml", ["empty file"]),
     "missing column": (GOOD, "t_s,v\n0,1\n1,1\n", "trace.csv", ["speed_mps", "missing column"]),
 }
@@ -109,8 +109,9 @@ def test_simulate_writes_run_folder(tmp_path):
     assert len(df) == 2201
     assert df.gap_m.sub(df.target_pos_m - df.ego_pos_m).abs().max() == 0
     assert (out / "plots" / "speed_gap.png").stat().st_size > 10_000
-    # a second run replaces the folder cleanly
-    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--no-plots", "--only", "acc"])
+    # a second run replaces the folder cleanly (only with --overwrite)
+    res = _run(["simulate", str(CONFIGS / "highway1.yaml"), "-o", str(out), "-q", "--no-plots", "--only", "acc",
+                "--overwrite"])
     assert res.exit_code == 0
     assert not (out / "plots").exists()
 

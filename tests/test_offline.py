@@ -201,7 +201,8 @@ def test_cli_outputs(tmp_path):
 
     df = pd.read_parquet(out / "trajectories.parquet")
     assert set(df["method"]) == {"pmp", "dp", "nlp", "nlp_drag"}
-    res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--no-plots"], catch_exceptions=False)
+    res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--no-plots", "--overwrite"],
+                             catch_exceptions=False)
     assert res.exit_code == 0 and "T+ ramp" in res.output and "vs pmp" in res.output
 
 

@@ -6,18 +6,19 @@ from pathlib import Path
 
 import click
 
-from .common import format_option, handle_errors
+from .common import format_option, handle_errors, overwrite_option
 
 
 @click.command()
 @click.argument("config", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=None,
               help="Output folder (default: runs/<config name>/): offline.json, trajectories.parquet, "
-                   "table.txt, plots/.")
+                   "table.txt, plots/. Must be new or empty, or a previous offline run with --overwrite.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @format_option("table", "json")
+@overwrite_option
 @handle_errors
-def offline(config: Path, out: Path | None, no_plots: bool, fmt: str):
+def offline(config: Path, out: Path | None, no_plots: bool, fmt: str, overwrite: bool):
     """Solve the offline optimal-control benchmark of CONFIG three ways.
 
     Pontryagin's analytical six-phase law, dynamic programming on a
@@ -35,10 +36,13 @@ def offline(config: Path, out: Path | None, no_plots: bool, fmt: str):
     from ..offline.run import format_table, run_offline, write_report
     from ..tables import to_json
 
+    from ..outputs import check_output_dir, safe_component
+
     cfg = load_config(config)
+    out = out or Path("runs") / safe_component(cfg.spec.name)
+    check_output_dir(out, "offline", overwrite)  # before the solves, not after
     report = run_offline(cfg)
-    out = out or Path("runs") / cfg.spec.name
-    write_report(report, out, plots=not no_plots)
+    write_report(report, out, plots=not no_plots, overwrite=overwrite)
     if fmt == "json":
         click.echo(to_json(report.summary()))
     else:
