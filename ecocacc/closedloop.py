@@ -15,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from . import interrupt
 from .control import Command, Controller, Observation
 from .params import VehiclePreset
 from .plant import Plant, TargetMotion
@@ -94,6 +95,7 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
         obs = Observation(k, s, v, float(target_pos[k]), float(target_speed[k]),
                           shifted_forecast(k, horizon) if horizon else None)
         cmd: Command = controller.step(float(trace.t_s[k]), obs)
+        interrupt.check()  # a solver that swallowed Ctrl-C returned early: never record that step
         res = plant.step(s, v, cmd.torque_Nm, cmd.brake_N,
                          TargetMotion(float(target_pos[k]), float(target_speed[k]), float(target_speed[k + 1])))
         cols["commanded_torque_Nm"][k] = cmd.torque_Nm

@@ -7,10 +7,12 @@ from typing import Callable, Sequence
 
 import pandas as pd
 
+from . import interrupt
 from .errors import InputError
 from .closedloop import Trajectory, simulate
 from .forecast import make_forecast
 from .metrics import kinematic_summary
+from .plausibility import result_problems
 from .registry import CONTROLLER_TYPES
 from .scenario import Scenario
 
@@ -61,12 +63,16 @@ def selected_controllers(scenario: Scenario, only: Sequence[str] | None) -> list
 
 
 def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
-                 evaluate: bool = True, only: Sequence[str] | None = None) -> RunResult:
+                 evaluate: bool = True, only: Sequence[str] | None = None,
+                 on_controller: Callable[[str], None] | None = None) -> RunResult:
     """Simulate the controllers of ``scenario``; kinematic summaries filled.
 
     ``only`` restricts the run to those controllers (and the baseline). With
     ``evaluate`` (default) the backward evaluator then fills the energy keys
-    of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`).
+    of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`)
+    and every summary gets ``problems`` and ``plausible``
+    (:mod:`ecocacc.plausibility`). ``on_controller(name)`` is called before
+    each controller's run (for per-controller progress).
     """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
@@ -74,7 +80,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     # Build every controller before running any, so a bad entry (say a horizon
     # that is not a multiple of Ts) stops the run at once, not after minutes.
     controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
+    interrupt.check()
     for name, ctrl in controllers.items():
+        if on_controller is not None:
+            on_controller(name)
         traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
                         progress=progress)
@@ -85,4 +94,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
         from .evaluation import evaluate_run
 
         evaluate_run(result)
+        for summary in result.summaries.values():
+            problems = result_problems(summary)
+            summary["problems"] = problems
+            summary["plausible"] = not problems
     return result

@@ -8,6 +8,7 @@ import sys
 import click
 
 from ..errors import InputError
+from ..interrupt import handling_signals
 from ..params import ParameterError
 
 
@@ -20,19 +21,37 @@ class UserError(click.ClickException):
         click.echo(f"Error: {self.format_message()}", err=True)
 
 
+INTERRUPTED_EXIT = 130
+
+
 def handle_errors(fn):
-    """Turn library input errors into UserError (exit 2, one line)."""
+    """Turn library input errors into UserError (exit 2, one line); SIGINT/SIGTERM into exit 130.
+
+    While the command runs, SIGINT and SIGTERM raise KeyboardInterrupt even
+    inside a CasADi solve (:mod:`ecocacc.interrupt`); the temporary run folder
+    is removed on the way out, so nothing is written.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with handling_signals():
+                return fn(*args, **kwargs)
         except InputError as exc:
             raise UserError(str(exc)) from None
         except ParameterError as exc:
             raise UserError(str(exc)) from None
+        except KeyboardInterrupt:
+            click.echo("Interrupted: stopped, nothing was written.", err=True)
+            raise click.exceptions.Exit(INTERRUPTED_EXIT) from None
 
     return wrapper
+
+
+def overwrite_option(fn):
+    return click.option("--overwrite", is_flag=True,
+                        help="Replace the output folder if it holds a previous run of this command "
+                             "(never any other folder).")(fn)
 
 
 def quiet_option(fn):

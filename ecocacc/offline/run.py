@@ -43,8 +43,12 @@ class OfflineReport:
 def _guarded(method: str, fn: Callable[[], OfflineSolution]) -> OfflineSolution:
     """A solver failure becomes a failed result, never an exception."""
     t0 = time.perf_counter()
+    from .. import interrupt
+
     try:
-        return fn()
+        sol = fn()
+        interrupt.check()  # IPOPT swallows Ctrl-C and returns: stop instead of recording that result
+        return sol
     except Exception as exc:  # noqa: BLE001 - any solver crash is recorded, the run goes on
         last = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return failed(method, f"solver raised {last}", time.perf_counter() - t0, "error")
@@ -111,10 +115,11 @@ def format_table(report: OfflineReport) -> str:
     return "\n".join(lines)
 
 
-def write_report(report: OfflineReport, out: Path, plots: bool = True) -> Path:
+def write_report(report: OfflineReport, out: Path, plots: bool = True, overwrite: bool = False) -> Path:
+    """Write an ``offline`` run folder (its own kind: ``compare`` and ``simulate -o`` never take it for a simulate run)."""
     from ..report import atomic_dir, write_json
 
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, "offline", overwrite) as tmp:
         write_json(tmp / "offline.json", report.summary())
         report.trajectories().to_parquet(tmp / "trajectories.parquet", index=False)
         (tmp / "table.txt").write_text(format_table(report) + "\n")
