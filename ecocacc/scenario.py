@@ -12,9 +12,10 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import InputError, Problem
+from .errors import InputError, Problem, from_validation, short
 from .params import Frozen, ParameterError, VehiclePreset, vehicle_from_spec
 from .registry import CONTROLLER_TYPES
+from .plausibility import check_speeds, check_vehicle
 from .traces import TargetTrace, load_trace
 
 
@@ -59,11 +60,6 @@ class ScenarioSpec(BaseModel):
         "(ecocacc.qss.params.QSSParams; blocks vehicle, transmission, motor, auxiliary, battery).",
     )
 
-    @model_validator(mode="after")
-    def _baseline_known(self):
-        if self.baseline not in self.controllers:
-            raise ValueError(f"baseline {self.baseline!r} is not one of the controllers ({', '.join(self.controllers)})")
-        return self
 
 
 class Scenario:
@@ -102,23 +98,7 @@ def _yaml_error(path: str, exc: yaml.YAMLError) -> InputError:
 
 
 def _from_validation(path: str, exc: ValidationError, prefix: str = "") -> InputError:
-    err = exc.errors()[0]
-    loc = [str(p) for p in err.get("loc", ())]
-    # pydantic adds the union member name for `str | dict` fields; drop it.
-    loc = [p for p in loc if p not in ("str", "dict[str,any]", "function-after[_window_order(), nullable[tuple[float, float]]]")]
-    key = ".".join(([prefix] if prefix else []) + loc) or "(top level)"
-    value = err.get("input")
-    typ = err.get("type", "")
-    msg = err.get("msg", "invalid")
-    if typ == "extra_forbidden":
-        value = Problem("unknown key")
-        msg = "only the keys this section defines (check the spelling; see README or --help)"
-    elif typ == "missing":
-        value = Problem("missing key")
-        msg = "a value for this required key"
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    return InputError(path, key, value, msg)
+    return from_validation(exc, path, prefix)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
@@ -165,6 +145,9 @@ def load_scenario(path: str | Path) -> Scenario:
         spec = ScenarioSpec.model_validate(raw)
     except ValidationError as exc:
         raise _from_validation(name, exc) from None
+    if spec.baseline not in spec.controllers:
+        raise InputError(name, "baseline", spec.baseline,
+                         f"one of the scenario's controllers: {short(', '.join(map(str, spec.controllers)), 200, quote=False)}")
     try:
         preset = vehicle_from_spec(spec.vehicle)
     except ParameterError as exc:
@@ -179,5 +162,8 @@ def load_scenario(path: str | Path) -> Scenario:
     trace_path = (path.parent / spec.target.trace)
     if not trace_path.exists():
         raise InputError(name, "target.trace", spec.target.trace, f"an existing trace file (looked for {trace_path})")
-    trace = load_trace(trace_path, spec.ts_s, spec.target.window_s)
+    trace = load_trace(trace_path, spec.ts_s, spec.target.window_s, scenario_file=name)
+    check_vehicle(preset.vehicle, name)
+    check_speeds(preset.vehicle, float(trace.speed_mps.max()), spec.ego.initial_speed_mps, name,
+                 trace_name=str(trace_path))
     return Scenario(spec, path, preset, controllers, trace, raw, qss_params)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from ..plausibility import check_speeds
 from ..params import PRESETS, preset as get_preset
 from ..qss import ENERGY_TERMS, J_PER_KWH, evaluate as qss_evaluate, qss_params_for
 from ..qss.io import check_output_path, load_speed_trace, write_table_atomic
@@ -74,6 +75,7 @@ def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: 
         check_output_path(out)
     tr = load_speed_trace(trace, ts_s)
     pr = get_preset(vehicle)
+    check_speeds(pr.vehicle, float(tr.speed_mps.max()), None, str(trace), trace_key="speed_mps")
     r = qss_evaluate(tr.speed_mps, tr.gap_m, tr.ts_s, pr, qss_params_for(pr), nominal_drag=nominal_drag,
                      initial_soc=initial_soc, t0_s=float(tr.t_s[0]))
     if out is not None:

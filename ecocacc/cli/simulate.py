@@ -2,31 +2,54 @@
 
 from __future__ import annotations
 
-from contextlib import nullcontext
+import sys
 from pathlib import Path
 
 import click
 
+from ..errors import InputError, Problem
+from ..outputs import check_output_dir, safe_component
 from ..report import write_run
 from ..runner import run_scenario, selected_controllers
 from ..scenario import load_scenario
-from .common import handle_errors, progress_wanted, quiet_option
+from .common import handle_errors, overwrite_option, quiet_option
+from .progress import Progress
+
+STRICT_EXIT = 1
+
+
+def parse_only(only: str | None) -> list[str] | None:
+    """``--only a,b`` as names; InputError for an empty list such as ``--only ,``."""
+    if only is None:
+        return None
+    names = [n.strip() for n in only.split(",") if n.strip()]
+    if not names:
+        raise InputError(None, "--only", only, "one or more controller names separated by commas")
+    return names
 
 
 @click.command()
 @click.argument("scenario", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Run folder (default: runs/<scenario name>/).")
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=None,
+              help="Run folder (default: runs/<scenario name>/). Must be new or empty, or a previous "
+                   "simulate run with --overwrite.")
 @click.option("--only", default=None, metavar="NAME[,NAME...]",
               help="Run only these controllers of the scenario (the baseline always runs).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@click.option("--strict", is_flag=True,
+              help="Exit with status 1 when a result is impossible or unsafe (collision, battery could not "
+                   "deliver, envelope exceeded); the run folder is still written.")
+@overwrite_option
 @quiet_option
 @handle_errors
-def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool, quiet: bool):
+def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool, strict: bool, overwrite: bool,
+             quiet: bool):
     """Run every controller of SCENARIO in closed loop behind its target.
 
     Writes summary.json, timeseries.parquet and plots/ into the run folder,
-    which appears only when the run has completed.
+    which appears only when the run has completed. A result that is
+    physically impossible or unsafe prints one warning line per controller
+    on stderr (and is flagged in summary.json).
 
     \b
     Example:
@@ -34,17 +57,23 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
       ecocacc simulate configs/udds.yaml --only eco
     """
     sc = load_scenario(scenario)
-    out = out or Path("runs") / sc.name
-    names = selected_controllers(sc, [n.strip() for n in only.split(",") if n.strip()] if only else None)
-    total = sc.trace.steps * len(names)
-    bar = (click.progressbar(length=total, label=f"{sc.name}", file=click.get_text_stream("stderr"))
-           if progress_wanted(quiet) and total > 2000 else nullcontext())
-    with bar as b:
-        result = run_scenario(sc, progress=b.update if b is not None else None, only=names)
-    write_run(result, out, plots=not no_plots)
+    out = out or Path("runs") / safe_component(sc.name)
+    names = selected_controllers(sc, parse_only(only))
+    check_output_dir(out, "simulate", overwrite)  # before minutes of simulation, not after
+    with Progress(sc.name, {n: sc.trace.steps for n in names}, enabled=not quiet) as bar:
+        result = run_scenario(sc, progress=bar.update, only=names, on_controller=bar.start)
+    write_run(result, out, plots=not no_plots, overwrite=overwrite)
     base = sc.baseline
+    implausible = []
     for name, s in result.summaries.items():
         tag = " (baseline)" if name == base else ""
         click.echo(f"{name}{tag}: {s['distance_m'] / 1000:.3f} km, gap {s['min_gap_m']:.2f}-{s['max_gap_m']:.2f} m, "
                    f"max |dv| {s['max_abs_dv_mps']:.3f} m/s, {s['steps']} steps")
+        if s.get("problems"):
+            implausible.append(name)
+            click.echo(f"warning: {name}: impossible or unsafe result: {'; '.join(s['problems'])}", err=True)
     click.echo(f"wrote {out}")
+    if strict and implausible:
+        click.echo(f"Error: --strict: {', '.join(implausible)} gave impossible or unsafe results "
+                   f"(see the warnings above and 'problems' in {out / 'summary.json'})", err=True)
+        sys.exit(STRICT_EXIT)

@@ -14,7 +14,9 @@ balance, per step and in total (all J, ``battery_chem_J = Σ Voc·I·Ts``):
 ``kinetic`` is the change of the kinetic energy of car, wheels and rotor.
 ``battery_unmet`` is non-zero only on steps beyond the battery's maximum
 power Voc²/4R (reported). Every term is computed from its own physical
-expression, and :attr:`EnergyResult.balance_residual_J` checks the sum.
+expression, and :attr:`EnergyResult.balance_residual_J` checks the sum
+*without* the unmet term: it closes only when the battery could deliver
+(``bookkeeping_residual_J`` is the identity with the unmet term).
 """
 
 from __future__ import annotations
@@ -221,9 +223,14 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     # Kinetic energy from the end states alone: an independent check of the telescoping sum.
     m_eff = p.mass_kg + q.vehicle.wheel_inertia_kgm2 / p.wheel_radius_m**2
     totals["kinetic_J"] = float(0.5 * m_eff * (v[-1] ** 2 - v[0] ** 2) + 0.5 * J_r * (w_end[-1] ** 2 - w_end[0] ** 2))
-    rhs = sum(totals[k] for k in ENERGY_TERMS) - totals["battery_unmet_J"]
+    # The balance the user sees closes only if the battery delivered what the
+    # chain needed: the unmet power is *not* added back, so a run beyond the
+    # battery's maximum power shows a residual (battery_unmet_J) and fails the
+    # check. The book-keeping identity with it added back is kept separately.
+    rhs = sum(totals[k] for k in ENERGY_TERMS)
     scale = sum(abs(totals[k]) for k in ENERGY_TERMS) + abs(totals["battery_chem_J"])
     totals["balance_residual_J"] = float(totals["battery_chem_J"] - rhs)
+    totals["bookkeeping_residual_J"] = float(totals["battery_chem_J"] - rhs + totals["battery_unmet_J"])
     totals["balance_relative"] = float(abs(totals["balance_residual_J"]) / scale) if scale > 0 else 0.0
     distance = float(np.sum(vb.speed_mean_mps) * ts_s)
     totals["distance_m"] = distance
