@@ -21,15 +21,14 @@ from typing import Any, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .errors import InputError, from_validation
 
-class ParameterError(ValueError):
-    """A parameter is out of range. ``key`` is the dotted field path."""
+
+class ParameterError(InputError):
+    """A parameter is out of range: an :class:`InputError` with no file yet. ``key`` is the dotted field path."""
 
     def __init__(self, key: str, value: Any, accepted: str):
-        self.key = key
-        self.value = value
-        self.accepted = accepted
-        super().__init__(f"{key}: {value!r} is not accepted; {accepted}")
+        super().__init__(None, key, value, accepted)
 
 
 class Frozen(BaseModel):
@@ -43,15 +42,9 @@ class Frozen(BaseModel):
 
 
 def describe_pydantic_error(exc: ValidationError, prefix: str = "") -> ParameterError:
-    """Turn the first error of a pydantic ValidationError into a ParameterError."""
-    err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err.get("loc", ()) if p != "__root__")
-    key = f"{prefix}.{loc}" if prefix and loc else (prefix or loc or "(root)")
-    value = err.get("input")
-    msg = err.get("msg", "invalid value")
-    if err.get("type") == "extra_forbidden":
-        msg = "unknown key"
-    return ParameterError(key, value, msg)
+    """The first error of a pydantic ValidationError as a ParameterError (via :func:`ecocacc.errors.from_validation`)."""
+    e = from_validation(exc, None, prefix)
+    return ParameterError(e.key or "(root)", e.value, e.accepted)
 
 
 def build(cls: type[Frozen], data: Mapping[str, Any], prefix: str = ""):

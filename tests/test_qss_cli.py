@@ -44,9 +44,9 @@ def test_evaluate_gap_column_gives_slipstream_and_writes_steps(tmp_path):
 BAD = {
     "missing file": (None, "nope.csv", [], ["nope.csv", "missing file"]),
     "missing column": ("t_s,v\n0,1\n1,2\n", "t.csv", [], ["speed_mps", "missing column"]),
-    "nan gap": ("t_s,speed_mps,gap_m\n0,1,5\n1,2,nan\n", "t.csv", [], ["gap_m[row 1]", "finite"]),
-    "negative gap": ("t_s,speed_mps,gap_m\n0,1,5\n1,2,-1\n", "t.csv", [], ["gap_m[row 1]", "-1.0", "> 0"]),
-    "negative speed": ("t_s,speed_mps\n0,1\n1,-2\n", "t.csv", [], ["speed_mps[row 1]", "≥ 0"]),
+    "nan gap": ("t_s,speed_mps,gap_m\n0,1,5\n1,2,nan\n", "t.csv", [], ["gap_m (line 3)", "finite"]),
+    "negative gap": ("t_s,speed_mps,gap_m\n0,1,5\n1,2,-1\n", "t.csv", [], ["gap_m (line 3)", "-1.0", "> 0"]),
+    "negative speed": ("t_s,speed_mps\n0,1\n1,-2\n", "t.csv", [], ["speed_mps (line 3)", "≥ 0"]),
     "bad output": ("t_s,speed_mps\n0,1\n1,2\n", "t.csv", ["-o", "OUT/x.txt"], [".txt", ".parquet or .csv"]),
     "bad vehicle": ("t_s,speed_mps\n0,1\n1,2\n", "t.csv", ["--vehicle", "tesla"], ["tesla"]),
 }

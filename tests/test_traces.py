@@ -48,9 +48,9 @@ def test_parquet_with_pos_and_other_step(tmp_path):
 @pytest.mark.parametrize(
     "content, key, fragment",
     [
-        ("t_s,speed_mps\n0,1\n1,nan\n2,3\n", "speed_mps[row 1]", "finite"),
-        ("t_s,speed_mps\n0,1\n2,1\n1,3\n", "t_s[row 2]", "strictly increasing"),
-        ("t_s,speed_mps\n0,1\n1,-2\n", "speed_mps[row 1]", "≥ 0"),
+        ("t_s,speed_mps\n0,1\n1,nan\n2,3\n", "speed_mps (line 3)", "finite"),
+        ("t_s,speed_mps\n0,1\n2,1\n1,3\n", "t_s (line 4)", "strictly increasing"),
+        ("t_s,speed_mps\n0,1\n1,-2\n", "speed_mps (line 3)", "≥ 0"),
         ("t_s,speed\n0,1\n1,2\n", "speed_mps", "missing column"),
         ("t_s,speed_mps\n0,1\n", "t_s", "at least 2 samples"),
         ("t_s,speed_mps\n0,fast\n1,2\n", "speed_mps", "numbers"),

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import InputError
-from ..traces import read_table, resample, validate_samples
+from ..errors import InputError, Problem
+from ..plausibility import check_sample_count
+from ..traces import _row_label, numeric_column, read_table, resample, validate_samples
 
 
 @dataclass(frozen=True)
@@ -33,16 +34,14 @@ def load_speed_trace(path: str | Path, ts_s: float = 0.1) -> SpeedTrace:
     t, v = validate_samples(df, name)
     gap = None
     if "gap_m" in df.columns:
-        g = pd.to_numeric(df["gap_m"], errors="coerce").to_numpy(float)
-        bad = np.flatnonzero(~np.isfinite(g))
-        if bad.size:
-            raise InputError(name, f"gap_m[row {bad[0]}]", df["gap_m"].iloc[bad[0]], "finite numbers (or drop the column: no slipstream)")
+        g = numeric_column(df, "gap_m", name, "finite numbers (or drop the column: no slipstream)")
         bad = np.flatnonzero(g <= 0)
         if bad.size:
-            raise InputError(name, f"gap_m[row {bad[0]}]", float(g[bad[0]]), "gaps > 0 m")
+            raise InputError(name, f"gap_m ({_row_label(df, bad[0])})", float(g[bad[0]]), "gaps > 0 m")
         gap = g
     if t[-1] - t[0] < ts_s:
-        raise InputError(name, "t_s", f"{t[-1] - t[0]:g} s long", f"a trace at least one step ({ts_s:g} s) long")
+        raise InputError(name, "t_s", Problem(f"is {t[-1] - t[0]:g} s long"), f"a trace at least one step ({ts_s:g} s) long")
+    check_sample_count(float(t[-1] - t[0]), ts_s, None, "--ts-s")
     grid, _, speed = resample(t, v, ts_s)
     if gap is not None:
         gap = np.interp(grid, t, gap)
