@@ -50,7 +50,7 @@ class ScenarioSpec(BaseModel):
     target: TargetSpec
     ego: EgoSpec = EgoSpec()
     vehicle: str | dict[str, Any] = "thesis"
-    ts_s: float = Field(0.1, gt=0, le=1.0, description="Sample time. Thesis Table II (0.1 s).")
+    ts_s: float = Field(0.1, ge=0.01, le=1.0, description="Sample time. Thesis Table II (0.1 s). At least 0.01 s (our choice: a 10 s MPC horizon then has 1000 steps; finer steps only make the NLPs huge).")
     forecast: ForecastSpec = ForecastSpec()
     baseline: str
     controllers: dict[str, dict[str, Any]] = Field(min_length=1)
@@ -93,12 +93,59 @@ class Scenario:
 def _yaml_error(path: str, exc: yaml.YAMLError) -> InputError:
     mark = getattr(exc, "problem_mark", None)
     where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "YAML"
-    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-    return InputError(path, where, problem, "valid YAML (check indentation, colons and quotes)")
+    problem = getattr(exc, "problem", None) or (str(exc).splitlines() or ["invalid YAML"])[0]
+    return InputError(path, where, Problem(short(problem, 120, quote=False)), "valid YAML (check indentation, colons and quotes)")
 
 
 def _from_validation(path: str, exc: ValidationError, prefix: str = "") -> InputError:
     return from_validation(exc, path, prefix)
+
+
+MAX_YAML_BYTES = 1_000_000
+"""Our choice: a scenario is a few kB; anything above 1 MB is not one."""
+MAX_YAML_ALIASES = 20
+"""Our choice: a few anchors/aliases are handy, more is an alias bomb (billions of nodes from 1 kB)."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that rejects duplicate keys and more than MAX_YAML_ALIASES aliases."""
+
+    def __init__(self, stream, file_name: str):
+        super().__init__(stream)
+        self.file_name = file_name
+        self.alias_count = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            self.alias_count += 1
+            if self.alias_count > MAX_YAML_ALIASES:
+                mark = self.peek_event().start_mark
+                raise InputError(self.file_name, f"line {mark.line + 1}", Problem(f"more than {MAX_YAML_ALIASES} YAML aliases (*name)"),
+                                 f"at most {MAX_YAML_ALIASES} aliases; write the values out")
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                hash(key)
+            except TypeError:
+                raise InputError(self.file_name, f"line {key_node.start_mark.line + 1}", Problem("a mapping key that is a list or mapping"),
+                                 "plain keys (names)") from None
+            if key in seen:
+                raise InputError(self.file_name, f"line {key_node.start_mark.line + 1}", Problem(f"duplicate key {short(key, 60)} "
+                                 f"(first on line {seen[key] + 1})"), "each key once per mapping (YAML would silently keep the last)")
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
+
+
+def _strict_yaml(text: str, name: str):
+    loader = _StrictLoader(text, name)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
@@ -106,16 +153,23 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     name = str(path)
     if not path.exists():
         raise InputError(name, None, Problem("missing file"), "the path of an existing scenario YAML file")
+    if not path.is_file():
+        raise InputError(name, None, Problem("not a regular file"), "the path of a scenario YAML file")
+    size = path.stat().st_size
+    if size > MAX_YAML_BYTES:
+        raise InputError(name, None, Problem(f"is {size / 1e6:.1f} MB"), f"a scenario file up to {MAX_YAML_BYTES / 1e6:g} MB")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = _strict_yaml(path.read_text(), name)
     except yaml.YAMLError as exc:
         raise _yaml_error(name, exc) from None
     except UnicodeDecodeError:
         raise InputError(name, None, Problem("binary file"), "a UTF-8 YAML text file") from None
+    except RecursionError:
+        raise InputError(name, None, Problem("nested too deeply"), "a scenario YAML file as the README describes") from None
     if data is None:
         raise InputError(name, None, Problem("empty file"), "a YAML mapping with name, target, baseline and controllers")
     if not isinstance(data, dict):
-        raise InputError(name, "(top level)", type(data).__name__, "a YAML mapping with name, target, baseline and controllers")
+        raise InputError(name, "(top level)", Problem(f"is a {type(data).__name__}"), "a YAML mapping with name, target, baseline and controllers")
     return data
 
 
@@ -124,7 +178,9 @@ def parse_controller(path: str, name: str, raw: Any):
     if not isinstance(raw, dict):
         raise InputError(path, key, raw, "a mapping with a 'type' key")
     typ = raw.get("type")
-    if typ not in CONTROLLER_TYPES:
+    if "type" not in raw:
+        raise InputError(path, f"{key}.type", Problem("missing key"), f"one of: {', '.join(sorted(CONTROLLER_TYPES))}")
+    if not isinstance(typ, str) or typ not in CONTROLLER_TYPES:
         raise InputError(path, f"{key}.type", typ, f"one of: {', '.join(sorted(CONTROLLER_TYPES))}")
     spec_cls, _ = CONTROLLER_TYPES[typ]
     try:

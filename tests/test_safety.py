@@ -1,0 +1,392 @@
+"""Issue 10: never lose a user's data, stop when asked, say clearly when a result is impossible.
+
+Table-driven CLI tests (CliRunner) for output safety, bad input and implausible
+results, plus SIGINT/SIGTERM on a real subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ecocacc.cli import main
+from ecocacc.errors import InputError, Problem, short
+from ecocacc.outputs import MARKER, run_kind, safe_component
+from ecocacc.plausibility import result_problems
+
+from .paths import CONFIGS, ROOT, TRACES
+
+SCENARIO = """\
+name: {name}
+target:
+  trace: trace.csv
+  initial_gap_m: 12
+baseline: acc
+controllers:
+  acc: {{type: fixed-gap, gap_m: 12}}
+"""
+SHORT_TRACE = "t_s,speed_mps\n0,10\n5,12\n10,10\n"
+
+
+def _run(args, **kw):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False, **kw)
+
+
+def _scenario(folder: Path, name: str = "t", text: str | None = None, trace: str = SHORT_TRACE) -> Path:
+    (folder / "trace.csv").write_text(trace)
+    f = folder / "s.yaml"
+    f.write_text(text if text is not None else SCENARIO.format(name=name))
+    return f
+
+
+def _one_error_line(res, *fragments):
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: "), res.output
+    assert "Traceback" not in res.output
+    for frag in fragments:
+        assert frag in lines[0], (frag, lines[0])
+    return lines[0]
+
+
+def _leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob("*") if ".tmp-" in p.name or ".old-" in p.name or "probe" in p.name)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. Output safety
+# ---------------------------------------------------------------------------------------------
+
+def _user_folder(tmp):
+    d = tmp / "results"
+    d.mkdir()
+    (d / "user.txt").write_text("precious")
+    return d, ["exists and holds files that are not an ecocacc run"]
+
+
+def _cwd(tmp):
+    return Path("."), ["current folder"]
+
+
+def _parent_of_cwd(tmp):
+    return Path(".."), ["current folder or one of its parents"]
+
+
+def _through_file(tmp):
+    (tmp / "afile").write_text("x")
+    return tmp / "afile" / "sub", ["is a file, not a folder"]
+
+
+def _existing_file(tmp):
+    (tmp / "afile").write_text("x")
+    return tmp / "afile", ["exists and is not a folder"]
+
+
+def _unwritable(tmp):
+    return Path("/proc/ecocacc-x"), ["cannot write"]
+
+
+def _offline_run(tmp):
+    d = tmp / "off"
+    d.mkdir()
+    (d / MARKER).write_text('{"kind": "offline", "format": 1}')
+    (d / "offline.json").write_text("{}")
+    return d, ["`ecocacc offline` run"]
+
+
+OUTPUT_CASES = {
+    "folder with a user's file": _user_folder,
+    "-o .": _cwd,
+    "-o ..": _parent_of_cwd,
+    "path through a file": _through_file,
+    "an existing file": _existing_file,
+    "unwritable place": _unwritable,
+    "an offline run folder": _offline_run,
+}
+
+
+@pytest.mark.parametrize("case", list(OUTPUT_CASES))
+def test_refused_outputs_leave_everything_as_it_was(tmp_path, monkeypatch, case):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    s = _scenario(tmp_path)
+    out, fragments = OUTPUT_CASES[case](work)
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    for extra in ([], ["--overwrite"]):
+        _one_error_line(_run(["simulate", s, "-o", out, "-q", *extra]), *fragments)
+    assert sorted(str(p) for p in tmp_path.rglob("*")) == before
+    if case == "folder with a user's file":
+        assert (work / "results" / "user.txt").read_text() == "precious"
+
+
+def test_run_folder_replaced_only_with_overwrite(tmp_path):
+    s = _scenario(tmp_path)
+    out = tmp_path / "runs" / "deep" / "r"
+    assert _run(["simulate", s, "-o", out, "-q", "--no-plots"]).exit_code == 0
+    assert run_kind(out) == "simulate" and (out / "summary.json").exists()
+    first = (out / "summary.json").stat().st_mtime_ns
+    _one_error_line(_run(["simulate", s, "-o", out, "-q"]), "already holds an `ecocacc simulate` run", "--overwrite")
+    assert (out / "summary.json").stat().st_mtime_ns == first
+    res = _run(["simulate", s, "-o", out, "-q", "--no-plots", "--overwrite"])
+    assert res.exit_code == 0, res.output
+    assert _leftovers(tmp_path) == []
+    # an empty folder is fine too
+    (tmp_path / "empty").mkdir()
+    assert _run(["simulate", s, "-o", tmp_path / "empty", "-q", "--no-plots"]).exit_code == 0
+
+
+def test_run_folders_have_normal_permissions(tmp_path):
+    s = _scenario(tmp_path)
+    old = os.umask(0o022)
+    try:
+        assert _run(["simulate", s, "-o", tmp_path / "r", "-q", "--no-plots"]).exit_code == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "r").stat().st_mode) == 0o755
+    assert stat.S_IMODE((tmp_path / "r" / "summary.json").stat().st_mode) == 0o644
+
+
+@pytest.mark.parametrize("name, folder", [
+    ("../escaped", "escaped"), ("/tmp/abs", "tmp_abs"), ("..", "run"), ("a b/c", "a_b_c"), ("ok-name_1.2", "ok-name_1.2"),
+])
+def test_scenario_names_become_one_path_component(tmp_path, monkeypatch, name, folder):
+    assert safe_component(name) == folder
+    monkeypatch.chdir(tmp_path)
+    s = _scenario(tmp_path, text=SCENARIO.format(name=json.dumps(name)))
+    assert _run(["simulate", s, "-q", "--no-plots"]).exit_code == 0
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == [folder]
+    assert not (tmp_path / "escaped").exists() and not Path("/tmp/abs").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# 3-4. Bad input: one line naming file, key, value and what is accepted
+# ---------------------------------------------------------------------------------------------
+
+def _alias_bomb(n_levels=9):
+    lines = ["a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    for i in range(1, n_levels):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]")
+    return "\n".join(lines)
+
+
+BAD_INPUT = {
+    # name: (scenario text or None for the default, trace text, extra args, fragments)
+    "duplicate key": (SCENARIO.format(name="t") + "name: again\n", SHORT_TRACE, [], ["line 8", "duplicate key 'name'", "line 1"]),
+    "duplicate nested key": (SCENARIO.format(name="t").replace("gap_m: 12}", "gap_m: 12, gap_m: 3}"), SHORT_TRACE, [],
+                             ["duplicate key 'gap_m'"]),
+    "alias bomb in description": ("description: &x\n" + "  " + _alias_bomb().replace("\n", "\n  ") + "\n"
+                                  + SCENARIO.format(name="t"), SHORT_TRACE, [], ["aliases"]),
+    "alias bomb in evaluator": (SCENARIO.format(name="t") + "x: &a [1, 2]\nevaluator: {vehicle: [" + ", ".join(["*a"] * 30) + "]}\n",
+                                SHORT_TRACE, [], ["more than 20 YAML aliases"]),
+    "a few aliases, wrong type": (SCENARIO.format(name="t") + "ego: &d {initial_speed_mps: 3}\nevaluator: {vehicle: *d}\n", SHORT_TRACE, [],
+                                  ["evaluator.vehicle.initial_speed_mps", "unknown key"]),
+    "type as a list": (SCENARIO.format(name="t").replace("type: fixed-gap", "type: [fixed-gap]"), SHORT_TRACE, [],
+                       ["controllers.acc.type", "['fixed-gap']", "fixed-gap"]),
+    "type missing": (SCENARIO.format(name="t").replace("type: fixed-gap, ", ""), SHORT_TRACE, [],
+                     ["controllers.acc.type", "missing key"]),
+    "tiny ts_s": (SCENARIO.format(name="t") + "ts_s: 1.0e-6\n", SHORT_TRACE, [], ["ts_s", "1e-06", "0.01"]),
+    "initial speed above top speed": (SCENARIO.format(name="t") + "ego: {initial_speed_mps: 300}\n", SHORT_TRACE, [],
+                                      ["ego.initial_speed_mps", "300", "top speed 45.0 m/s"]),
+    "absurd mass": (SCENARIO.format(name="t") + "vehicle: {mass_kg: 1.0e9}\n", SHORT_TRACE, [],
+                    ["vehicle.mass_kg", "1000000000.0", "[50, 100000] kg"]),
+    "trace above top speed": (None, "t_s,speed_mps\n0,0\n1,10000\n2,3\n", [], ["target.trace", "reaches 1e+04 m/s", "top speed"]),
+    "text in pos_m": (None, "t_s,speed_mps,pos_m\n0,1,abc\n1,1,2\n", [], ["trace.csv", "pos_m (line 2)", "'abc'", "finite numbers"]),
+    "empty pos_m": (None, "t_s,speed_mps,pos_m\n0,1,\n1,1,2\n", [], ["pos_m (line 2)", "empty value"]),
+    "empty speed": (None, "t_s,speed_mps\n0,1\n1,\n2,2\n", [], ["speed_mps (line 3)", "empty value"]),
+    "text speed": (None, "t_s,speed_mps\n0,1\n1,fast\n2,2\n", [], ["speed_mps (line 3)", "'fast'"]),
+    "nan speed shows nan": (None, "t_s,speed_mps\n0,1\n1,nan\n", [], ["speed_mps (line 3)", ": nan is not accepted"]),
+    "window outside the trace": (SCENARIO.format(name="t").replace("initial_gap_m: 12", "initial_gap_m: 12\n  window_s: [0, 500]"),
+                                 SHORT_TRACE, [], ["s.yaml: target.window_s", "[0.0, 500.0]", "[0, 10] s"]),
+    "missing baseline": (SCENARIO.format(name="t").replace("baseline: acc", "baseline: nope"), SHORT_TRACE, [],
+                         ["s.yaml: baseline: 'nope'", "acc"]),
+    "no baseline key": (SCENARIO.format(name="t").replace("baseline: acc\n", ""), SHORT_TRACE, [], ["baseline", "missing key"]),
+    "top level is a list": ("- a\n- b\n", SHORT_TRACE, [], ["(top level)", "is a list"]),
+    "--only ,": (None, SHORT_TRACE, ["--only", ","], ["--only", "','", "controller names"]),
+    "--only unknown": (None, SHORT_TRACE, ["--only", "zzz"], ["controllers", "'zzz'"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUT))
+def test_bad_input_is_one_line(tmp_path, monkeypatch, case):
+    text, trace, extra, fragments = BAD_INPUT[case]
+    monkeypatch.chdir(tmp_path)
+    s = _scenario(tmp_path, text=text, trace=trace)
+    t0 = time.process_time()
+    line = _one_error_line(_run(["simulate", s, "-o", tmp_path / "out", "-q", *extra]), *fragments)
+    assert time.process_time() - t0 < 60  # a hang guard (alias bombs), not a timing check
+    assert len(line) < 400 and "np.float64" not in line
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists() and _leftovers(tmp_path) == []
+
+
+def test_huge_scenario_file_is_refused(tmp_path):
+    s = _scenario(tmp_path, text=SCENARIO.format(name="t") + "#" * 1_100_000 + "\n")
+    _one_error_line(_run(["simulate", s, "-q"]), "MB", "up to 1 MB")
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["--ts-s", "1e-7"], ["--ts-s", "samples", "at most 2,000,000"]),
+    (["--ts-s", "0"], ["--ts-s", "positive"]),
+])
+def test_evaluate_bad_step(tmp_path, args, fragments):
+    _one_error_line(_run(["evaluate", TRACES / "hwfet.csv", *args]), *fragments)
+
+
+def test_evaluate_refuses_speeds_above_top_speed(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("t_s,speed_mps\n0,0\n1,100\n")
+    _one_error_line(_run(["evaluate", f]), "speed_mps", "top speed")
+
+
+@pytest.mark.parametrize("value, limit", [
+    (list(range(10**6)), 80), ({"a": [[[[[["deep"]]]]]]}, 80), ("x" * 10**6, 80), (np.float64("nan"), 10), (np.int64(3), 5),
+])
+def test_short_is_bounded_and_plain(value, limit):
+    text = short(value)
+    assert len(text) <= 80
+    assert "np." not in text
+    msg = str(InputError("f.yaml", "k", value, "something"))
+    assert len(msg) < 200
+
+
+def test_short_of_an_expanded_alias_bomb_is_fast():
+    node = ["lol"] * 9
+    for _ in range(9):
+        node = [node] * 9  # 9**10 leaves when walked in full
+    t0 = time.process_time()
+    assert len(short(node)) <= 80
+    assert time.process_time() - t0 < 5
+
+
+def test_parameter_error_is_an_input_error():
+    from ecocacc.params import ParameterError, VehicleParams, build
+
+    with pytest.raises(ParameterError) as exc:
+        build(VehicleParams, {"mass_kg": -1}, "vehicle")
+    assert isinstance(exc.value, InputError) and exc.value.key == "vehicle.mass_kg"
+    assert str(InputError(None, None, Problem("missing"), "x")) == "missing; expected x"
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Impossible results: a warning per controller, summary fields, --strict
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("run, expected", [
+    ({"collision": False, "energy_balance_relative": 1e-13}, []),
+    ({"collision": True, "min_gap_m": -3.0}, ["collision"]),
+    ({"qss_over_battery_power_steps": 4}, ["could not deliver"]),
+    ({"qss_over_torque_steps": 2, "qss_over_speed_steps": 1}, ["torque", "speed limit"]),
+    ({"qss_over_battery_current_steps": 7}, ["current limits"]),
+    ({"energy_balance_relative": 1e-3}, ["balance does not close"]),
+    ({"energy_balance_relative": float("nan")}, ["balance does not close"]),
+])
+def test_result_problems(run, expected):
+    got = result_problems(run)
+    assert len(got) == len(expected)
+    for g, e in zip(got, expected):
+        assert e in g
+
+
+COLLISION = """\
+name: crash
+target:
+  trace: trace.csv
+  initial_gap_m: 2
+baseline: acc
+controllers:
+  acc: {type: fixed-gap, gap_m: 2}
+"""
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_collision_warns_and_strict_exits_1(tmp_path, strict):
+    # the target brakes at 20 m/s² from 30 m/s; the ego's brakes give 5 m/s²
+    s = _scenario(tmp_path, text=COLLISION, trace="t_s,speed_mps\n0,30\n2,30\n3.5,0\n10,0\n")
+    res = _run(["simulate", s, "-o", tmp_path / "r", "-q", "--no-plots", *(["--strict"] if strict else [])])
+    assert res.exit_code == (1 if strict else 0), res.output
+    warnings = [ln for ln in res.output.splitlines() if ln.startswith("warning: acc:")]
+    assert len(warnings) == 1 and "collision" in warnings[0]
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["runs"]["acc"]["plausible"] is False
+    assert any("collision" in p for p in summary["runs"]["acc"]["problems"])
+
+
+def test_plausible_run_has_no_warnings(tmp_path):
+    s = _scenario(tmp_path)
+    res = _run(["simulate", s, "-o", tmp_path / "r", "-q", "--no-plots", "--strict"])
+    assert res.exit_code == 0 and "warning" not in res.output
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["runs"]["acc"]["plausible"] is True
+
+
+def test_balance_fails_when_the_battery_cannot_deliver():
+    from ecocacc.params import preset
+    from ecocacc.qss import evaluate, qss_params_for
+
+    pr = preset("thesis")
+    tiny = qss_params_for(pr).with_overrides({"battery": {"cells_series": 1}}, "evaluator")
+    v = np.concatenate([np.linspace(0, 25, 101), np.full(50, 25.0)])
+    r = evaluate(v, None, 0.1, pr, tiny)
+    assert r.counts["over_battery_power_steps"] > 0
+    assert r.totals["battery_unmet_J"] > 0
+    assert r.totals["balance_relative"] > 1e-6
+    assert abs(r.totals["bookkeeping_residual_J"]) < 1e-6 * abs(r.totals["battery_chem_J"])
+    ok = evaluate(v, None, 0.1, pr, qss_params_for(pr))
+    assert ok.counts["over_battery_power_steps"] == 0 and ok.totals["balance_relative"] < 1e-9
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. Interrupts on a real subprocess
+# ---------------------------------------------------------------------------------------------
+
+MPC_SCENARIO = """\
+name: intr
+target:
+  trace: trace.csv
+  initial_gap_m: 12
+baseline: acc
+controllers:
+  acc: {type: fixed-gap, gap_m: 12}
+  eco: {type: eco-cacc, horizon_s: 10}
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
+    t = np.arange(0, 120.1, 1.0)
+    v = 15 + 5 * np.sin(t / 15)
+    trace = "t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v))
+    s = _scenario(tmp_path, text=MPC_SCENARIO, trace=trace)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", str(s), "-o", str(out)],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # wait until the MPC is solving (its progress line 'intr/eco: ...' after 'started')
+    lines = []
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if line.startswith("intr/eco:") and "started" not in line:
+            break
+    assert any(ln.startswith("intr/eco:") for ln in lines), "".join(lines)
+    proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=60)  # a hang guard; it stops within a second or two
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Interrupted" in err and "Traceback" not in err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
