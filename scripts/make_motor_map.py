@@ -1,4 +1,4 @@
-"""Build the reference 12 kW PMSM efficiency map ``configs/maps/pmsm_12kW.csv``.
+"""Build the reference 12 kW PMSM efficiency map ``ecocacc/data/maps/pmsm_12kW.csv``.
 
 Run from the project root::
 
@@ -24,7 +24,7 @@ import pandas as pd
 
 from ecocacc.qss.lossmodel import ReferenceMotor
 
-OUT = Path(__file__).resolve().parents[1] / "configs" / "maps" / "pmsm_12kW.csv"
+OUT = Path(__file__).resolve().parents[1] / "ecocacc" / "data" / "maps" / "pmsm_12kW.csv"
 
 
 def build(motor: ReferenceMotor = ReferenceMotor(), n_torque: int = 41, n_speed: int = 57) -> pd.DataFrame:

@@ -360,7 +360,7 @@ controllers:
 """
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
     t = np.arange(0, 120.1, 1.0)
     v = 15 + 5 * np.sin(t / 15)
@@ -370,17 +370,17 @@ def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", str(s), "-o", str(out)],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    # wait until the MPC is solving (its progress line 'intr/eco: ...' after 'started')
+    # wait until the MPC runs (its progress line 'intr/eco: started'), then let it solve a while
     lines = []
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline:
+    while True:
         line = proc.stderr.readline()
         if not line:
             break
         lines.append(line)
-        if line.startswith("intr/eco:") and "started" not in line:
+        if line.startswith("intr/eco: started"):
             break
     assert any(ln.startswith("intr/eco:") for ln in lines), "".join(lines)
+    time.sleep(3.0)
     proc.send_signal(sig)
     try:
         _, err = proc.communicate(timeout=60)  # a hang guard; it stops within a second or two
@@ -390,3 +390,17 @@ def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
     assert "Interrupted" in err and "Traceback" not in err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
+
+
+# ---------------------------------------------------------------------------------------------
+# 6. Package data (the wheel-install test itself is .ci/wheel_install_test)
+# ---------------------------------------------------------------------------------------------
+
+def test_motor_maps_are_package_data():
+    import ecocacc
+    from ecocacc.qss.params import MotorParams
+
+    path = MotorParams().map_path()
+    assert path.exists()
+    assert Path(ecocacc.__file__).parent in path.parents
+    assert not list((ROOT / "configs").glob("maps/*.csv"))

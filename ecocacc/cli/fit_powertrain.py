@@ -33,7 +33,7 @@ def _table(fit) -> str:
 @click.option("--vehicle", type=click.Choice(sorted(PRESETS)), default="thesis", show_default=True,
               help="Vehicle preset: the map is scaled to its motor and its transmission efficiency folded in.")
 @click.option("--map", "map_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Reference motor map (CSV like configs/maps/pmsm_12kW.csv); default: the preset's.")
+              help="Reference motor map (CSV like ecocacc/data/maps/pmsm_12kW.csv); default: the preset's.")
 @format_option("table", "json")
 @handle_errors
 def fit_powertrain(vehicle: str, map_file: Path | None, fmt: str):
@@ -52,7 +52,7 @@ def fit_powertrain(vehicle: str, map_file: Path | None, fmt: str):
     q = qss_params_for(pr)
     if map_file is not None:
         if not map_file.exists():
-            raise InputError(str(map_file), "--map", Problem("missing file"), "an existing motor map CSV (see configs/maps/)")
+            raise InputError(str(map_file), "--map", Problem("missing file"), "an existing motor map CSV (see ecocacc/data/maps/)")
         q = q.with_overrides({"motor": {"map_file": str(map_file.resolve())}}, "--map")
     f419, f418, pts = fit_power_models(pr, q)
     if fmt == "json":

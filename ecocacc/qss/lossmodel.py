@@ -1,7 +1,7 @@
 """Physically based loss model of a permanent-magnet motor with its inverter.
 
 Used once, by ``scripts/make_motor_map.py``, to build the reference efficiency
-map stored under ``configs/maps/``; the evaluator reads the stored map and
+map stored under ``ecocacc/data/maps/``; the evaluator reads the stored map and
 never this model (so the map is data, as in the ETH QSS Toolbox, and could be
 replaced by a measured one with the same layout).
 

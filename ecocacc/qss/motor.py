@@ -1,6 +1,6 @@
 """Motor block: efficiency map scaled to the vehicle's motor, rotor inertia, envelope, regeneration.
 
-The map (``configs/maps/*.csv``, made by ``scripts/make_motor_map.py``) is a
+The map (``ecocacc/data/maps/*.csv``, made by ``scripts/make_motor_map.py``) is a
 regular torque × speed grid over the first quadrant of a reference motor,
 holding its loss groups and efficiency. The generating quadrant is its
 mirror image (thesis §4.2).
@@ -81,7 +81,7 @@ def read_map(path: str | Path) -> MotorMap:
 def _read_map_cached(name: str, _mtime: float) -> MotorMap:
     path = Path(name)
     if not path.exists():
-        raise InputError(name, None, Problem("missing file"), "an existing motor map CSV (see configs/maps/)")
+        raise InputError(name, None, Problem("missing file"), "an existing motor map CSV (see ecocacc/data/maps/)")
     meta: dict[str, float] = {}
     with path.open() as fh:
         for line in fh:

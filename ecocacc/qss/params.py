@@ -19,7 +19,18 @@ from pydantic import Field, model_validator
 
 from ..params import Frozen, VehiclePreset, build
 
-MAPS_DIR = Path(__file__).resolve().parents[2] / "configs" / "maps"
+def _maps_dir() -> Path:
+    """The bundled motor maps (package data ``ecocacc/data/maps``), found through importlib.resources.
+
+    Wheels install the package unpacked, so the resource is a real folder.
+    """
+    from importlib.resources import files
+
+    return Path(str(files("ecocacc") / "data" / "maps"))
+
+
+MAPS_DIR = _maps_dir()
+"""Folder of the bundled maps (package data, also in a regular, non-editable install)."""
 DEFAULT_MAP = "pmsm_12kW.csv"
 
 
@@ -67,7 +78,7 @@ class MotorParams(Frozen):
 
     map_file: str = Field(
         DEFAULT_MAP,
-        description="Reference loss/efficiency map; a name in configs/maps/ or a path. Default: the "
+        description="Reference loss/efficiency map; a name of a bundled map (ecocacc/data/maps/) or a path. Default: the "
         "12 kW PMSM made by scripts/make_motor_map.py (thesis §4.2 uses a 12 kW map).",
     )
     generating_model: Literal["mirrored-loss", "mirrored-efficiency"] = Field(
