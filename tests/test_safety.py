@@ -404,3 +404,51 @@ def test_motor_maps_are_package_data():
     assert path.exists()
     assert Path(ecocacc.__file__).parent in path.parents
     assert not list((ROOT / "configs").glob("maps/*.csv"))
+
+
+# ---------------------------------------------------------------------------------------------
+# 5. compare reads only simulate run folders
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def one_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cmp")
+    s = _scenario(tmp)
+    out = tmp / "runs" / "t"
+    assert _run(["simulate", s, "-o", out, "-q", "--no-plots"]).exit_code == 0
+    return out
+
+
+def test_compare_skips_what_is_not_a_simulate_run(one_run, tmp_path):
+    import shutil
+
+    off = tmp_path / "offline"
+    off.mkdir()
+    (off / MARKER).write_text('{"kind": "offline", "format": 1}')
+    (off / "offline.json").write_text("{}")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    copy = tmp_path / "copy"
+    shutil.copytree(one_run, copy)
+    res = _run(["compare", one_run, off, mine, copy, "--format", "json"])
+    assert res.exit_code == 0, res.output
+    err = res.stderr
+    assert "is an `ecocacc offline` run" in err and str(off) in err
+    assert str(mine) in err and "summary.json" in err
+    assert f"the same run as {one_run}" in err
+    rows = json.loads(res.stdout)
+    assert [r["controller"] for r in rows] == ["acc"]
+
+
+@pytest.mark.parametrize("make, fragment", [
+    (lambda d: d.mkdir(), "summary.json"),
+    (lambda d: (d.mkdir(), (d / MARKER).write_text('{"kind": "offline"}')), "`ecocacc offline` run"),
+    (lambda d: d.write_text("x"), "not a folder"),
+    (lambda d: (d.mkdir(), (d / "summary.json").write_text("[1, 2]")), "not a JSON object"),
+])
+def test_compare_refuses_when_nothing_is_a_run(tmp_path, make, fragment):
+    d = tmp_path / "x"
+    make(d)
+    res = CliRunner().invoke(main, ["compare", str(d)])
+    assert res.exit_code == 2 and fragment in res.output and "Traceback" not in res.output

@@ -9,7 +9,7 @@ import pandas as pd
 
 from ..analysis import savings_rows
 from ..report import atomic_file
-from ..rundir import load_run
+from ..rundir import load_runs
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
 
@@ -41,7 +41,14 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
       ecocacc compare runs/*
       ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
     """
-    runs = [load_run(p) for p in run_dirs]
+    notes: list[str] = []
+    runs = load_runs(run_dirs, notes)
+    for note in notes:
+        click.echo(f"note: {note}", err=True)
+    names = [r.scenario for r in runs]
+    for name in sorted({n for n in names if names.count(n) > 1}):
+        where = ", ".join(str(r.path) for r in runs if r.scenario == name)
+        click.echo(f"warning: scenario {name!r} appears in several runs ({where}); their rows are not distinguishable", err=True)
     rows = savings_rows(runs)
     if out is not None:
         with atomic_file(out) as tmp:
