@@ -4,6 +4,12 @@ History is one preallocated numpy column per quantity, turned into a
 DataFrame once at the end (:meth:`Trajectory.to_pandas`). Row k holds the
 state at t_k and the command applied over [t_k, t_k+1]; the last row holds
 the final state and no command (NaN torque and brake, empty status).
+
+Two status columns: ``command_source`` (where the applied command came
+from: ok / slack / fallback-plan / fallback-safe / emergency / saturated)
+and ``solver_status`` (the solver's own return status, from
+``Command.extra``; '' without a solver). Every other scalar in
+``Command.extra`` becomes a column of its own.
 """
 
 from __future__ import annotations
@@ -25,6 +31,51 @@ FLOAT_COLUMNS = (
     "t_s", "target_pos_m", "target_speed_mps", "ego_pos_m", "ego_speed_mps", "gap_m",
     "motor_torque_Nm", "brake_force_N", "commanded_torque_Nm", "commanded_brake_N", "solve_time_s",
 )
+
+
+SOLVER_STATUS_KEYS = ("solver_status", "plan_status")
+"""Where controllers put their solver's own return status in ``Command.extra`` (MPC; optimum)."""
+
+
+def command_source(status: str) -> str:
+    """Where the applied command came from: the controller's status before any ``;`` detail.
+
+    ``ok`` (this step's solve or law), ``slack`` (converged with an active
+    slack), ``fallback-plan``, ``fallback-safe``, ``emergency``, ``saturated``
+    (a law at its limit), ``end-of-plan``.
+    """
+    return str(status).split(";", 1)[0].strip()
+
+
+def solver_status_of(cmd: Command) -> str:
+    """The solver's own status string for this step ('' for controllers without a solver or steps without a solve)."""
+    extra = cmd.extra or {}
+    for key in SOLVER_STATUS_KEYS:
+        if key in extra and extra[key] is not None:
+            return str(extra[key])
+    return ""
+
+
+def extra_columns(extras: dict[str, dict[int, Any]], rows: int, taken: set[str]) -> dict[str, np.ndarray]:
+    """``Command.extra`` scalars as columns: numbers (and flags) as float with NaN where absent, text with ''.
+
+    Keys that would shadow an engine column are prefixed with ``extra_``.
+    """
+    out: dict[str, np.ndarray] = {}
+    for key, values in extras.items():
+        name = key if key not in taken else f"extra_{key}"
+        if all(isinstance(v, str) for v in values.values()):
+            col = np.full(rows, "", dtype=object)
+            for k, v in values.items():
+                col[k] = v
+            out[name] = col.astype(str)
+        elif not any(isinstance(v, str) for v in values.values()):
+            col = np.full(rows, np.nan)
+            for k, v in values.items():
+                col[k] = float(v)
+            out[name] = col
+        # mixed text and numbers under one key: not a column
+    return out
 
 
 @dataclass
@@ -68,7 +119,9 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
     plant = Plant(p, ts)
     n = trace.steps
     cols = {c: np.full(n + 1, np.nan) for c in FLOAT_COLUMNS}
-    status = np.empty(n + 1, dtype=object)
+    source = np.empty(n + 1, dtype=object)
+    solver_status = np.empty(n + 1, dtype=object)
+    extras: dict[str, dict[int, Any]] = {}
     iterations = np.zeros(n + 1, dtype=np.int64)
     fallback = np.zeros(n + 1, dtype=bool)
     infeasible = np.zeros(n + 1, dtype=bool)
@@ -103,7 +156,10 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
         cols["motor_torque_Nm"][k] = res.torque_Nm
         cols["brake_force_N"][k] = res.brake_N
         cols["solve_time_s"][k] = cmd.solve_time_s
-        status[k] = cmd.status
+        source[k], solver_status[k] = command_source(cmd.status), solver_status_of(cmd)
+        for key, val in (cmd.extra or {}).items():
+            if isinstance(val, (bool, int, float, str, np.number, np.bool_)):
+                extras.setdefault(key, {})[k] = val
         iterations[k] = cmd.iterations
         fallback[k] = cmd.fallback
         infeasible[k] = cmd.infeasible
@@ -116,10 +172,12 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
         progress(n % 50)
     cols["ego_pos_m"][n] = s
     cols["ego_speed_mps"][n] = v
-    status[n] = ""
+    source[n] = solver_status[n] = ""
     cols["gap_m"][:] = target_pos - cols["ego_pos_m"]
     columns: dict[str, Any] = dict(cols)
-    columns["solver_status"] = status.astype(str)
+    columns["command_source"] = source.astype(str)
+    columns["solver_status"] = solver_status.astype(str)
+    columns.update(extra_columns(extras, n + 1, set(columns)))
     columns["iterations"] = iterations
     columns["fallback"] = fallback
     columns["infeasible"] = infeasible

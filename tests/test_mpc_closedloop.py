@@ -42,7 +42,7 @@ def test_sudden_brake_without_warning_no_collision(bundled_runs):
     assert s["final_speed_mps"] == pytest.approx(0.0, abs=1e-6)
     handled = s["fallback_steps"] + s["infeasible_steps"]
     assert handled > 0                                    # the wrong forecast was noticed and counted
-    status = traj.columns["solver_status"][:-1]
+    status = traj.columns["command_source"][:-1]
     assert np.sum(status == "emergency") == np.sum(traj.columns["fallback"][:-1] & (status == "emergency"))
 
 

@@ -45,7 +45,7 @@ def test_constraints_hold_in_closed_loop(runs):
     assert s["max_abs_dv_mps"] <= 4.0
     assert np.all(c["ego_speed_mps"] >= 0)
     assert s["fallback_steps"] == 0 and s["infeasible_steps"] == 0
-    assert c["solver_status"][0] == "ok; plan Solve_Succeeded"
+    assert c["command_source"][0] == "ok" and c["solver_status"][0] == "Solve_Succeeded"
     lim = 700.0
     assert np.all(np.abs(c["motor_torque_Nm"][:-1]) <= lim + 1e-9)
     assert np.all(np.abs(c["motor_torque_Nm"][:-1] * c["ego_speed_mps"][:-1] / 0.3) <= 60_000 * (1 + 1e-6))
@@ -73,9 +73,9 @@ def test_solver_failure_falls_back_without_crashing(stop_and_go):
     s = kinematic_summary(traj)
     assert not ctrl.plan.success
     assert s["fallback_steps"] == traj.steps
-    st = traj.columns["solver_status"]
-    assert st[0].startswith("fallback-safe; plan ") and "Succeeded" not in st[0]
-    assert set(st[1:-1]) == {"fallback-safe"}
+    st = traj.columns["command_source"]
+    assert set(st[:-1]) == {"fallback-safe"}
+    assert "Succeeded" not in traj.columns["solver_status"][0] and traj.columns["solver_status"][0]
     assert s["min_gap_m"] > 0
 
 

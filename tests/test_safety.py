@@ -452,3 +452,48 @@ def test_compare_refuses_when_nothing_is_a_run(tmp_path, make, fragment):
     make(d)
     res = CliRunner().invoke(main, ["compare", str(d)])
     assert res.exit_code == 2 and fragment in res.output and "Traceback" not in res.output
+
+
+# ---------------------------------------------------------------------------------------------
+# 8. The engine records Command.extra; solver status and command source are separate columns
+# ---------------------------------------------------------------------------------------------
+
+class _Scripted:
+    """A controller that replays a fixed list of commands (torque 0, statuses and extras as given)."""
+
+    name = "scripted"
+    horizon_steps = 0
+
+    def __init__(self, commands):
+        self.commands = commands
+
+    def reset(self):
+        self.k = 0
+
+    def step(self, t, obs):
+        from ecocacc.control import Command
+
+        status, extra = self.commands[min(self.k, len(self.commands) - 1)]
+        self.k += 1
+        return Command(0.0, 0.0, status=status, extra=dict(extra))
+
+
+def test_engine_records_extra_and_separates_source_from_solver_status():
+    from ecocacc.closedloop import simulate
+    from ecocacc.forecast import PerfectForecast
+    from ecocacc.params import preset
+    from ecocacc.traces import trace_from_arrays
+
+    tr = trace_from_arrays([0, 0.3], [10, 10], 0.1)
+    ctrl = _Scripted([
+        ("ok", {"solver_status": "Solve_Succeeded", "max_slack": 0.0, "note": "a"}),
+        ("fallback-plan", {"solver_status": "Maximum_Iterations_Exceeded", "max_slack": 2.5, "flag": True}),
+        ("ok; plan Solve_Succeeded", {"plan_status": "Solve_Succeeded", "plan": [1, 2]}),
+    ])
+    c = simulate(ctrl, tr, preset("thesis"), PerfectForecast(tr), 12.0).columns
+    assert list(c["command_source"]) == ["ok", "fallback-plan", "ok", ""]
+    assert list(c["solver_status"]) == ["Solve_Succeeded", "Maximum_Iterations_Exceeded", "Solve_Succeeded", ""]
+    assert c["max_slack"][:2].tolist() == [0.0, 2.5] and np.isnan(c["max_slack"][2:]).all()
+    assert list(c["note"]) == ["a", "", "", ""]
+    assert c["flag"][1] == 1.0 and np.isnan(c["flag"][0])
+    assert "plan" not in c  # not a scalar
