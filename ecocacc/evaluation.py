@@ -1,6 +1,7 @@
 """Energy evaluation of closed-loop runs: the QSS evaluator on every trajectory, savings.
 
-:func:`evaluate_run` fills ``result.energy`` (one
+:func:`evaluate` (pure) gives an :class:`Evaluation` of a set of
+trajectories; :func:`evaluate_run` records one in a run result: it fills ``result.energy`` (one
 :class:`~ecocacc.qss.EnergyResult` per controller), ``result.frames['energy']``
 (written as ``energy.parquet``) and the energy keys of every summary
 (DESIGN §6): ``energy_kWh`` (battery electrochemical energy drawn,
@@ -31,17 +32,16 @@ zero correction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
 
 from .closedloop import Trajectory
-from .qss import ENERGY_TERMS, J_PER_KWH, EnergyResult, QSSParams, evaluate
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .runner import RunResult
+from .qss import ENERGY_TERMS, J_PER_KWH, EnergyResult, QSSParams
+from .qss import evaluate as qss_evaluate
 
 ENERGY_COLUMNS = (
     "t_s", "wheel_force_N", "brake_force_N", "motor_torque_Nm", "motor_speed_radps", "motor_torque_limit_Nm",
@@ -64,8 +64,8 @@ def evaluate_trajectory(traj: Trajectory, qss_params: QSSParams | None = None, *
     v = np.asarray(c["ego_speed_mps"], float)
     # round-off below zero (|v| < 1 nm/s) is rest; anything more negative is an error the evaluator reports
     v = np.where((v < 0) & (v > -1e-9), 0.0, v)
-    return evaluate(v, c["gap_m"], traj.ts_s, traj.preset, qss_params,
-                    nominal_drag=nominal_drag, t0_s=float(c["t_s"][0]))
+    return qss_evaluate(v, c["gap_m"], traj.ts_s, traj.preset, qss_params,
+                        nominal_drag=nominal_drag, t0_s=float(c["t_s"][0]))
 
 
 def chain_efficiencies(r: EnergyResult) -> tuple[float, float]:
@@ -146,26 +146,38 @@ def energy_summary(r: EnergyResult, nominal: EnergyResult | None = None) -> dict
     return out
 
 
-def evaluate_run(result: "RunResult", qss_params: QSSParams | None = None) -> dict[str, EnergyResult]:
-    """Evaluate every trajectory of ``result``; fill its energy results, frame and summaries."""
-    if qss_params is None:
-        qss_params = getattr(result.scenario, "qss_params", None)
+@dataclass(frozen=True)
+class Evaluation:
+    """The evaluator's verdict on a set of trajectories (read-only mappings).
+
+    ``energies``: EnergyResult per controller; ``summaries``: the energy keys
+    of each controller's summary (and savings against the baseline);
+    ``frame``: the per-step table written as ``energy.parquet``;
+    ``messages``: the evaluator's warnings per controller.
+    """
+
+    energies: Mapping[str, EnergyResult]
+    summaries: Mapping[str, Mapping[str, Any]]
+    frame: pd.DataFrame = field(repr=False)
+    messages: Mapping[str, tuple[str, ...]]
+
+
+def evaluate(trajectories: Mapping[str, Trajectory], baseline: str | None,
+             qss_params: QSSParams | None = None) -> Evaluation:
+    """Evaluate every trajectory (pure: nothing passed in is changed); savings against ``baseline``."""
     energies: dict[str, EnergyResult] = {}
-    nominal: dict[str, EnergyResult] = {}
-    for name, traj in result.trajectories.items():
+    summaries: dict[str, dict] = {}
+    for name, traj in trajectories.items():
         energies[name] = evaluate_trajectory(traj, qss_params)
-        nominal[name] = evaluate_trajectory(traj, qss_params, nominal_drag=True)
-        result.summaries.setdefault(name, {}).update(energy_summary(energies[name], nominal[name]))
-        for msg in energies[name].messages:
-            traj.messages.append(f"evaluator: {msg}")
-    base = result.scenario.baseline
-    if base in energies:
-        b_end = end_state_of(result.trajectories[base])
+        nominal = evaluate_trajectory(traj, qss_params, nominal_drag=True)
+        summaries[name] = energy_summary(energies[name], nominal)
+    if baseline in energies:
+        b_end = end_state_of(trajectories[baseline])
         for name, r in energies.items():
-            if name == base:
+            if name == baseline:
                 continue
-            sv = corrected_savings(r, end_state_of(result.trajectories[name]), energies[base], b_end)
-            result.summaries[name].update({
+            sv = corrected_savings(r, end_state_of(trajectories[name]), energies[baseline], b_end)
+            summaries[name].update({
                 "savings_pct": sv["savings_pct"],
                 "savings_corrected_pct": sv["savings_corrected_pct"],
                 "energy_corrected_kWh": sv["energy_corrected_J"] / J_PER_KWH,
@@ -176,7 +188,20 @@ def evaluate_run(result: "RunResult", qss_params: QSSParams | None = None) -> di
         df = pd.DataFrame({k: r.steps[k] for k in ENERGY_COLUMNS})
         df.insert(0, "controller", name)
         frames.append(df)
-    result.frames["energy"] = pd.concat(frames, ignore_index=True)
+    frame = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["controller", *ENERGY_COLUMNS])
+    return Evaluation(MappingProxyType(energies), MappingProxyType({k: MappingProxyType(v) for k, v in summaries.items()}),
+                      frame, MappingProxyType({n: tuple(r.messages) for n, r in energies.items()}))
+
+
+def evaluate_run(result, qss_params: QSSParams | None = None) -> dict[str, EnergyResult]:
+    """:func:`evaluate` on a run's trajectories, its results recorded in ``result`` (summaries, frames, energy)."""
+    if qss_params is None:
+        qss_params = getattr(result.scenario, "qss_params", None)
+    ev = evaluate(result.trajectories, result.scenario.baseline, qss_params)
+    for name, summary in ev.summaries.items():
+        result.summaries.setdefault(name, {}).update(summary)
+        result.trajectories[name].messages.extend(f"evaluator: {m}" for m in ev.messages[name])
+    result.frames["energy"] = ev.frame
     if hasattr(result, "energy"):
-        result.energy = energies
-    return energies
+        result.energy.update(ev.energies)
+    return dict(ev.energies)

@@ -10,6 +10,7 @@ import pandas as pd
 from . import interrupt
 from .errors import InputError
 from .closedloop import Trajectory, simulate
+from .evaluation import evaluate_run
 from .forecast import make_forecast
 from .metrics import kinematic_summary
 from .plausibility import result_problems
@@ -17,7 +18,7 @@ from .registry import CONTROLLER_TYPES
 from .scenario import Scenario
 
 
-@dataclass
+@dataclass(frozen=True)
 class RunResult:
     scenario: Scenario
     trajectories: dict[str, Trajectory]
@@ -91,8 +92,6 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
         summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
     result = RunResult(scenario, trajectories, summaries)
     if evaluate:
-        from .evaluation import evaluate_run
-
         evaluate_run(result)
         for summary in result.summaries.values():
             problems = result_problems(summary)
