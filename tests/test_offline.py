@@ -193,7 +193,7 @@ def test_cli_outputs(tmp_path):
     res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--format", "json"],
                              catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
+    data = json.loads(res.stdout)  # progress lines go to stderr
     for key in ("pmp", "dp", "nlp", "nlp_drag"):
         assert np.isfinite(data[key]["cost_J"]) and data[key]["success"]
     assert {"offline.json", "trajectories.parquet", "table.txt", "plots"} <= {p.name for p in out.iterdir()}

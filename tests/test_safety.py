@@ -497,3 +497,79 @@ def test_engine_records_extra_and_separates_source_from_solver_status():
     assert list(c["note"]) == ["a", "", "", ""]
     assert c["flag"][1] == 1.0 and np.isnan(c["flag"][0])
     assert "plan" not in c  # not a scalar
+
+
+# ---------------------------------------------------------------------------------------------
+# 7. Progress on and off a terminal
+# ---------------------------------------------------------------------------------------------
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_progress_off_a_terminal_logs_every_tenth_and_each_controller():
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    out, clock = io.StringIO(), _Clock()
+    with Progress("sc", {"acc": 1000, "eco": 1000}, stream=out, tty=False, clock=clock) as p:
+        for name in ("acc", "eco"):
+            p.start(name)
+            for _ in range(20):
+                clock.t += 1.0
+                p.update(50)
+    lines = out.getvalue().splitlines()
+    for name in ("acc", "eco"):
+        mine = [ln for ln in lines if ln.startswith(f"sc/{name}:")]
+        assert mine[0] == f"sc/{name}: started" and mine[-1].startswith(f"sc/{name}: done, 1000 steps")
+        assert len(mine) == 2 + 9  # 10 %, 20 %, ... 90 %
+    assert "ETA 18s" in lines[1]  # 100 of 1000 steps in 2 s: 18 s to go, from the average rate
+
+
+def test_progress_off_a_terminal_logs_every_30_s_when_slow():
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    out, clock = io.StringIO(), _Clock()
+    with Progress("sc", {"eco": 100_000}, stream=out, tty=False, clock=clock) as p:
+        p.start("eco")
+        for _ in range(10):
+            clock.t += 31.0
+            p.update(10)
+    assert len([ln for ln in out.getvalue().splitlines() if "elapsed" in ln]) == 10
+
+
+def test_progress_on_a_terminal_one_named_bar_per_controller():
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    out, clock = io.StringIO(), _Clock()
+    with Progress("sc", {"acc": 3000, "eco": 3000}, stream=out, tty=True, clock=clock) as p:
+        for name in ("acc", "eco"):
+            p.start(name)
+            for _ in range(30):
+                clock.t += 1.0
+                p.update(100)
+    finished = out.getvalue().split("\n")
+    assert finished[0].rsplit("\r", 1)[-1].startswith("sc/acc [") and "100%" in finished[0].rsplit("\r", 1)[-1]
+    assert finished[1].rsplit("\r", 1)[-1].startswith("sc/eco [")
+
+
+def test_progress_is_silent_for_short_runs_and_when_quiet():
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    for kw in ({"steps": {"acc": 100}}, {"steps": {"acc": 10_000}, "enabled": False}):
+        out = io.StringIO()
+        with Progress("sc", stream=out, tty=False, **kw) as p:
+            p.start("acc")
+            p.update(100)
+        assert out.getvalue() == ""

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import format_option, handle_errors, overwrite_option
+from .common import format_option, handle_errors, overwrite_option, quiet_option
 
 
 @click.command()
@@ -17,8 +17,9 @@ from .common import format_option, handle_errors, overwrite_option
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @format_option("table", "json")
 @overwrite_option
+@quiet_option
 @handle_errors
-def offline(config: Path, out: Path | None, no_plots: bool, fmt: str, overwrite: bool):
+def offline(config: Path, out: Path | None, no_plots: bool, fmt: str, overwrite: bool, quiet: bool):
     """Solve the offline optimal-control benchmark of CONFIG three ways.
 
     Pontryagin's analytical six-phase law, dynamic programming on a
@@ -41,7 +42,10 @@ def offline(config: Path, out: Path | None, no_plots: bool, fmt: str, overwrite:
     cfg = load_config(config)
     out = out or Path("runs") / safe_component(cfg.spec.name)
     check_output_dir(out, "offline", overwrite)  # before the solves, not after
-    report = run_offline(cfg)
+    from .progress import Progress
+
+    with Progress(cfg.spec.name, {}, enabled=not quiet, min_steps=0) as bar:
+        report = run_offline(cfg, progress=bar)
     write_report(report, out, plots=not no_plots, overwrite=overwrite)
     if fmt == "json":
         click.echo(to_json(report.summary()))

@@ -79,12 +79,21 @@ class Progress:
                 self._draw(now)
         else:
             frac = self.done / self.total if self.total else 0.0
+            if self.total and self.done >= self.total:
+                return  # the 'done' line follows
             if frac - self._last_log_frac >= LOG_EVERY_FRACTION - 1e-12 or now - self._last_log_t >= LOG_EVERY_S:
                 self._log(None)
                 self._last_log_frac = frac
                 self._last_log_t = now
 
     __call__ = update
+
+    def set(self, done: int, total: int | None = None) -> None:
+        """Set the count of the present item directly (``done`` of ``total``)."""
+        if total is not None:
+            self.total = int(total)
+        if self.enabled and self.name is not None:
+            self.update(int(done) - self.done)
 
     # ------------------------------------------------------------------
     def _eta(self, now: float) -> str:

@@ -185,13 +185,18 @@ def _value_next(problem, g: _Grids, J, k1, vn, sn, penalty):
     return _bilinear(J, iv, wv, js, ws) + pv + ps
 
 
-def backward(problem: OfflineProblem, spec: DpSpec, grid: DpGrid):
-    """Cost-to-go tables J[k] (k = 0..N−1) on the stage grids, shape (N, Nv, Ns)."""
+def backward(problem: OfflineProblem, spec: DpSpec, grid: DpGrid, progress=None):
+    """Cost-to-go tables J[k] (k = 0..N−1) on the stage grids, shape (N, Nv, Ns).
+
+    ``progress(done, total)`` is called after every stage.
+    """
     g = _grids(problem, spec, grid)
     P = spec.terminal_penalty_per_m
     J = np.empty((g.n_stages, g.nv, g.ns))
     nxt = None
     for k in range(g.n_stages - 1, -1, -1):
+        if progress is not None:
+            progress(g.n_stages - 1 - k, g.n_stages)
         v = g.v(k)[:, None]
         s = g.s(k)[None, :]
         best = np.full((g.nv, g.ns), INFEASIBLE)
@@ -233,10 +238,11 @@ def forward(problem: OfflineProblem, spec: DpSpec, g: _Grids, J, refine: int = 8
 
 
 def solve_dp(problem: OfflineProblem, spec: DpSpec = DpSpec(), grid: DpGrid | None = None,
-             name: str = "dp") -> OfflineSolution:
+             name: str = "dp", progress=None) -> OfflineSolution:
+    """``progress(done, total)``: called after each backward stage."""
     grid = grid or spec.grid
     t0 = time.perf_counter()
-    g, J = backward(problem, spec, grid)
+    g, J = backward(problem, spec, grid, progress)
     t_back = time.perf_counter() - t0
     t, v, s, torque, brake, cost = forward(problem, spec, g, J)
     elapsed = time.perf_counter() - t0

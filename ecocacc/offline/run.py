@@ -40,40 +40,55 @@ class OfflineReport:
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def _guarded(method: str, fn: Callable[[], OfflineSolution]) -> OfflineSolution:
-    """A solver failure becomes a failed result, never an exception."""
-    t0 = time.perf_counter()
+def _guarded(method: str, fn: Callable[[], OfflineSolution], progress=None) -> OfflineSolution:
+    """A solver failure becomes a failed result, never an exception. ``progress``: see :func:`run_offline`."""
     from .. import interrupt
 
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress.start(method, 1)
     try:
         sol = fn()
         interrupt.check()  # IPOPT swallows Ctrl-C and returns: stop instead of recording that result
-        return sol
     except Exception as exc:  # noqa: BLE001 - any solver crash is recorded, the run goes on
         last = traceback.format_exception_only(type(exc), exc)[-1].strip()
-        return failed(method, f"solver raised {last}", time.perf_counter() - t0, "error")
+        sol = failed(method, f"solver raised {last}", time.perf_counter() - t0, "error")
+    if progress is not None:
+        progress.set(1, 1)
+    return sol
 
 
-def run_offline(cfg: OfflineConfig) -> OfflineReport:
+def run_offline(cfg: OfflineConfig, progress=None) -> OfflineReport:
+    """Solve the benchmark by every method of the config.
+
+    ``progress`` (optional, e.g. :class:`ecocacc.cli.progress.Progress`) gets
+    ``start(method, total)`` before each method and ``set(done, total)`` as it
+    goes (per stage for DP, once at the end for the others).
+    """
     from .dp import solve_dp
     from .nlp import solve_nlp
     from .pmp import solve_pmp
 
+    def stages(done, total):
+        if progress is not None:
+            progress.set(done, total)
+
     spec, prob = cfg.spec, cfg.problem
     sols: dict[str, OfflineSolution] = {}
     if "pmp" in spec.methods:
-        sols["pmp"] = _guarded("pmp", lambda: solve_pmp(prob, spec.pmp))
+        sols["pmp"] = _guarded("pmp", lambda: solve_pmp(prob, spec.pmp), progress)
     if "dp" in spec.methods:
-        sols["dp"] = _guarded("dp", lambda: solve_dp(prob, spec.dp))
+        sols["dp"] = _guarded("dp", lambda: solve_dp(prob, spec.dp, progress=stages), progress)
     if "nlp" in spec.methods:
-        sols["nlp"] = _guarded("nlp", lambda: solve_nlp(prob, spec.nlp))
+        sols["nlp"] = _guarded("nlp", lambda: solve_nlp(prob, spec.nlp), progress)
         if spec.nlp.drag_variant and not prob.air_drag:
             sols["nlp_drag"] = _guarded("nlp_drag", lambda: solve_nlp(prob.with_air_drag(), spec.nlp,
-                                                                      initial=sols["nlp"]))
+                                                                      initial=sols["nlp"]), progress)
     grid_runs = []
     if "dp" in spec.methods:
         for i, g in enumerate(spec.dp.compare_grids):
-            grid_runs.append(_guarded(f"dp_grid{i + 1}", lambda g=g, i=i: solve_dp(prob, spec.dp, g, f"dp_grid{i + 1}")))
+            grid_runs.append(_guarded(f"dp_grid{i + 1}", lambda g=g, i=i: solve_dp(prob, spec.dp, g, f"dp_grid{i + 1}",
+                                                                                  progress=stages), progress))
     return OfflineReport(cfg, sols, grid_runs)
 
 
