@@ -115,6 +115,28 @@ def check_output_dir(out: str | Path, kind: str, overwrite: bool = False, option
     return out
 
 
+def check_output_file(out: str | Path, option: str = "-o") -> Path:
+    """Validate an output *file* the user named before any work: not a folder, parents are folders, writable.
+
+    An existing file is replaced (the user named it); its parent folders are
+    created when it is written.
+    """
+    out = Path(out)
+    name = str(out)
+    if out.is_dir():
+        raise InputError(name, option, Problem("is a folder"), "a file name, e.g. table.parquet")
+    base = _nearest_existing(Path(os.path.abspath(out)).parent)
+    if not base.is_dir():
+        raise InputError(name, option, Problem(f"{base} is a file, not a folder"), "a path whose parents are folders")
+    try:
+        probe = tempfile.mkdtemp(prefix=".ecocacc-probe-", dir=base)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise InputError(name, option, Problem(f"cannot write in {base} ({exc.strerror or type(exc).__name__})"),
+                         "a folder you can write to") from None
+    return out
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

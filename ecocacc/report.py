@@ -16,7 +16,7 @@ from typing import Iterator
 
 import pandas as pd
 
-from .outputs import _umask, check_output_dir, normal_permissions, replace_dir, write_marker
+from .outputs import _umask, check_output_dir, check_output_file, normal_permissions, replace_dir, write_marker
 from .runner import RunResult
 from .tables import to_json
 
@@ -69,9 +69,9 @@ def atomic_dir(dest: Path, kind: str = "simulate", overwrite: bool = False) -> I
 
 @contextmanager
 def atomic_file(dest: Path) -> Iterator[Path]:
-    """Yield a temporary path that replaces ``dest`` on success, vanishes on failure."""
-    dest = Path(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
+    """Yield a temporary path that replaces ``dest`` on success, vanishes on failure (with parents it created)."""
+    dest = check_output_file(dest)
+    made = _make_parents(dest.parent)
     fd, name = tempfile.mkstemp(prefix=f".{dest.name}.tmp-", dir=dest.parent)
     os.close(fd)
     tmp = Path(name)
@@ -80,6 +80,7 @@ def atomic_file(dest: Path) -> Iterator[Path]:
         yield tmp
     except BaseException:
         tmp.unlink(missing_ok=True)
+        _remove_made(made)
         raise
     os.replace(tmp, dest)
 

@@ -573,3 +573,23 @@ def test_progress_is_silent_for_short_runs_and_when_quiet():
             p.start("acc")
             p.update(100)
         assert out.getvalue() == ""
+
+
+@pytest.mark.parametrize("make, fragment", [
+    (lambda t: (t / "adir").mkdir() or t / "adir", "is a folder"),
+    (lambda t: (t / "afile").write_text("x") and t / "afile" / "x.parquet", "is a file, not a folder"),
+    (lambda t: Path("/proc/ecocacc-x.parquet"), "cannot write"),
+])
+def test_compare_output_file_checked_first(one_run, tmp_path, make, fragment):
+    out = make(tmp_path)
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    _one_error_line(_run(["compare", one_run, "-o", out]), "-o", fragment)
+    assert sorted(str(p) for p in tmp_path.rglob("*")) == before
+
+
+def test_compare_output_file_in_new_folders(one_run, tmp_path):
+    import pandas as pd
+
+    res = _run(["compare", one_run, "-o", tmp_path / "new" / "t.parquet"])
+    assert res.exit_code == 0, res.output
+    assert list(pd.read_parquet(tmp_path / "new" / "t.parquet")["controller"]) == ["acc"]

@@ -9,6 +9,7 @@ import pandas as pd
 
 from ..analysis import savings_rows
 from ..report import atomic_file
+from ..outputs import check_output_file
 from ..rundir import load_runs
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
@@ -24,7 +25,7 @@ COLUMNS = [
 @click.command("compare")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @format_option("table", "csv", "json")
-@click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=None,
               help="Also write the table as Parquet to this file.")
 @handle_errors
 def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
@@ -41,6 +42,8 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
       ecocacc compare runs/*
       ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
     """
+    if out is not None:
+        check_output_file(out)  # before reading anything
     notes: list[str] = []
     runs = load_runs(run_dirs, notes)
     for note in notes:
