@@ -86,8 +86,9 @@ def check_output_dir(out: str | Path, kind: str, overwrite: bool = False, option
                          "a new or empty folder for the run, e.g. runs/NAME")
     if absolute.parent == absolute:
         raise InputError(name, option, Problem("is the file-system root"), "a new or empty folder for the run")
-    if out.is_symlink() and not out.exists():
-        raise InputError(name, option, Problem("is a dangling symbolic link"), "a new or empty folder for the run")
+    if out.is_symlink():
+        raise InputError(name, option, Problem("is a symbolic link"),
+                         "a new or empty folder for the run (a link is never replaced: give the folder it points to)")
     if out.exists():
         if not out.is_dir():
             raise InputError(name, option, Problem("exists and is not a folder"),

@@ -104,7 +104,16 @@ def _offline_run(tmp):
     return d, ["`ecocacc offline` run"]
 
 
+def _symlink(tmp):
+    d = tmp / "real"
+    d.mkdir()
+    (d / "user.txt").write_text("x")
+    (tmp / "link").symlink_to(d)
+    return tmp / "link", ["is a symbolic link"]
+
+
 OUTPUT_CASES = {
+    "a symbolic link": _symlink,
     "folder with a user's file": _user_folder,
     "-o .": _cwd,
     "-o ..": _parent_of_cwd,
