@@ -75,7 +75,14 @@ def read_table(path: Path) -> pd.DataFrame:
         if suffix in (".csv", ".txt", ""):
             if path.stat().st_size == 0:
                 raise InputError(name, None, Problem("empty file"), f"a header with columns {', '.join(REQUIRED)} and data rows")
+            # blank lines are kept (so that row i is line i + 2 of the file), except at the end
             df = pd.read_csv(path, skip_blank_lines=False, keep_default_na=False)
+            blank = df.apply(lambda col: col.map(lambda x: x is None or (isinstance(x, float) and x != x)
+                                                 or (isinstance(x, str) and not x.strip()))).all(axis=1).to_numpy()
+            n = len(df)
+            while n and blank[n - 1]:
+                n -= 1
+            df = df.iloc[:n]
             df.attrs["ecocacc_rows"] = ("line", 2)
             return df
     except InputError:

@@ -221,6 +221,13 @@ BAD_INPUT = {
                          ["s.yaml: baseline: 'nope'", "acc"]),
     "no baseline key": (SCENARIO.format(name="t").replace("baseline: acc\n", ""), SHORT_TRACE, [], ["baseline", "missing key"]),
     "top level is a list": ("- a\n- b\n", SHORT_TRACE, [], ["(top level)", "is a list"]),
+    "blank line inside a trace": (None, "t_s,speed_mps\n0,10\n\n10,12\n", [], ["t_s (line 3)", "empty value"]),
+    "binary trace": (None, "t_s,speed_mps\n\x00\xff\xfe,1\n", [], ["trace.csv"]),
+    "trace with one sample": (None, "t_s,speed_mps\n0,1\n", [], ["has 1 samples", "at least 2"]),
+    "controllers empty": (SCENARIO.format(name="t").split("controllers:")[0] + "controllers: {}\n", SHORT_TRACE, [],
+                          ["controllers"]),
+    "deep nesting": ("description: " + "[" * 50_000 + "\n", SHORT_TRACE, [], ["nested too deeply"]),
+    "tab indentation": (SCENARIO.format(name="t").replace("  acc:", "\tacc:"), SHORT_TRACE, [], ["line", "valid YAML"]),
     "--only ,": (None, SHORT_TRACE, ["--only", ","], ["--only", "','", "controller names"]),
     "--only unknown": (None, SHORT_TRACE, ["--only", "zzz"], ["controllers", "'zzz'"]),
 }
@@ -236,6 +243,11 @@ def test_bad_input_is_one_line(tmp_path, monkeypatch, case):
     assert time.process_time() - t0 < 60  # a hang guard (alias bombs), not a timing check
     assert len(line) < 400 and "np.float64" not in line
     assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists() and _leftovers(tmp_path) == []
+
+
+def test_trailing_blank_lines_in_a_trace_are_fine(tmp_path):
+    s = _scenario(tmp_path, trace=SHORT_TRACE + "\n\n")
+    assert _run(["simulate", s, "-o", tmp_path / "r", "-q", "--no-plots"]).exit_code == 0
 
 
 def test_huge_scenario_file_is_refused(tmp_path):
