@@ -9,7 +9,6 @@ import click
 
 from ..errors import InputError
 from ..interrupt import handling_signals
-from ..params import ParameterError
 
 
 class UserError(click.ClickException):
@@ -37,9 +36,7 @@ def handle_errors(fn):
         try:
             with handling_signals():
                 return fn(*args, **kwargs)
-        except InputError as exc:
-            raise UserError(str(exc)) from None
-        except ParameterError as exc:
+        except InputError as exc:  # also ParameterError, its subclass
             raise UserError(str(exc)) from None
         except KeyboardInterrupt:
             click.echo("Interrupted: stopped, nothing was written.", err=True)
@@ -55,7 +52,7 @@ def overwrite_option(fn):
 
 
 def quiet_option(fn):
-    return click.option("-q", "--quiet", is_flag=True, help="No progress bar.")(fn)
+    return click.option("-q", "--quiet", is_flag=True, help="No progress output on stderr.")(fn)
 
 
 def format_option(*choices: str, default: str = "table"):
