@@ -197,6 +197,9 @@ def test_cli_outputs(tmp_path):
     for key in ("pmp", "dp", "nlp", "nlp_drag"):
         assert np.isfinite(data[key]["cost_J"]) and data[key]["success"]
     assert {"offline.json", "trajectories.parquet", "table.txt", "plots"} <= {p.name for p in out.iterdir()}
+    from ecocacc.outputs import run_kind
+
+    assert run_kind(out) == "offline"  # its own kind: compare skips it, simulate -o refuses it
     import pandas as pd
 
     df = pd.read_parquet(out / "trajectories.parquet")
