@@ -614,3 +614,13 @@ def test_compare_output_file_in_new_folders(one_run, tmp_path):
     res = _run(["compare", one_run, "-o", tmp_path / "new" / "t.parquet"])
     assert res.exit_code == 0, res.output
     assert list(pd.read_parquet(tmp_path / "new" / "t.parquet")["controller"]) == ["acc"]
+
+
+def test_compare_flags_two_runs_of_one_scenario(one_run, tmp_path):
+    s = _scenario(tmp_path)
+    again = tmp_path / "again"
+    assert _run(["simulate", s, "-o", again, "-q", "--no-plots"]).exit_code == 0
+    res = _run(["compare", one_run, again, "--format", "json"])
+    assert res.exit_code == 0
+    assert "warning: scenario 't' appears in several runs" in res.stderr
+    assert len(json.loads(res.stdout)) == 2

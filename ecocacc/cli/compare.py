@@ -9,6 +9,7 @@ import pandas as pd
 
 from ..analysis import savings_rows
 from ..report import atomic_file
+from ..errors import short
 from ..outputs import check_output_file
 from ..rundir import load_runs
 from ..tables import format_table, to_json
@@ -49,9 +50,10 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
     for note in notes:
         click.echo(f"note: {note}", err=True)
     names = [r.scenario for r in runs]
-    for name in sorted({n for n in names if names.count(n) > 1}):
+    for name in sorted({n for n in names if names.count(n) > 1}, key=str):
         where = ", ".join(str(r.path) for r in runs if r.scenario == name)
-        click.echo(f"warning: scenario {name!r} appears in several runs ({where}); their rows are not distinguishable", err=True)
+        click.echo(f"warning: scenario {short(name, 60)} appears in several runs ({short(where, 300, quote=False)}); "
+                   "their rows are not distinguishable", err=True)
     rows = savings_rows(runs)
     if out is not None:
         with atomic_file(out) as tmp:
