@@ -50,6 +50,29 @@ def run_kind(path: Path) -> str | None:
     return kind if kind in RUN_KINDS else None
 
 
+_OWN_SUFFIXES = (".parquet", ".json", ".yaml", ".txt", ".png")
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """Entries of a run folder that this tool does not write (a user's notes dropped into it).
+
+    A run folder holds files ending in .parquet/.json/.yaml/.txt, the marker
+    and a ``plots/`` folder of PNGs; anything else is foreign.
+    """
+    out = []
+    for p in sorted(Path(folder).iterdir()):
+        if p.name == MARKER:
+            continue
+        if p.is_symlink():
+            out.append(p.name)
+        elif p.is_dir():
+            if p.name != "plots" or any(q.is_dir() or q.is_symlink() or q.suffix != ".png" for q in p.iterdir()):
+                out.append(p.name + "/")
+        elif p.suffix.lower() not in _OWN_SUFFIXES:
+            out.append(p.name)
+    return out
+
+
 def write_marker(folder: Path, kind: str) -> None:
     (Path(folder) / MARKER).write_text(json.dumps({"kind": kind, "format": MARKER_FORMAT}) + "\n")
 
@@ -104,6 +127,11 @@ def check_output_dir(out: str | Path, kind: str, overwrite: bool = False, option
             if not overwrite:
                 raise InputError(name, option, Problem(f"already holds an `ecocacc {kind}` run"),
                                  "another folder, or --overwrite to replace that run")
+            foreign = foreign_entries(out)
+            if foreign:
+                raise InputError(name, option, Problem(f"holds files this tool did not write ({', '.join(foreign[:3])}"
+                                                       f"{', ...' if len(foreign) > 3 else ''})"),
+                                 "move them out first; --overwrite replaces only what a run wrote")
     base = _nearest_existing(absolute.parent)
     if not base.is_dir():
         raise InputError(name, option, Problem(f"{base} is a file, not a folder"), "a path whose parents are folders")
@@ -161,7 +189,7 @@ def replace_dir(tmp: Path, dest: Path, kind: str, overwrite: bool) -> None:
             raise InputError(str(dest), "-o", Problem("exists and is not a folder"), "a new or empty folder for the run")
         if _is_empty_dir(dest):
             dest.rmdir()
-        elif run_kind(dest) == kind and overwrite:
+        elif run_kind(dest) == kind and overwrite and not foreign_entries(dest):
             old = dest.parent / f".{dest.name}.old-{tmp.name[-8:]}"
             dest.rename(old)
         else:

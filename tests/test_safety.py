@@ -150,6 +150,10 @@ def test_run_folder_replaced_only_with_overwrite(tmp_path):
     res = _run(["simulate", s, "-o", out, "-q", "--no-plots", "--overwrite"])
     assert res.exit_code == 0, res.output
     assert _leftovers(tmp_path) == []
+    # a user's file dropped into a run folder: --overwrite refuses to take it along
+    (out / "my_notes.md").write_text("mine")
+    _one_error_line(_run(["simulate", s, "-o", out, "-q", "--overwrite"]), "did not write (my_notes.md)")
+    assert (out / "my_notes.md").read_text() == "mine"
     # an empty folder is fine too
     (tmp_path / "empty").mkdir()
     assert _run(["simulate", s, "-o", tmp_path / "empty", "-q", "--no-plots"]).exit_code == 0
