@@ -40,6 +40,7 @@ class Progress:
         self.enabled = enabled and sum(self.steps.values()) >= min_steps
         self.clock = clock
         self.name: str | None = None
+        self.unit = "steps"
         self.done = 0
         self.total = 0
         self.t0 = 0.0
@@ -58,10 +59,11 @@ class Progress:
             self.stream.flush()
 
     # ------------------------------------------------------------------
-    def start(self, name: str, total: int | None = None) -> None:
+    def start(self, name: str, total: int | None = None, unit: str = "steps") -> None:
         if self.enabled and self.name is not None:
             self._finish()
         self.name = name
+        self.unit = unit
         self.total = int(total if total is not None else self.steps.get(name, 0))
         self.done = 0
         self.t0 = self._last_log_t = self._last_draw = self.clock()
@@ -104,7 +106,7 @@ class Progress:
 
     def _text(self, now: float) -> str:
         pct = 100.0 * self.done / self.total if self.total else 0.0
-        return (f"{self.label}/{self.name}: {pct:3.0f}% ({self.done}/{self.total} steps), "
+        return (f"{self.label}/{self.name}: {pct:3.0f}% ({self.done}/{self.total} {self.unit}), "
                 f"{_fmt_s(now - self.t0)} elapsed, {self._eta(now)}")
 
     def _draw(self, now: float) -> None:
@@ -130,6 +132,7 @@ class Progress:
             self._draw(now)
             self.stream.write("\n")
         else:
-            self.stream.write(f"{self.label}/{self.name}: done, {self.done} steps in {_fmt_s(now - self.t0)}\n")
+            count = f", {self.done} {self.unit}" if self.total != 1 else ""
+            self.stream.write(f"{self.label}/{self.name}: done{count} in {_fmt_s(now - self.t0)}\n")
         self.stream.flush()
         self.name = None

@@ -46,7 +46,7 @@ def _guarded(method: str, fn: Callable[[], OfflineSolution], progress=None) -> O
 
     t0 = time.perf_counter()
     if progress is not None:
-        progress.start(method, 1)
+        progress.start(method, 1, "stages" if method.startswith("dp") else "solves")
     try:
         sol = fn()
         interrupt.check()  # IPOPT swallows Ctrl-C and returns: stop instead of recording that result
