@@ -628,3 +628,25 @@ def test_compare_flags_two_runs_of_one_scenario(one_run, tmp_path):
     assert res.exit_code == 0
     assert "warning: scenario 't' appears in several runs" in res.stderr
     assert len(json.loads(res.stdout)) == 2
+
+
+@pytest.mark.slow
+def test_signal_stops_ecocacc_offline_during_dp(tmp_path):
+    """About 15 s: `ecocacc offline` interrupted in its dynamic programme exits 130 and writes nothing."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "offline", str(CONFIGS / "offline_200m_24s.yaml"),
+                             "-o", str(out)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    while True:
+        line = proc.stderr.readline()
+        if not line or "/dp: started" in line:
+            break
+    assert line, "no progress line from ecocacc offline"
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)  # a hang guard
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
