@@ -650,3 +650,15 @@ def test_signal_stops_ecocacc_offline_during_dp(tmp_path):
         proc.kill()
     assert proc.returncode == 130, err
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("cmd", ["evaluate", "compare"])
+def test_output_files_have_normal_permissions(one_run, tmp_path, cmd):
+    out = tmp_path / "t.parquet"
+    args = ["evaluate", TRACES / "hwfet.csv", "-o", out] if cmd == "evaluate" else ["compare", one_run, "-o", out]
+    old = os.umask(0o022)
+    try:
+        assert _run(args).exit_code == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644

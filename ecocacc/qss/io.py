@@ -66,6 +66,9 @@ def write_table_atomic(df: pd.DataFrame, out: str | Path) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
     os.close(fd)
     try:
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; the result gets a plain file's mode
         if suffix == ".parquet":
             df.to_parquet(tmp, index=False)
         else:
