@@ -193,15 +193,19 @@ def test_cli_outputs(tmp_path):
     res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--format", "json"],
                              catch_exceptions=False)
     assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
+    data = json.loads(res.stdout)  # progress lines go to stderr
     for key in ("pmp", "dp", "nlp", "nlp_drag"):
         assert np.isfinite(data[key]["cost_J"]) and data[key]["success"]
     assert {"offline.json", "trajectories.parquet", "table.txt", "plots"} <= {p.name for p in out.iterdir()}
+    from ecocacc.outputs import run_kind
+
+    assert run_kind(out) == "offline"  # its own kind: compare skips it, simulate -o refuses it
     import pandas as pd
 
     df = pd.read_parquet(out / "trajectories.parquet")
     assert set(df["method"]) == {"pmp", "dp", "nlp", "nlp_drag"}
-    res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--no-plots"], catch_exceptions=False)
+    res = CliRunner().invoke(main, ["offline", str(path), "-o", str(out), "--no-plots", "--overwrite"],
+                             catch_exceptions=False)
     assert res.exit_code == 0 and "T+ ramp" in res.output and "vs pmp" in res.output
 
 

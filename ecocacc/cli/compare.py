@@ -9,7 +9,9 @@ import pandas as pd
 
 from ..analysis import savings_rows
 from ..report import atomic_file
-from ..rundir import load_run
+from ..errors import short
+from ..outputs import check_output_file
+from ..rundir import load_runs
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
 
@@ -24,7 +26,7 @@ COLUMNS = [
 @click.command("compare")
 @click.argument("run_dirs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @format_option("table", "csv", "json")
-@click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=None,
               help="Also write the table as Parquet to this file.")
 @handle_errors
 def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
@@ -41,7 +43,17 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
       ecocacc compare runs/*
       ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
     """
-    runs = [load_run(p) for p in run_dirs]
+    if out is not None:
+        check_output_file(out)  # before reading anything
+    notes: list[str] = []
+    runs = load_runs(run_dirs, notes)
+    for note in notes:
+        click.echo(f"note: {note}", err=True)
+    names = [r.scenario for r in runs]
+    for name in sorted({n for n in names if names.count(n) > 1}, key=str):
+        where = ", ".join(str(r.path) for r in runs if r.scenario == name)
+        click.echo(f"warning: scenario {short(name, 60)} appears in several runs ({short(where, 300, quote=False)}); "
+                   "their rows are not distinguishable", err=True)
     rows = savings_rows(runs)
     if out is not None:
         with atomic_file(out) as tmp:

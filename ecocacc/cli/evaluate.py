@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from ..plausibility import check_speeds
 from ..params import PRESETS, preset as get_preset
 from ..qss import ENERGY_TERMS, J_PER_KWH, evaluate as qss_evaluate, qss_params_for
 from ..qss.io import check_output_path, load_speed_trace, write_table_atomic
@@ -82,6 +83,7 @@ def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: 
         check_output_path(out)
     tr = load_speed_trace(trace, ts_s)
     pr = get_preset(vehicle)
+    check_speeds(pr.vehicle, float(tr.speed_mps.max()), None, str(trace), trace_key="speed_mps")
     q = qss_params_for(pr)
     if preset_file is not None:
         from ..qss.presets import apply_preset_file
