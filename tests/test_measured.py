@@ -147,7 +147,7 @@ def test_calibrate_writes_a_preset_that_validate_measured_uses(tmp_path):
 @needs_data
 @pytest.mark.slow
 def test_shipped_preset_is_reproduced_by_its_command(tmp_path):
-    """The command in configs/presets/bmw-i3.yaml's `source` reproduces its values (20-60 s)."""
+    """The command in ecocacc/data/presets/bmw-i3.yaml's `source` reproduces its values (20-60 s)."""
     from ecocacc.qss.params import BMW_I3_PRESET_FILE
 
     shipped = yaml.safe_load(BMW_I3_PRESET_FILE.read_text())

@@ -20,17 +20,17 @@ from pydantic import Field, model_validator
 
 from ..params import Frozen, VehiclePreset, build
 
-def _maps_dir() -> Path:
-    """The bundled motor maps (package data ``ecocacc/data/maps``), found through importlib.resources.
+def _data_dir(name: str) -> Path:
+    """A folder of bundled package data (``ecocacc/data/NAME``), found through importlib.resources.
 
     Wheels install the package unpacked, so the resource is a real folder.
     """
     from importlib.resources import files
 
-    return Path(str(files("ecocacc") / "data" / "maps"))
+    return Path(str(files("ecocacc") / "data" / name))
 
 
-MAPS_DIR = _maps_dir()
+MAPS_DIR = _data_dir("maps")
 """Folder of the bundled maps (package data, also in a regular, non-editable install)."""
 DEFAULT_MAP = "pmsm_12kW.csv"
 
@@ -79,7 +79,7 @@ class TransmissionParams(Frozen):
         "rise (= ambient once warm). An exponential in temperature approximates the Andrade/Vogel "
         "viscosity law of gear oil and the tyres' rolling-resistance temperature correction (ISO 28580 "
         "uses 0.008/K) over −10 to 40 °C. 0 by default (no temperature effect); bmw-i3: fitted "
-        "(ecocacc calibrate, configs/presets/bmw-i3.yaml). Applied as a shaft drag torque F·rw/gr while "
+        "(ecocacc calibrate, ecocacc/data/presets/bmw-i3.yaml). Applied as a shaft drag torque F·rw/gr while "
         "the wheels turn; negative above T_ref (less loss than at the calibration temperature).",
     )
     temperature_drag_per_K: float = Field(
@@ -334,13 +334,14 @@ class QSSParams(Frozen):
         return build(QSSParams, data, prefix)
 
 
-PRESETS_DIR = Path(__file__).resolve().parents[2] / "configs" / "presets"
+PRESETS_DIR = _data_dir("presets")
+"""Folder of the bundled evaluator preset files (package data, also in a non-editable install)."""
 BMW_I3_PRESET_FILE = PRESETS_DIR / "bmw-i3.yaml"
 """The one place of the bmw-i3's calibrated values, written by the command in its ``source`` key."""
 
 
 def _i3_calibrated() -> dict:
-    """The evaluator overrides of configs/presets/bmw-i3.yaml ({} when the file is absent)."""
+    """The evaluator overrides of ecocacc/data/presets/bmw-i3.yaml (package data; never silently absent)."""
     import copy
 
     return copy.deepcopy(_read_i3_calibrated())
@@ -350,8 +351,8 @@ def _i3_calibrated() -> dict:
 def _read_i3_calibrated() -> dict:
     import yaml
 
-    if not BMW_I3_PRESET_FILE.exists():
-        return {}
+    if not BMW_I3_PRESET_FILE.exists():  # a broken install, not a user error: never fall back to other values
+        raise FileNotFoundError(f"bundled preset file missing: {BMW_I3_PRESET_FILE} (reinstall ecocacc)")
     return dict((yaml.safe_load(BMW_I3_PRESET_FILE.read_text()) or {}).get("evaluator") or {})
 
 
@@ -381,7 +382,7 @@ def _bmw_i3() -> QSSParams:
     return QSSParams(
         vehicle=VehicleBlockParams(wheel_inertia_kgm2=4 * 0.7),
         # Loss-group factors, auxiliary load, climate, temperature drag and the battery's activation
-        # energy: configs/presets/bmw-i3.yaml (ecocacc calibrate on the three Argonne tests), applied
+        # energy: ecocacc/data/presets/bmw-i3.yaml (ecocacc calibrate on the three Argonne tests), applied
         # below. The regenerative torque cap 83.5 Nm is the earlier fit on test 61505019 (phases 1, 3, 6,
         # bounded search), kept fixed by the three-test calibration.
         motor=MotorParams(rotor_inertia_kgm2=0.035, regen_fade_zero_mps=0.5, regen_fade_full_mps=2.5,
@@ -395,7 +396,7 @@ def _bmw_i3() -> QSSParams:
         ),
         source="bmw-i3 preset: datasheet facts of shared/data/argonne-bmw-i3/README.md; motor loss "
         "factors, auxiliary load, climate, temperature drag and battery activation energy from "
-        "configs/presets/bmw-i3.yaml (ecocacc calibrate on Argonne D3 tests 61505019, 61505024, 61505039); "
+        "ecocacc/data/presets/bmw-i3.yaml (ecocacc calibrate on Argonne D3 tests 61505019, 61505024, 61505039); "
         "inertia, resistance and regeneration fade are documented estimates",
     ).with_overrides(_i3_calibrated())
 

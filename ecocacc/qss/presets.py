@@ -26,7 +26,6 @@ from ..errors import InputError, Problem
 from ..params import ParameterError
 from .params import QSSParams
 
-PRESETS_DIR = Path(__file__).resolve().parents[2] / "configs" / "presets"
 TOP_KEYS = ("vehicle", "source", "evaluator", "fit")
 
 
