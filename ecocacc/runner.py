@@ -9,7 +9,7 @@ import pandas as pd
 
 from .errors import InputError
 from .closedloop import Trajectory, simulate
-from .forecast import make_forecast
+from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
 from .registry import CONTROLLER_TYPES
 from .scenario import Scenario
@@ -70,12 +70,14 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
-    forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
+    forecast = make_forecast(scenario.spec.forecast, scenario.trace, str(scenario.path))
+    # The baseline is the reference of every saving: it gets the same forecast type, unimpaired.
+    reference = make_forecast(unimpaired(scenario.spec.forecast), scenario.trace)
     # Build every controller before running any, so a bad entry (say a horizon
     # that is not a multiple of Ts) stops the run at once, not after minutes.
     controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
     for name, ctrl in controllers.items():
-        traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
+        traj = simulate(ctrl, scenario.trace, scenario.preset, reference if name == scenario.baseline else forecast,
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
                         progress=progress)
         trajectories[name] = traj

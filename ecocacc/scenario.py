@@ -36,7 +36,23 @@ class EgoSpec(Frozen):
 
 
 class ForecastSpec(Frozen):
-    type: Literal["perfect", "constant-speed"] = "perfect"
+    """What the V2V link tells the controllers about the target (ecocacc/forecast.py has the models)."""
+
+    type: Literal["perfect", "constant-speed", "constant-acceleration", "sinusoid"] = Field(
+        "perfect", description="Forecast model: the target's own plan (perfect), or an extrapolation of its "
+        "messages at constant speed, constant acceleration, or as a fitted sinusoid (thesis §7.3.3).")
+    delay_s: float = Field(0.0, ge=0, le=10.0, description="V2V latency, a multiple of ts_s. Our choice: 0 (none).")
+    dropout_prob: float = Field(0.0, ge=0, lt=1.0, description="Probability that a message (or a burst) is lost; "
+                                "the last received one is held and extrapolated. Our choice: 0 (none).")
+    dropout_burst_s: float | None = Field(None, gt=0, description="Losses come in bursts of this length (a "
+                                          "multiple of ts_s); null: each message independently.")
+    noise_std_mps: float = Field(0.0, ge=0, le=10.0, description="Std of Gaussian noise on each transmitted "
+                                 "speed (one draw per message). Our choice: 0 (none).")
+    horizon_s: float | None = Field(None, gt=0, description="Length of the transmitted forecast from the "
+                                    "message time; beyond it the last forecast speed is held. null: unlimited.")
+    fit_window_s: float | None = Field(None, gt=0, description="Past messages fitted by constant-acceleration "
+                                       "(default 1 s) and sinusoid (default 30 s); our choice, forecast.py.")
+    seed: int = Field(0, ge=0, description="Seed of the noise and dropout draws (reproducible runs).")
 
 
 class ScenarioSpec(BaseModel):
