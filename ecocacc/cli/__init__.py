@@ -20,5 +20,6 @@ from .validate_measured import validate_measured
 main: click.Group = main_group
 for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, offline):
     main.add_command(_cmd)
+main.add_command(__import__("ecocacc.cli.sweep", fromlist=["sweep"]).sweep)  # issue 11 (cheap: dask loads on use)
 
 __all__ = ["main"]
