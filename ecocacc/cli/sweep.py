@@ -69,7 +69,7 @@ def sweep(study_file: Path, out: Path, workers: int | None, scheduler: str | Non
     out = out.resolve()
     todo, done = prepare(study, out)
     n_points, n_runs = len(study.runs), len(todo) + len(done)
-    log = click.get_text_stream("stderr")
+    log = sys.stderr
     click.echo(f"{study.name}: {n_points} points, {n_runs} distinct runs, {len(done)} reused, {len(todo)} to run",
                err=True)
     failures = 0

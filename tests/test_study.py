@@ -1,0 +1,221 @@
+"""Parameter studies (issue 11): validation, run ids, a CI-sized sweep on a 2-worker LocalCluster, resume.
+
+The scenarios are cheap on purpose (fixed-gap controllers, short windows):
+the machinery is what is tested here, not the Eco-CACC.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from ecocacc.cli import main
+from ecocacc.errors import InputError
+from ecocacc.study import load_study, study_table
+
+from .paths import CONFIGS, ROOT, TRACES
+
+DESIGN_COLUMNS = ["run_id", "scenario", "controller", "seed", "energy_kWh", "savings_pct", "savings_corrected_pct",
+                  "collision", "min_gap_m", "fallback_steps", "infeasible_steps", "solve_ms_median", "status", "error"]
+
+
+def write_study(tmp: Path, window=(300, 320), grid=None, seeds=(1, 2), name="tiny-study") -> Path:
+    (tmp / "scen.yaml").write_text(yaml.safe_dump({
+        "name": "tiny",
+        "target": {"trace": str(TRACES / "hwfet.csv"), "window_s": list(window), "initial_gap_m": 12},
+        "baseline": "acc",
+        "controllers": {"acc": {"type": "fixed-gap", "gap_m": 12}, "near": {"type": "fixed-gap", "gap_m": 8},
+                        "far": {"type": "fixed-gap", "gap_m": 16}},
+    }))
+    study = {"name": name, "scenarios": ["scen.yaml"], "controllers": ["near"],
+             "grid": grid or {"controllers.near.gap_m": [6, 10], "forecast.noise_std_mps": [0, 0.3]}}
+    if seeds:
+        study["seeds"] = list(seeds)
+    f = tmp / "study.yaml"
+    f.write_text(yaml.safe_dump(study, sort_keys=False))
+    return f
+
+
+def test_points_run_ids_and_seed_collapse(tmp_path):
+    st = load_study(write_study(tmp_path))
+    assert len(st.runs) == 8                        # 2 gaps x 2 noise levels x 2 seeds
+    ids = [r.run_id for r in st.runs]
+    assert len(set(ids)) == 6                       # noise 0: the seed changes nothing, one run for both seeds
+    assert [r.run_id for r in load_study(tmp_path / "study.yaml").runs] == ids   # stable
+    r0 = st.runs[0]
+    assert set(r0.controllers) == {"acc", "near"}   # subset plus the baseline
+    assert r0.values == {"controllers.near.gap_m": 6.0, "forecast.noise_std_mps": 0.0}
+    noisy = [r for r in st.runs if r.values["forecast.noise_std_mps"] > 0]
+    assert {r.seed for r in noisy} == {1, 2} and len({r.run_id for r in noisy}) == 4
+
+
+def test_grids_union_and_resolved_values(tmp_path):
+    f = write_study(tmp_path, seeds=None)
+    data = yaml.safe_load(f.read_text())
+    del data["grid"]
+    data["grids"] = [{"controllers.near.gap_m": [6, 8]}, {"forecast.type": ["perfect", "constant-speed"]}]
+    f.write_text(yaml.safe_dump(data))
+    st = load_study(f)
+    assert len(st.runs) == 4 and len({r.run_id for r in st.runs}) == 3   # gap 8 + perfect is the base point twice
+    assert st.keys == ["controllers.near.gap_m", "forecast.type"]
+    # keys a grid does not sweep hold the scenario's resolved value
+    assert [r.values["forecast.type"] for r in st.runs[:2]] == ["perfect", "perfect"]
+    assert [r.values["controllers.near.gap_m"] for r in st.runs[2:]] == [8.0, 8.0]
+
+
+@pytest.mark.parametrize("grid, fragment", [
+    ({"controllers.near.gap_mm": [6]}, "grid.controllers.near.gap_mm: 6 is not accepted; a path and value that "
+                                       "scen.yaml accepts (controllers.near.gap_mm: unknown key"),
+    ({"forecast.nois_std_mps": [0.1]}, "grid.forecast.nois_std_mps: 0.1 is not accepted"),
+    ({"forecast.delay_s": [0.25]}, "forecast.delay_s: a multiple of ts_s = 0.1 s"),
+    ({"controllers.near.gap_m": [-3]}, "grid.controllers.near.gap_m: -3 is not accepted"),
+    ({"controllers.nope.gap_m": [3]}, "grid.controllers.nope.gap_m"),
+    ({"controllers.near.gap_m": 3}, "grid.controllers.near.gap_m"),
+])
+def test_bad_grid_keys_are_one_clear_error_before_anything_runs(tmp_path, grid, fragment):
+    f = write_study(tmp_path, grid=grid)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out)])
+    assert res.exit_code == 2, res.output
+    assert res.output.count("\n") == 1 and res.output.startswith(f"Error: {f}: ")
+    assert fragment in res.output
+    assert not out.exists()
+
+
+def test_unknown_controller_subset(tmp_path):
+    f = write_study(tmp_path)
+    data = yaml.safe_load(f.read_text())
+    data["controllers"] = ["eco"]
+    f.write_text(yaml.safe_dump(data))
+    with pytest.raises(InputError, match=r"study.yaml: controllers: 'eco' is not accepted; one of the controllers"):
+        load_study(f)
+
+
+def test_ci_study_end_to_end_on_two_workers(tmp_path):
+    """≤ 8 runs on a LocalCluster of 2 worker processes; rerun reuses all; same seeds give the same energies."""
+    f = write_study(tmp_path)
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out), "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    assert "8 points, 6 distinct runs, 0 reused, 6 to run" in r.output
+    df = pd.read_parquet(out / "study.parquet")
+    assert list(df.columns[:4]) == DESIGN_COLUMNS[:4]
+    assert set(DESIGN_COLUMNS) | {"controllers.near.gap_m", "forecast.noise_std_mps"} <= set(df.columns)
+    assert len(df) == 16 and (df["status"] == "ok").all() and not df["collision"].any()
+    assert len(list((out / "runs").iterdir())) == 6
+    for rid in df["run_id"].unique():       # normal run folders
+        assert (out / "runs" / rid / "summary.json").exists() and (out / "runs" / rid / "plots").is_dir()
+    assert sorted(p.name for p in (out / "plots").iterdir()) == [
+        "savings_vs_controllers_near_gap_m.png", "savings_vs_forecast_noise_std_mps.png"]
+    near = df[df["controller"] == "near"].set_index(["controllers.near.gap_m", "forecast.noise_std_mps", "seed"])
+    # the gap changes the energy; noise makes the ACC chase it; different seeds differ, noise-free ones do not
+    assert near.loc[(6.0, 0.0, 1), "energy_kWh"] == near.loc[(6.0, 0.0, 2), "energy_kWh"]
+    assert near.loc[(6.0, 0.3, 1), "energy_kWh"] != near.loc[(6.0, 0.3, 2), "energy_kWh"]
+    assert near.loc[(6.0, 0.0, 1), "energy_kWh"] != near.loc[(10.0, 0.0, 1), "energy_kWh"]
+    assert (df.loc[df["baseline"], "savings_pct"].isna()).all()
+    # rerun: nothing recomputed, same table
+    stamp = {p.name: (p / "summary.json").stat().st_mtime_ns for p in (out / "runs").iterdir()}
+    r2 = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out)])
+    assert r2.exit_code == 0 and "6 reused, 0 to run" in r2.output
+    assert stamp == {p.name: (p / "summary.json").stat().st_mtime_ns for p in (out / "runs").iterdir()}
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "study.parquet"), df)
+    # the same study elsewhere (1 worker): identical energies
+    out2 = tmp_path / "again"
+    r3 = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out2), "--workers", "1", "--no-run-plots"])
+    assert r3.exit_code == 0, r3.output
+    df2 = pd.read_parquet(out2 / "study.parquet")
+    assert df2["energy_kWh"].tolist() == df["energy_kWh"].tolist()
+
+
+def test_failed_run_is_recorded_and_does_not_stop_the_study(tmp_path):
+    from ecocacc.study import execute_run, prepare
+
+    f = write_study(tmp_path, grid={"controllers.near.gap_m": [6, 10]}, seeds=None)
+    st = load_study(f)
+    out = tmp_path / "out"
+    todo, done = prepare(st, out)
+    assert len(todo) == 2 and not done
+    bad, good = list(todo)
+    (out / "scenarios" / f"{bad}.yaml").write_text("name: [broken\n")
+    assert execute_run(bad, str(out / "scenarios" / f"{bad}.yaml"), str(out), False)["status"] == "failed"
+    assert execute_run(good, str(out / "scenarios" / f"{good}.yaml"), str(out), False)["status"] == "ok"
+    df = study_table(st, out)
+    failed = df[df["run_id"] == bad]
+    assert (failed["status"] == "failed").all() and failed["error"].str.contains("InputError").all()
+    assert (df[df["run_id"] == good]["status"] == "ok").all()
+    assert (out / "failed" / f"{bad}.json").exists()
+
+
+def _completed(out: Path) -> dict[str, int]:
+    runs = out / "runs"
+    if not runs.exists():
+        return {}
+    return {p.name: (p / "summary.json").stat().st_mtime_ns for p in runs.iterdir()
+            if not p.name.startswith(".") and (p / "summary.json").exists()}
+
+
+def _sweep_cmd(study: Path, out: Path) -> list[str]:
+    return [sys.executable, "-m", "ecocacc", "sweep", str(study), "-o", str(out), "--workers", "1", "--no-run-plots"]
+
+
+def _interrupt_once(study: Path, out: Path, sig, env) -> str:
+    """Start a sweep, send ``sig`` once one more run has completed, return its log (exit status 130)."""
+    start = len(_completed(out))
+    proc = subprocess.Popen(_sweep_cmd(study, out), cwd=study.parent, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 240
+    while len(_completed(out)) <= start and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()[0]      # still running: the interrupt is real
+    proc.send_signal(sig)
+    log, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, log
+    assert "interrupted" in log and not (out / "study.parquet").exists()
+    return log
+
+
+@pytest.mark.slow
+def test_resume_after_real_interrupts(tmp_path):
+    """SIGTERM, then SIGINT, while runs are going; the next sweep computes only the missing runs (slow: ~1 min)."""
+    f = write_study(tmp_path, window=(0, 300), grid={"controllers.near.gap_m": [4, 6, 8, 10, 11]}, seeds=None)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    _interrupt_once(f, out, signal.SIGTERM, env)
+    first = _completed(out)
+    log = _interrupt_once(f, out, signal.SIGINT, env)
+    assert f"{len(first)} reused" in log
+    before = _completed(out)
+    assert len(first) < len(before) < 5 and all(before[k] == v for k, v in first.items()), log
+    res = subprocess.run(_sweep_cmd(f, out), cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert f"5 distinct runs, {len(before)} reused, {5 - len(before)} to run" in res.stderr
+    assert res.stderr.count("] ") == 5 - len(before)        # one progress line per run computed
+    after = _completed(out)
+    assert len(after) == 5 and all(after[k] == v for k, v in before.items())   # never recomputed
+    df = pd.read_parquet(out / "study.parquet")
+    assert len(df) == 10 and (df["status"] == "ok").all()
+    assert not list((out / "runs").glob(".*"))     # no scratch folders left behind
+
+
+def test_bundled_study_loads():
+    st = load_study(CONFIGS / "studies" / "forecast_robustness.yaml")
+    scen = {r.scenario for r in st.runs}
+    assert scen == {"highway1", "urban"}
+    assert {"controllers.eco.horizon_s", "forecast.delay_s", "forecast.dropout_prob", "forecast.noise_std_mps"} \
+        <= set(st.keys)
+    for r in st.runs:
+        assert set(r.controllers) == {"acc", "eco"}
+    vals = {k: sorted({r.values[k] for r in st.runs}) for k in st.keys if k != "forecast.type"}
+    assert vals["controllers.eco.horizon_s"][0] == 2 and vals["controllers.eco.horizon_s"][-1] == 12
+    assert vals["forecast.delay_s"][-1] == 1.0 and vals["forecast.dropout_prob"][-1] == 0.5
+    assert vals["forecast.noise_std_mps"][-1] == 1.0
+    assert {r.seed for r in st.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
