@@ -455,7 +455,8 @@ def plot_study(df: pd.DataFrame, keys: list[str], folder: Path) -> list[Path]:
         ax.set_ylabel("savings at equal end state [%]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title(f"savings against {key} (band: spread over seeds; 'fb': fallback steps)", fontsize=9)
+        ax.set_title(f"savings against {key}\n(band: min-max over seeds and the grid's other values; 'fb': fallback steps)",
+                     fontsize=8)
         fig.tight_layout()
         p = folder / f"savings_vs_{key.replace('.', '_')}.png"
         fig.savefig(p, dpi=110)

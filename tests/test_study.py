@@ -219,3 +219,34 @@ def test_bundled_study_loads():
     assert vals["forecast.delay_s"][-1] == 1.0 and vals["forecast.dropout_prob"][-1] == 0.5
     assert vals["forecast.noise_std_mps"][-1] == 1.0
     assert {r.seed for r in st.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
+
+
+def test_report_of_a_study_and_of_a_run(tmp_path):
+    import base64
+
+    from ecocacc.html_report import make_report
+
+    from ecocacc.study import execute_run, plot_study, prepare
+
+    f = write_study(tmp_path, grid={"forecast.noise_std_mps": [0, 0.3]}, seeds=[1])
+    out = tmp_path / "out"
+    st = load_study(f)
+    todo, _ = prepare(st, out)        # what a sweep does, in this process (no cluster: quicker)
+    for rid in todo:
+        assert execute_run(rid, str(out / "scenarios" / f"{rid}.yaml"), str(out))["status"] == "ok"
+    study_table(st, out).to_parquet(out / "study.parquet")
+    plot_study(study_table(st, out), st.keys, out / "plots")
+    r = CliRunner().invoke(main, ["report", str(out)])
+    assert r.exit_code == 0 and (out / "report.html").exists()
+    page = (out / "report.html").read_text()
+    df = pd.read_parquet(out / "study.parquet")
+    assert "Savings against forecast.noise_std_mps" in page and page.count("data:image/png;base64,") == 1
+    png = (out / "plots" / "savings_vs_forecast_noise_std_mps.png").read_bytes()
+    assert base64.b64encode(png).decode() in page                       # the figure itself, embedded
+    noisy = df[(df["controller"] == "near") & (df["forecast.noise_std_mps"] == 0.3)]["savings_corrected_pct"]
+    assert f"{noisy.mean():.2f}" in page                                # the table's numbers are the study's
+    run = out / "runs" / df["run_id"].iloc[0]
+    rpage = make_report(run)
+    assert "ecocacc run: tiny" in rpage and rpage.count("data:image/png;base64,") == len(list((run / "plots").glob("*.png")))
+    bad = CliRunner().invoke(main, ["report", str(tmp_path)])
+    assert bad.exit_code == 2 and "neither summary.json nor study.parquet" in bad.output

@@ -21,5 +21,6 @@ main: click.Group = main_group
 for _cmd in (simulate, compare, validate, evaluate, fit_powertrain, validate_measured, offline):
     main.add_command(_cmd)
 main.add_command(__import__("ecocacc.cli.sweep", fromlist=["sweep"]).sweep)  # issue 11 (cheap: dask loads on use)
+main.add_command(__import__("ecocacc.cli.report", fromlist=["report"]).report)  # issue 11
 
 __all__ = ["main"]

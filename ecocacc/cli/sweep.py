@@ -123,6 +123,7 @@ def sweep(study_file: Path, out: Path, workers: int | None, scheduler: str | Non
 
     with atomic_file(out / "study.parquet") as tmp:
         df.to_parquet(tmp, index=False)
+        tmp.chmod(0o644)
     plots = plot_study(df, study.keys, out / "plots")
     bad = df[df["status"] != "ok"]["run_id"].nunique()
     coll = int(df["collision"].fillna(False).sum())
