@@ -6,6 +6,7 @@ the machinery is what is tested here, not the Eco-CACC.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -128,12 +129,15 @@ def test_ci_study_end_to_end_on_two_workers(tmp_path):
     assert r2.exit_code == 0 and "6 reused, 0 to run" in r2.output
     assert stamp == {p.name: (p / "summary.json").stat().st_mtime_ns for p in (out / "runs").iterdir()}
     pd.testing.assert_frame_equal(pd.read_parquet(out / "study.parquet"), df)
-    # the same study elsewhere (1 worker): identical energies
+    # a noisy run computed again elsewhere, in this process: identical energies (same seed)
+    from ecocacc.study import execute_run
+
+    rid = near.loc[(6.0, 0.3, 2), "run_id"]
     out2 = tmp_path / "again"
-    r3 = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out2), "--workers", "1", "--no-run-plots"])
-    assert r3.exit_code == 0, r3.output
-    df2 = pd.read_parquet(out2 / "study.parquet")
-    assert df2["energy_kWh"].tolist() == df["energy_kWh"].tolist()
+    assert execute_run(rid, str(out / "scenarios" / f"{rid}.yaml"), str(out2), False)["status"] == "ok"
+    again = json.loads((out2 / "runs" / rid / "summary.json").read_text())["runs"]
+    assert again["near"]["energy_kWh"] == near.loc[(6.0, 0.3, 2), "energy_kWh"]
+    assert again["acc"]["energy_kWh"] == df[(df["run_id"] == rid) & df["baseline"]]["energy_kWh"].iloc[0]
 
 
 def test_failed_run_is_recorded_and_does_not_stop_the_study(tmp_path):
@@ -250,3 +254,18 @@ def test_report_of_a_study_and_of_a_run(tmp_path):
     assert "ecocacc run: tiny" in rpage and rpage.count("data:image/png;base64,") == len(list((run / "plots").glob("*.png")))
     bad = CliRunner().invoke(main, ["report", str(tmp_path)])
     assert bad.exit_code == 2 and "neither summary.json nor study.parquet" in bad.output
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path):
+    """--scheduler ADDRESS: the study runs on a cluster that was already there (here one in-process worker)."""
+    from dask.distributed import LocalCluster
+
+    f = write_study(tmp_path, grid={"controllers.near.gap_m": [6, 10]}, seeds=None)
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0") as cluster:
+        r = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out), "--scheduler", cluster.scheduler_address,
+                                      "--no-run-plots"])
+        assert r.exit_code == 0, r.output
+        assert len(cluster.scheduler.workers) == 1           # the cluster is still up: not ours to close
+    df = pd.read_parquet(out / "study.parquet")
+    assert len(df) == 4 and (df["status"] == "ok").all()

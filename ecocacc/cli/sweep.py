@@ -33,7 +33,7 @@ def _client(workers: int, scheduler: str | None):
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler: {scheduler!r} is not accepted; the address of a running Dask "
                             f"scheduler, e.g. tcp://host:8786 ({type(exc).__name__}: {exc})") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
