@@ -198,3 +198,26 @@ def test_unimpaired_strips_only_impairments():
     u = unimpaired(s)
     assert u.type == "sinusoid" and u.delay_s == 0 and u.noise_std_mps == 0 and u.dropout_prob == 0
     assert u.horizon_s is None
+
+
+@pytest.mark.slow
+def test_eco_cacc_stays_safe_behind_sudden_braking_with_every_impairment(tmp_path):
+    """configs/sudden_brake.yaml (−6 m/s² to rest) with a 2 s forecast, 1 s delay, 1 m/s noise, 50 % loss (~30 s)."""
+    import yaml
+
+    from ecocacc.runner import run_scenario
+    from ecocacc.scenario import load_scenario
+
+    from .paths import CONFIGS, TRACES
+
+    raw = yaml.safe_load((CONFIGS / "sudden_brake.yaml").read_text())
+    raw["target"]["trace"] = str(TRACES / "sudden_brake_6mps2.csv")
+    raw["forecast"] = {"type": "perfect", "horizon_s": 2.0, "delay_s": 1.0, "noise_std_mps": 1.0,
+                       "dropout_prob": 0.5, "seed": 3}
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(raw))
+    res = run_scenario(load_scenario(f), evaluate=False)
+    eco, acc = res.summaries["eco"], res.summaries["acc"]
+    assert not eco["collision"] and eco["min_gap_m"] > 1.0
+    assert eco["final_speed_mps"] == pytest.approx(0.0, abs=1e-6)
+    assert acc["min_gap_m"] == pytest.approx(12.0, abs=0.5)       # the baseline got the unimpaired forecast
