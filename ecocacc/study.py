@@ -341,10 +341,17 @@ def execute_run(run_id: str, scenario_file: str, out: str, plots: bool = True) -
         failed.unlink(missing_ok=True)
         return {"run_id": run_id, "status": "ok", "error": "", "wall_s": time.perf_counter() - t0}
     except Exception as exc:  # recorded, the study goes on
-        msg = f"{type(exc).__name__}: {exc}"
-        failed.parent.mkdir(parents=True, exist_ok=True)
-        failed.write_text(json.dumps({"run_id": run_id, "error": msg, "traceback": traceback.format_exc()}, indent=1))
-        return {"run_id": run_id, "status": "failed", "error": msg, "wall_s": time.perf_counter() - t0}
+        res = record_failure(out_p, run_id, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+        res["wall_s"] = time.perf_counter() - t0
+        return res
+
+
+def record_failure(out: Path, run_id: str, error: str, trace: str = "") -> dict[str, Any]:
+    """Write DIR/failed/<run_id>.json; the task result of a failed run."""
+    failed = Path(out) / "failed" / f"{run_id}.json"
+    failed.parent.mkdir(parents=True, exist_ok=True)
+    failed.write_text(json.dumps({"run_id": run_id, "error": error, "traceback": trace}, indent=1))
+    return {"run_id": run_id, "status": "failed", "error": error, "wall_s": float("nan")}
 
 
 # --------------------------------------------------------------------------- collecting

@@ -63,7 +63,7 @@ def sweep(study_file: Path, out: Path, workers: int | None, scheduler: str | Non
     Example:
       ecocacc sweep configs/studies/forecast_robustness.yaml -o studies/robustness --workers 2
     """
-    from ..study import eta_text, execute_run, load_study, plot_study, prepare, study_table
+    from ..study import eta_text, execute_run, load_study, plot_study, prepare, record_failure, study_table
 
     study = load_study(study_file)          # every point validated before anything runs
     out = out.resolve()
@@ -92,7 +92,10 @@ def sweep(study_file: Path, out: Path, workers: int | None, scheduler: str | Non
                 pb.__enter__()
             try:
                 for i, fut in enumerate(as_completed(futures), start=1):
-                    res = fut.result()
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # the worker died (e.g. a crash in a solver): record, go on
+                        res = record_failure(out, futures[fut], f"{type(exc).__name__}: {exc}")
                     if res["status"] != "ok":
                         failures += 1
                         status["failed"] = failures
