@@ -36,6 +36,7 @@ class RunResult:
             "scenario_file": str(self.scenario.path),
             "trace": self.scenario.trace.source,
             "forecast": self.scenario.spec.forecast.type,
+            "forecast_spec": self.scenario.spec.forecast.model_dump(),
             **({"evaluator_params": self.scenario.qss_params.model_dump()}
                if getattr(self.scenario, "qss_params", None) is not None else {}),
             "runs": self.summaries,

@@ -36,6 +36,7 @@ import itertools
 import json
 import math
 import shutil
+import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -144,34 +145,26 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def resolve(raw: dict[str, Any], file: Path):
-    """Validate ``raw`` as a scenario (as ``load_scenario`` does, without loading the trace).
+def resolve(raw: dict[str, Any], file: Path, scratch: Path):
+    """Validate ``raw`` by :func:`ecocacc.scenario.load_scenario` (trace path absolute) and its forecast.
 
-    Returns (spec, controllers, resolved dict with defaults filled).
-    InputError naming ``file`` on a problem.
+    Returns (scenario, resolved dict with defaults filled). The scenario is
+    written to ``scratch/point.yaml`` to be loaded; an InputError names
+    ``file`` (the study's scenario file it came from) instead.
     """
     from .forecast import make_forecast
-    from .params import ParameterError, vehicle_from_spec
-    from .scenario import ScenarioSpec, _from_validation, parse_controller
+    from .scenario import load_scenario
 
-    name = str(file)
+    point = Path(scratch) / "point.yaml"
+    point.write_text(yaml.safe_dump(raw, sort_keys=False))
     try:
-        spec = ScenarioSpec.model_validate(raw)
-    except ValidationError as exc:
-        raise _from_validation(name, exc) from None
-    try:
-        vehicle_from_spec(spec.vehicle)
-    except ParameterError as exc:
-        raise InputError(name, exc.key, exc.value, exc.accepted) from None
-    controllers = {c: parse_controller(name, c, r) for c, r in spec.controllers.items()}
-    # forecast times must be multiples of Ts: checked on a two-sample dummy trace
-    from .traces import TargetTrace
-
-    dummy = TargetTrace(np.array([0.0, spec.ts_s]), np.zeros(2), np.zeros(2), spec.ts_s)
-    make_forecast(spec.forecast, dummy, name)
-    resolved = spec.model_dump(mode="json")
-    resolved["controllers"] = {c: s.model_dump(mode="json") for c, s in controllers.items()}
-    return spec, controllers, resolved
+        sc = load_scenario(point)
+        make_forecast(sc.spec.forecast, sc.trace, str(file))   # forecast times: multiples of Ts
+    except InputError as exc:
+        raise InputError(str(file), exc.key, exc.value, exc.accepted) from None
+    resolved = sc.spec.model_dump(mode="json")
+    resolved["controllers"] = {c: spec.model_dump(mode="json") for c, spec in sc.controllers.items()}
+    return sc, resolved
 
 
 def run_id_of(resolved: dict[str, Any], trace_file: Path) -> str:
@@ -190,10 +183,12 @@ def _random_forecast(resolved: dict[str, Any]) -> bool:
 
 def load_study(path: str | Path) -> Study:
     """Read a study file, expand and validate every point before anything runs; InputError on a problem."""
-    from .scenario import read_yaml
+    from .scenario import load_scenario, read_yaml
 
     path = Path(path)
     sname = str(path)
+    if not path.is_file():
+        raise InputError(sname, None, Problem("missing file"), "the path of an existing study YAML file")
     raw = read_yaml(path)
     try:
         spec = StudySpec.model_validate(raw)
@@ -215,77 +210,79 @@ def load_study(path: str | Path) -> Study:
             if k not in keys:
                 keys.append(k)
     seeds = spec.seeds or [None]
-    runs: list[StudyRun] = []
-    for si, sfile in enumerate(spec.scenarios):
-        scen_path = (path.parent / sfile).resolve()
-        if not scen_path.exists():
-            raise InputError(sname, f"scenarios[{si}]", sfile, f"an existing scenario file (looked for {scen_path})")
-        base = read_yaml(scen_path)
-        if "controllers" not in base or "target" not in base:
-            raise InputError(sname, f"scenarios[{si}]", sfile, "a closed-loop scenario file (with target and controllers)")
-        base_spec, _, _ = resolve(base, scen_path)
-        trace_file = (scen_path.parent / base_spec.target.trace).resolve()
-        if not trace_file.exists():
-            raise InputError(str(scen_path), "target.trace", base_spec.target.trace,
-                             f"an existing trace file (looked for {trace_file})")
-        base = copy.deepcopy(base)
-        base["target"]["trace"] = str(trace_file)
-        # controllers: the requested subset and the baseline
-        names = list(base["controllers"])
-        if spec.controllers:
-            unknown = [c for c in spec.controllers if c not in names]
-            if unknown:
-                raise InputError(sname, "controllers", unknown[0],
-                                 f"one of the controllers of {sfile}: {', '.join(names)}")
-            keep = set(spec.controllers) | {base["baseline"]}
-            base["controllers"] = {c: v for c, v in base["controllers"].items() if c in keep}
-        # every grid key and value alone first, so that an error names the key that caused it
-        for gi, g in enumerate(grids):
-            for k, vals in g.items():
-                for v in vals:
-                    trial = copy.deepcopy(base)
-                    try:
-                        set_path(trial, k, v)
-                        resolve(trial, scen_path)
-                    except (ValueError, InputError) as exc:
-                        if isinstance(exc, InputError):
-                            why = f"{exc.value}; expected {exc.accepted}" if isinstance(exc.value, Problem) \
-                                else exc.accepted
-                            inner = f"{exc.key}: {why}"
-                        else:
-                            inner = str(exc)
-                        raise InputError(sname, f"grid.{k}", v,
-                                         f"a path and value that {sfile} accepts ({inner})") from None
-        for gi, g in enumerate(grids):
-            gkeys = list(g)
-            for combo in itertools.product(*(g[k] for k in gkeys)):
-                for seed in seeds:
-                    r = copy.deepcopy(base)
-                    for k, v in zip(gkeys, combo):
-                        set_path(r, k, v)
-                    if seed is not None:
-                        set_path(r, "forecast.seed", int(seed))
-                    try:
-                        rspec, ctrls, resolved = resolve(r, scen_path)
-                    except InputError as exc:
-                        point = ", ".join(f"{k}={v!r}" for k, v in zip(gkeys, combo))
-                        raise InputError(sname, f"grid ({point})", Problem(f"rejected by {sfile}: {exc}"),
-                                         "values that work together") from None
-                    if not _random_forecast(resolved):
-                        resolved["forecast"]["seed"] = 0
-                        set_path(r, "forecast.seed", 0)
-                    values = {}
-                    for k in keys:
+    with tempfile.TemporaryDirectory(prefix="ecocacc-study-") as scratch_dir:
+        scratch = Path(scratch_dir)
+        runs: list[StudyRun] = []
+        for si, sfile in enumerate(spec.scenarios):
+            scen_path = (path.parent / sfile).resolve()
+            if not scen_path.exists():
+                raise InputError(sname, f"scenarios[{si}]", sfile, f"an existing scenario file (looked for {scen_path})")
+            base = read_yaml(scen_path)
+            if "controllers" not in base or "target" not in base:
+                raise InputError(sname, f"scenarios[{si}]", sfile, "a closed-loop scenario file (with target and controllers)")
+            base_spec = load_scenario(scen_path).spec
+            trace_file = (scen_path.parent / base_spec.target.trace).resolve()
+            if not trace_file.exists():
+                raise InputError(str(scen_path), "target.trace", base_spec.target.trace,
+                                 f"an existing trace file (looked for {trace_file})")
+            base = copy.deepcopy(base)
+            base["target"]["trace"] = str(trace_file)
+            # controllers: the requested subset and the baseline
+            names = list(base["controllers"])
+            if spec.controllers:
+                unknown = [c for c in spec.controllers if c not in names]
+                if unknown:
+                    raise InputError(sname, "controllers", unknown[0],
+                                     f"one of the controllers of {sfile}: {', '.join(names)}")
+                keep = set(spec.controllers) | {base["baseline"]}
+                base["controllers"] = {c: v for c, v in base["controllers"].items() if c in keep}
+            # every grid key and value alone first, so that an error names the key that caused it
+            for gi, g in enumerate(grids):
+                for k, vals in g.items():
+                    for v in vals:
+                        trial = copy.deepcopy(base)
                         try:
-                            values[k] = get_path(resolved, k)
-                        except KeyError:
+                            set_path(trial, k, v)
+                            resolve(trial, scen_path, scratch)
+                        except (ValueError, InputError) as exc:
+                            if isinstance(exc, InputError):
+                                why = f"{exc.value}; expected {exc.accepted}" if isinstance(exc.value, Problem) \
+                                    else exc.accepted
+                                inner = f"{exc.key}: {why}"
+                            else:
+                                inner = str(exc)
+                            raise InputError(sname, f"grid.{k}", v,
+                                             f"a path and value that {sfile} accepts ({inner})") from None
+            for gi, g in enumerate(grids):
+                gkeys = list(g)
+                for combo in itertools.product(*(g[k] for k in gkeys)):
+                    for seed in seeds:
+                        r = copy.deepcopy(base)
+                        for k, v in zip(gkeys, combo):
+                            set_path(r, k, v)
+                        if seed is not None:
+                            set_path(r, "forecast.seed", int(seed))
+                        try:
+                            rsc, resolved = resolve(r, scen_path, scratch)
+                        except InputError as exc:
+                            point = ", ".join(f"{k}={v!r}" for k, v in zip(gkeys, combo))
+                            raise InputError(sname, f"grid ({point})", Problem(f"rejected by {sfile}: {exc}"),
+                                             "values that work together") from None
+                        if not _random_forecast(resolved):
+                            resolved["forecast"]["seed"] = 0
+                            set_path(r, "forecast.seed", 0)
+                        values = {}
+                        for k in keys:
                             try:
-                                values[k] = get_path(r, k)
+                                values[k] = get_path(resolved, k)
                             except KeyError:
-                                values[k] = None
-                    runs.append(StudyRun(run_id_of(resolved, trace_file), rspec.name, scen_path, r, values,
-                                         int(seed if seed is not None else resolved["forecast"]["seed"]), gi,
-                                         list(ctrls)))
+                                try:
+                                    values[k] = get_path(r, k)
+                                except KeyError:
+                                    values[k] = None
+                        runs.append(StudyRun(run_id_of(resolved, trace_file), rsc.name, scen_path, r, values,
+                                             int(seed if seed is not None else resolved["forecast"]["seed"]), gi,
+                                             list(rsc.controllers)))
     return Study(spec, path, runs, keys)
 
 
