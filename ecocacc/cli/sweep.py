@@ -14,8 +14,8 @@ import click
 from .common import UserError, handle_errors, progress_wanted, quiet_option
 
 
-class Interrupted(Exception):
-    pass
+class Interrupted(BaseException):
+    """SIGTERM, raised like KeyboardInterrupt (not an Exception: no handler of task errors may swallow it)."""
 
 
 def _raise_interrupt(signum, frame):
