@@ -55,6 +55,10 @@ Impairments, applied on top of any type and composable:
     Noise and dropouts are drawn once per run from ``seed`` (separate
     streams, so changing the dropout does not change the noise).
 
+``ecocacc.runner.run_scenario`` gives this forecast to every controller but the
+baseline, which gets the same type unimpaired (:func:`unimpaired`): the
+reference of every saving does not move with the impairment studied.
+
 The emergency monitor of the Eco-CACC (``ecocacc/mpc/safety.py``) takes the
 target's measured speed and gap (the plant's true values) and the larger of
 the measured and the forecast first-step deceleration, so a wrong forecast
