@@ -11,7 +11,7 @@ from . import interrupt
 from .errors import InputError
 from .closedloop import Trajectory, simulate
 from .evaluation import evaluate_run
-from .forecast import make_forecast
+from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
 from .plausibility import result_problems
 from .registry import CONTROLLER_TYPES
@@ -39,6 +39,7 @@ class RunResult:
             "scenario_file": str(self.scenario.path),
             "trace": self.scenario.trace.source,
             "forecast": self.scenario.spec.forecast.type,
+            "forecast_spec": self.scenario.spec.forecast.model_dump(),
             **({"evaluator_params": self.scenario.qss_params.model_dump()}
                if getattr(self.scenario, "qss_params", None) is not None else {}),
             "runs": self.summaries,
@@ -77,7 +78,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
-    forecast = make_forecast(scenario.spec.forecast.type, scenario.trace)
+    forecast = make_forecast(scenario.spec.forecast, scenario.trace, str(scenario.path))
+    # The baseline is the reference of every saving: it gets the same forecast type, unimpaired.
+    reference = make_forecast(unimpaired(scenario.spec.forecast), scenario.trace)
     # Build every controller before running any, so a bad entry (say a horizon
     # that is not a multiple of Ts) stops the run at once, not after minutes.
     controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
@@ -85,7 +88,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     for name, ctrl in controllers.items():
         if on_controller is not None:
             on_controller(name)
-        traj = simulate(ctrl, scenario.trace, scenario.preset, forecast,
+        traj = simulate(ctrl, scenario.trace, scenario.preset, reference if name == scenario.baseline else forecast,
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
                         progress=progress)
         trajectories[name] = traj
