@@ -9,7 +9,11 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from .acc.cacc import CACCSpec
 from .acc.fixed_gap import FixedGapACC, FixedGapSpec
+from .acc.idm import IDMSpec
+from .acc.sumo_spec import SumoSpec
+from .acc.time_gap import TimeGapSpec
 from .errors import InputError
 from .mpc.spec import EcoCACCSpec
 from .offline.optimal import OfflineOptimalSpec
@@ -17,6 +21,31 @@ from .offline.optimal import OfflineOptimalSpec
 
 def _fixed_gap(name, spec, preset, trace, scenario):
     return FixedGapACC(name, spec, preset.vehicle, scenario.ts_s)
+
+
+def _time_gap(name, spec, preset, trace, scenario):
+    from .acc.time_gap import TimeGapACC
+
+    return TimeGapACC(name, spec, preset.vehicle, scenario.ts_s)
+
+
+def _idm(name, spec, preset, trace, scenario):
+    from .acc.idm import IDM
+
+    return IDM(name, spec, preset.vehicle, scenario.ts_s)
+
+
+def _cacc(name, spec, preset, trace, scenario):
+    from .acc.cacc import CACC
+
+    return CACC(name, spec, preset.vehicle, scenario.ts_s)
+
+
+def _sumo(name, spec, preset, trace, scenario):
+    # libsumo is imported here, only when a scenario names a sumo controller
+    from .acc.sumo import SumoFollower
+
+    return SumoFollower(name, spec, preset.vehicle, trace, scenario)
 
 
 def _eco_cacc(name, spec, preset, trace, scenario):
@@ -44,4 +73,8 @@ CONTROLLER_TYPES: dict[str, tuple[type, Callable[..., Any]]] = {
     "fixed-gap": (FixedGapSpec, _fixed_gap),
     "eco-cacc": (EcoCACCSpec, _eco_cacc),
     "offline-optimal": (OfflineOptimalSpec, _offline_optimal),
+    "time-gap": (TimeGapSpec, _time_gap),
+    "idm": (IDMSpec, _idm),
+    "cacc": (CACCSpec, _cacc),
+    "sumo": (SumoSpec, _sumo),
 }

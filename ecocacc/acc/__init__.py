@@ -1,4 +1,4 @@
-"""Baseline controllers."""
+"""Baseline controllers: fixed-gap, time-gap (Milanés & Shladover ACC), IDM, CACC (Ploeg), SUMO's models."""
 
 from .fixed_gap import FixedGapACC, FixedGapSpec
 

@@ -54,40 +54,56 @@ class FixedGapACC:
     def reset(self) -> None:
         pass
 
-    def _split(self, force_N: float, lim_Nm: float) -> tuple[float, float]:
-        scale = self.p.gear_ratio / self.p.wheel_radius_m
-        torque = min(max(force_N / scale, -lim_Nm), lim_Nm)
-        brake = max(0.0, -force_N - lim_Nm * scale)
-        return torque, brake
-
     def step(self, t: float, obs: Observation) -> Command:
         t0 = time.perf_counter()
-        fc = obs.forecast
-        v_next_target = float(fc.speed_mps[1])
+        v_next_target = float(obs.forecast.speed_mps[1])
         error = obs.gap_m - self.spec.gap_m
         v_des = max(0.0, v_next_target + self.spec.convergence_rate_per_s * error)
-        if v_des == 0.0 and obs.ego_speed_mps <= 0.0:
-            return Command(0.0, 0.0, solve_time_s=time.perf_counter() - t0)  # at rest and staying there: flat road, nothing to hold
-        # Aim a hair above zero when stopping, so the root is the least braking
-        # that stops the car at the end of the step (not full brake earlier).
-        v_des = max(v_des, 1e-7)
-        motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, self.p), self.p))
-        scale = self.p.gear_ratio / self.p.wheel_radius_m
-
-        def residual(force):
-            torque, brake = self._split(force, lim)
-            return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, torque, brake, motion).speed_mps - v_des
-
-        lo = -(lim * scale + self.p.brake_force_max_N)
-        hi = lim * scale
-        r_lo, r_hi = residual(lo), residual(hi)
-        if r_hi <= 0:
-            force, status = hi, "saturated"
-        elif r_lo >= 0:
-            force, status = lo, "saturated"
-        else:
-            force = brentq(residual, lo, hi, xtol=1e-9, rtol=1e-12)
-            status = "ok"
-        torque, brake = self._split(force, lim)
+        torque, brake, status = command_for_speed(self.plant, obs, v_next_target, v_des)
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0)
+
+
+def _split(p: VehicleParams, force_N: float, lim_Nm: float) -> tuple[float, float]:
+    scale = p.gear_ratio / p.wheel_radius_m
+    torque = min(max(force_N / scale, -lim_Nm), lim_Nm)
+    brake = max(0.0, -force_N - lim_Nm * scale)
+    return torque, brake
+
+
+def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
+                      v_des: float) -> tuple[float, float, str]:
+    """(torque, brake, status) that bring the ego to ``v_des`` at the end of the step.
+
+    The bracketing root search of the module docstring, through the vehicle's
+    torque and brake envelope; ``status`` is ``"saturated"`` when the envelope
+    cannot reach ``v_des`` (the nearest command is returned). Every baseline
+    that decides a speed for the next sample (time-gap, IDM, CACC, SUMO's
+    models) is applied through this function.
+    """
+    p = plant.p
+    v_des = max(0.0, float(v_des))
+    if v_des == 0.0 and obs.ego_speed_mps <= 0.0:
+        return 0.0, 0.0, "ok"  # at rest and staying there: flat road, nothing to hold
+    # Aim a hair above zero when stopping, so the root is the least braking
+    # that stops the car at the end of the step (not full brake earlier).
+    v_des = max(v_des, 1e-7)
+    motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
+    lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, p), p))
+    scale = p.gear_ratio / p.wheel_radius_m
+
+    def residual(force):
+        torque, brake = _split(p, force, lim)
+        return plant.step(obs.ego_pos_m, obs.ego_speed_mps, torque, brake, motion).speed_mps - v_des
+
+    lo = -(lim * scale + p.brake_force_max_N)
+    hi = lim * scale
+    r_lo, r_hi = residual(lo), residual(hi)
+    if r_hi <= 0:
+        force, status = hi, "saturated"
+    elif r_lo >= 0:
+        force, status = lo, "saturated"
+    else:
+        force = brentq(residual, lo, hi, xtol=1e-9, rtol=1e-12)
+        status = "ok"
+    torque, brake = _split(p, force, lim)
+    return torque, brake, status
