@@ -15,5 +15,7 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  tgap: {type: time-gap, time_gap_s: 1.5}
+  idm: {type: idm}
   eco: {type: eco-cacc, horizon_s: 10, terminal_costs: [kinetic, distance]}
   optimal: {type: offline-optimal}

@@ -15,5 +15,7 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  tgap: {type: time-gap, time_gap_s: 1.5}
+  idm: {type: idm}
   eco: {type: eco-cacc, horizon_s: 12, terminal_costs: [kinetic, distance]}  # thesis: 12 s horizon here
   optimal: {type: offline-optimal}

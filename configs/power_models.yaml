@@ -16,5 +16,7 @@ ts_s: 0.1
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  tgap: {type: time-gap, time_gap_s: 1.5}
+  idm: {type: idm}
   eco_thesis: {type: eco-cacc, power_model: thesis}
   eco_fitted: {type: eco-cacc, power_model: fitted, bk: 1.05}

@@ -18,4 +18,6 @@ forecast: {type: constant-speed}
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  tgap: {type: time-gap, time_gap_s: 1.5}
+  idm: {type: idm}
   eco: {type: eco-cacc}

@@ -17,6 +17,8 @@ forecast: {type: perfect}
 baseline: acc
 controllers:
   acc: {type: fixed-gap, gap_m: 12}
+  tgap: {type: time-gap, time_gap_s: 1.5}
+  idm: {type: idm}
   eco_none: {type: eco-cacc, terminal_costs: []}
   eco_kinetic: {type: eco-cacc, terminal_costs: [kinetic]}
   eco_both: {type: eco-cacc, terminal_costs: [kinetic, distance]}

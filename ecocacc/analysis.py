@@ -45,38 +45,81 @@ from .rundir import RunDir
 OPTIMAL_TYPE = "offline-optimal"
 
 
-def savings_rows(runs: list[RunDir]) -> list[dict[str, Any]]:
-    """One row per scenario and controller."""
+def rebaselined_savings(run: RunDir, baseline: str) -> dict[str, dict[str, float]]:
+    """Per controller of ``run``: ``savings_pct`` and ``savings_corrected_pct`` against ``baseline``.
+
+    The same functions as ``simulate`` (:func:`ecocacc.evaluation.corrected_savings`)
+    on the run's trajectories evaluated again with its evaluator parameters, so
+    that the end-state correction uses the chain efficiencies of each run.
+    """
+    from .evaluation import EndState, corrected_savings
+
+    ts = run.timeseries
+    q = build(QSSParams, run.summary["evaluator_params"])
+    dt = float(run.summary["ts_s"])
+    energies, ends = {}, {}
+    for name in run.controllers:
+        c = ts[ts.controller == name]
+        v = c["ego_speed_mps"].to_numpy(float)
+        v = np.where((v < 0) & (v > -1e-9), 0.0, v)
+        energies[name] = evaluate(v, c["gap_m"].to_numpy(float), dt, run.preset, q, t0_s=float(c["t_s"].iloc[0]))
+        pos = c["ego_pos_m"].to_numpy(float)
+        ends[name] = EndState(float(v[-1]), float(pos[-1] - pos[0]))
+    out = {}
+    for name in run.controllers:
+        if name == baseline:
+            continue
+        sv = corrected_savings(energies[name], ends[name], energies[baseline], ends[baseline])
+        out[name] = {"savings_pct": sv["savings_pct"], "savings_corrected_pct": sv["savings_corrected_pct"]}
+    return out
+
+
+def savings_rows(runs: list[RunDir], baseline: str | None = None) -> list[dict[str, Any]]:
+    """One row per scenario and controller, savings against ``baseline`` (default: each run's own).
+
+    ``baseline`` must name a controller of every run (InputError otherwise).
+    """
+    from .errors import InputError, Problem
+
     rows = []
     for run in runs:
         s = run.summary["runs"]
-        base = s[run.baseline]
+        base_name = run.baseline if baseline is None else baseline
+        if base_name not in s:
+            raise InputError(str(run.path), "--baseline", base_name,
+                             f"one of the controllers of this run: {', '.join(s)}")
+        base = s[base_name]
         e_b = base.get("energy_kWh")
         if e_b is None:
-            from .errors import InputError, Problem
-
-            raise InputError(str(run.path / "summary.json"), f"runs.{run.baseline}.energy_kWh", Problem("missing"),
+            raise InputError(str(run.path / "summary.json"), f"runs.{base_name}.energy_kWh", Problem("missing"),
                              "a run evaluated by the energy evaluator (re-run `ecocacc simulate`)")
+        if base_name == run.baseline:
+            sav = {n: {k: r.get(k) for k in ("savings_pct", "savings_corrected_pct")} for n, r in s.items()}
+        else:
+            sav = rebaselined_savings(run, base_name)
         e0_b = base.get("energy_nominal_drag_kWh")
         optimal = [n for n, r in s.items() if r.get("type") == OPTIMAL_TYPE]
-        opt_sav = s[optimal[0]].get("savings_corrected_pct") if optimal else None
+        opt_sav = (sav.get(optimal[0], {}).get("savings_corrected_pct")
+                   if optimal and optimal[0] != base_name else None)
         for name, r in s.items():
-            is_base = name == run.baseline
+            is_base = name == base_name
             row = {
                 "scenario": run.scenario,
                 "controller": name,
                 "type": r.get("type"),
                 "baseline": is_base,
+                "baseline_controller": base_name,
                 "energy_kWh": r["energy_kWh"],
                 "wh_per_km": r.get("wh_per_km"),
                 "model_energy_kWh": r.get("model_energy_kWh"),
                 "distance_m": r.get("distance_m"),
-                "savings_pct": None if is_base else r.get("savings_pct"),
-                "savings_corrected_pct": None if is_base else r.get("savings_corrected_pct"),
+                # equal-end-state savings first: the raw figure favours whoever ends behind or slower
+                "savings_corrected_pct": None if is_base else sav[name].get("savings_corrected_pct"),
+                "savings_pct": None if is_base else sav[name].get("savings_pct"),
+                "model_savings_pct": None,
                 "smoothing_pct": None,
                 "slipstream_pct": None,
                 "captured_pct": None,
-                "model_savings_pct": None,
                 "min_gap_m": r.get("min_gap_m"),
                 "fallback_steps": r.get("fallback_steps"),
             }

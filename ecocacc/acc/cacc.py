@@ -30,7 +30,7 @@ from pydantic import Field
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
 from ..plant import Plant
-from .fixed_gap import command_for_speed
+from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 
 class CACCSpec(Frozen):
@@ -73,5 +73,5 @@ class CACC:
         u = self.u + self.ts / sp.time_gap_s * (-self.u + sp.kp_per_s2 * e + sp.kd_per_s * e_dot + a_target)
         self.u = min(max(u, -sp.b_max_mps2), sp.a_max_mps2)
         v_des = max(0.0, v + self.u * self.ts)
-        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des)
+        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des, REST_BELOW_MPS)
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0)

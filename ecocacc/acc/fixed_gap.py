@@ -63,6 +63,10 @@ class FixedGapACC:
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0)
 
 
+REST_BELOW_MPS = 1e-6
+"""Below this speed a baseline asked to stop is at rest (see :func:`command_for_speed`)."""
+
+
 def _split(p: VehicleParams, force_N: float, lim_Nm: float) -> tuple[float, float]:
     scale = p.gear_ratio / p.wheel_radius_m
     torque = min(max(force_N / scale, -lim_Nm), lim_Nm)
@@ -71,7 +75,7 @@ def _split(p: VehicleParams, force_N: float, lim_Nm: float) -> tuple[float, floa
 
 
 def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
-                      v_des: float) -> tuple[float, float, str]:
+                      v_des: float, rest_below_mps: float = 0.0) -> tuple[float, float, str]:
     """(torque, brake, status) that bring the ego to ``v_des`` at the end of the step.
 
     The bracketing root search of the module docstring, through the vehicle's
@@ -79,10 +83,17 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
     cannot reach ``v_des`` (the nearest command is returned). Every baseline
     that decides a speed for the next sample (time-gap, IDM, CACC, SUMO's
     models) is applied through this function.
+
+    ``rest_below_mps``: asked to stop while slower than this, the car gets no
+    torque and no brake (rolling resistance stops it inside the step) instead
+    of the root search for the least braking, which aims a hair (1e-7 m/s)
+    above zero and so, step after step, keeps a stopped car creeping at that
+    speed through the plant's costly stopping search. The fixed-gap ACC keeps
+    0 (its results unchanged); the other baselines use 1e-6 m/s.
     """
     p = plant.p
     v_des = max(0.0, float(v_des))
-    if v_des == 0.0 and obs.ego_speed_mps <= 0.0:
+    if v_des == 0.0 and obs.ego_speed_mps <= rest_below_mps:
         return 0.0, 0.0, "ok"  # at rest and staying there: flat road, nothing to hold
     # Aim a hair above zero when stopping, so the root is the least braking
     # that stops the car at the end of the step (not full brake earlier).

@@ -28,7 +28,7 @@ from pydantic import Field
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
 from ..plant import Plant
-from .fixed_gap import command_for_speed
+from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 GAP_FLOOR_M = 1e-6
 """The gap in (s*/s)² is floored here (SUMO: NUMERICAL_EPS), to avoid the singularity at contact."""
@@ -70,5 +70,5 @@ class IDM:
         t0 = time.perf_counter()
         a = max(idm_acceleration_mps2(self.spec, obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps), -self.spec.b_max_mps2)
         v_des = max(0.0, obs.ego_speed_mps + a * self.ts)
-        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des)
+        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des, REST_BELOW_MPS)
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0)

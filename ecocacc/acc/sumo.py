@@ -53,7 +53,7 @@ from ..control import Command, Observation
 from ..errors import InputError
 from ..params import VehicleParams
 from ..plant import Plant
-from .fixed_gap import command_for_speed
+from .fixed_gap import REST_BELOW_MPS, command_for_speed
 from .sumo_spec import VTYPE_DEFAULTS, SumoSpec
 
 EGO, TARGET, LANE = "ego", "target", "e_0"
@@ -231,6 +231,6 @@ class SumoFollower:
         v_des = float(ls.vehicle.getSpeed(EGO))
         if obs.k >= self.steps - 1:
             self.close()
-        torque, brake, status = command_for_speed(self.plant, obs, v_next_target, v_des)
+        torque, brake, status = command_for_speed(self.plant, obs, v_next_target, v_des, REST_BELOW_MPS)
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0,
                        extra={"sumo_speed_mps": v_des})

@@ -45,7 +45,7 @@ from pydantic import Field
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
 from ..plant import Plant
-from .fixed_gap import command_for_speed
+from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 SPEED_CONTROL_GAP_M = 120.0
 """Above this gap: speed (cruise) control. SUMO MSCFModel_ACC GAP_THRESHOLD_SPEEDCTRL."""
@@ -130,5 +130,5 @@ class TimeGapACC:
         t0 = time.perf_counter()
         a, mode = self.acceleration_mps2(obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps)
         v_des = max(0.0, obs.ego_speed_mps + a * self.ts)
-        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des)
+        torque, brake, status = command_for_speed(self.plant, obs, float(obs.forecast.speed_mps[1]), v_des, REST_BELOW_MPS)
         return Command(torque, brake, status=status, solve_time_s=time.perf_counter() - t0, extra={"mode": mode})

@@ -15,9 +15,10 @@ from .common import format_option, handle_errors
 
 COLUMNS = [
     ("scenario", "scenario", 0), ("controller", "controller", 0), ("energy_kWh", "energy kWh", 4),
-    ("wh_per_km", "Wh/km", 1), ("savings_pct", "savings %", 1), ("savings_corrected_pct", "corrected %", 1),
+    ("wh_per_km", "Wh/km", 1), ("savings_corrected_pct", "savings % (equal end state)", 1),
+    ("savings_pct", "raw %", 1), ("model_savings_pct", "own model %", 1),
     ("slipstream_pct", "slipstream %", 1), ("smoothing_pct", "smoothing %", 1),
-    ("captured_pct", "of optimum %", 1), ("model_savings_pct", "model %", 1), ("min_gap_m", "min gap m", 2), ("fallback_steps", "fallbacks", 0),
+    ("captured_pct", "of optimum %", 1), ("min_gap_m", "min gap m", 2), ("fallback_steps", "fallbacks", 0),
 ]
 
 
@@ -26,23 +27,28 @@ COLUMNS = [
 @format_option("table", "csv", "json")
 @click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write the table as Parquet to this file.")
+@click.option("--baseline", "baseline", default=None, metavar="NAME",
+              help="Savings against this controller of every run (default: each scenario's baseline).")
 @handle_errors
-def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None):
-    """Savings of every controller against its scenario's baseline.
+def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None, baseline: str | None):
+    """Savings of every controller against its scenario's baseline (or --baseline NAME).
 
     One row per scenario and controller: battery energy by the evaluator,
-    Wh/km, savings, savings at equal end state, the split of the savings
-    into slipstream and smoothing, (where the scenario ran an offline-optimal
-    controller) the share of the attainable savings reached, and the saving
-    by the controller's own power model ("model %").
+    Wh/km, the savings at equal end state (the energy the controller would
+    still need to reach the baseline's final speed and position charged to
+    it), the raw savings, the saving by the controller's own power model
+    ("own model %"), the split of the raw savings into slipstream and
+    smoothing, and (where the scenario ran an offline-optimal controller) the
+    share of the optimum's equal-end-state savings reached.
 
     \b
     Example:
       ecocacc compare runs/*
+      ecocacc compare runs/hwfet --baseline tgap
       ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
     """
     runs = [load_run(p) for p in run_dirs]
-    rows = savings_rows(runs)
+    rows = savings_rows(runs, baseline)
     if out is not None:
         with atomic_file(out) as tmp:
             pd.DataFrame(rows).to_parquet(tmp, index=False)
