@@ -133,7 +133,7 @@ def test_collision_free_sudden_brake():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FULL_CYCLES) + [n for n in SHORT if n != "sudden_brake.yaml"])
 def test_collision_free_every_bundled_scenario(name):
-    """Every new controller on every other bundled scenario (about 2 min in all, the UDDS cycle most of it)."""
+    """Every new controller on every other bundled scenario (5-6 min in all on 2 busy cores, UDDS and HWFET most of it)."""
     _check_collision_free(name)
 
 
@@ -221,3 +221,18 @@ def test_sumo_rejects_a_misspelt_attribute(tmp_path):
     res = CliRunner().invoke(main, ["simulate", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"), "-q"])
     assert res.exit_code == 2, res.output
     assert res.output.count("\n") == 1 and "controllers.s.params" in res.output and "tauu" in res.output
+
+
+def test_baseline_table_script(run_dir):
+    import importlib.util as iu
+
+    from .paths import ROOT
+
+    spec = iu.spec_from_file_location("baseline_table", ROOT / "scripts" / "baseline_table.py")
+    mod = iu.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    lines = mod.table([run_dir], subjects=("cacc",)).splitlines()
+    assert lines[0] == "| scenario | controller | vs `acc` | vs `idm` | vs `tgap` |"
+    rows = json.loads(CliRunner().invoke(main, ["compare", str(run_dir), "--baseline", "tgap", "--format", "json"]).output)
+    cacc = next(r for r in rows if r["controller"] == "cacc")
+    assert f"{cacc['savings_corrected_pct']:.1f} % ({cacc['savings_pct']:.1f} %)" == lines[2].split(" | ")[4].removesuffix(" |")

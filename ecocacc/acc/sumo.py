@@ -177,8 +177,8 @@ class SumoFollower:
                 ls.close()
             log = (self.dir / "error.log")
             text = log.read_text().strip() if log.exists() else ""
-            msg = (text.splitlines()[-1] if text else str(exc).strip().splitlines()[-1:] or [type(exc).__name__])
-            msg = msg if isinstance(msg, str) else msg[0]
+            lines = text.splitlines() if text else str(exc).strip().splitlines()
+            msg = lines[-1].removeprefix("Error:").strip() if lines else type(exc).__name__
             raise InputError(self.file, f"{self.key}.params", dict(self.spec.params),
                              f"vType attributes SUMO accepts for carFollowModel {self.spec.model} (SUMO: {msg})") from None
         ls.vehicle.setSpeedMode(TARGET, 32)

@@ -1,0 +1,70 @@
+"""The README's baseline table: the Eco-CACC's savings against every baseline of each run.
+
+Usage (after `ecocacc simulate` of the scenarios):
+
+    python scripts/baseline_table.py runs/highway1 runs/urban runs/highway2
+
+prints a Markdown table, one row per run and Eco-CACC controller (and the
+offline optimum where the run has one), one column per baseline controller
+of the run (every fixed-gap, time-gap, idm, cacc or sumo controller): the
+savings at equal end state, with the raw savings in brackets, computed by
+`ecocacc compare --baseline NAME` (ecocacc.analysis.savings_rows).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from ecocacc.analysis import savings_rows
+from ecocacc.rundir import load_run
+
+BASELINE_TYPES = ("fixed-gap", "time-gap", "idm", "cacc", "sumo")
+SUBJECT_TYPES = ("eco-cacc", "offline-optimal")
+
+
+def _cell(row) -> str:
+    c, r = row["savings_corrected_pct"], row["savings_pct"]
+    if c is None or r is None:
+        return "-"
+    return f"{c:.1f} % ({r:.1f} %)"
+
+
+def table(run_dirs: list[Path], subjects: tuple[str, ...] = SUBJECT_TYPES) -> str:
+    """The Markdown table; rows for the controllers whose type is in ``subjects``."""
+    runs = [load_run(p) for p in run_dirs]
+    baselines: list[str] = []
+    for run in runs:
+        for name, r in run.summary["runs"].items():
+            if r.get("type") in BASELINE_TYPES and r.get("type") not in subjects and name not in baselines:
+                baselines.append(name)
+    lines = ["| scenario | controller | " + " | ".join(f"vs `{b}`" for b in baselines) + " |",
+             "|---|---|" + "---|" * len(baselines)]
+    for run in runs:
+        s = run.summary["runs"]
+        names = [n for n, r in s.items() if r.get("type") in subjects]
+        by_base = {b: {row["controller"]: row for row in savings_rows([run], b)} for b in baselines if b in s}
+        for n in names:
+            cells = [_cell(by_base[b][n]) if b in by_base else "-" for b in baselines]
+            lines.append(f"| {run.scenario} | `{n}` ({s[n]['type']}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dirs", nargs="+", type=Path)
+    args = ap.parse_args(argv)
+    print(table(args.run_dirs))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent, check=True).stdout.strip()
+        print(f"\n(code at commit {commit})")
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
