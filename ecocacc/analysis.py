@@ -17,6 +17,14 @@ model (eq. 4.19), for comparison with the evaluator's. It is left empty when the
 (possible: the optimum minimises the controller's own power model, not the
 evaluator's energy), since a ratio of two losses is no share.
 
+Against another baseline (``compare --baseline NAME``): the savings, raw
+and at equal end state, are computed again against that controller of the
+run by the functions ``simulate`` uses (:func:`rebaselined_savings`, the
+evaluator re-run on the stored trajectories with the run's parameters), and
+the split, ``captured_pct`` and ``model_savings_pct`` are taken against it
+too. Rows list the equal-end-state savings first, then the raw, then the
+controller's own model's.
+
 Torque validation (``validate``, thesis fig. 15): the motor torque the
 controller applied against the motor torque the evaluator needs for the same
 speed profile. The difference is attributed by re-evaluating the trajectory
