@@ -68,8 +68,8 @@ class TimeGapSpec(Frozen):
     type: Literal["time-gap"] = "time-gap"
     time_gap_s: float = Field(
         1.5, gt=0, le=5.0,
-        description="t_gap: desired time headway. 1.5 s: ISO 15622 asks every ACC to offer a setting in "
-        "1.5-2.2 s; production cars default near 1.5 s (SUMO's tau default is 1.0 s).")
+        description="t_gap: desired time headway. 1.5 s: the bottom of the 1.5-2.2 s range in which ISO 15622 "
+        "asks every ACC to offer a setting (SUMO's tau default is 1.0 s).")
     standstill_m: float = Field(
         2.0, ge=0,
         description="s0: gap kept at standstill, added to t_gap·v. Our choice: 2 m, the MPC's lower gap bound "
