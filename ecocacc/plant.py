@@ -24,6 +24,7 @@ from .vehicle import (
     drag_coefficient,
     motor_speed_radps,
     motor_torque_limit_Nm,
+    rk4_step,
     rolling_resistance_N,
     traction_force_N,
 )
@@ -71,14 +72,7 @@ class Plant:
         return v, float(acceleration_mps2(v, drag_coefficient(gap, self.p), torque, brake, self.p))
 
     def _rk4(self, tau0, s, v, h, torque, brake, target):
-        k1s, k1v = self._deriv(tau0, s, v, torque, brake, target)
-        k2s, k2v = self._deriv(tau0 + h / 2, s + h / 2 * k1s, v + h / 2 * k1v, torque, brake, target)
-        k3s, k3v = self._deriv(tau0 + h / 2, s + h / 2 * k2s, v + h / 2 * k2v, torque, brake, target)
-        k4s, k4v = self._deriv(tau0 + h, s + h * k3s, v + h * k3v, torque, brake, target)
-        return (
-            s + h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s),
-            v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
-        )
+        return rk4_step(lambda tau, y: self._deriv(tau, y[0], y[1], torque, brake, target), tau0, (s, v), h)
 
     def _moves_from_rest(self, torque, brake) -> bool:
         return float(traction_force_N(torque, self.p)) > brake + rolling_resistance_N(self.p)

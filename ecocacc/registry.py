@@ -22,16 +22,17 @@ def _fixed_gap(name, spec, preset, trace, scenario):
 def _eco_cacc(name, spec, preset, trace, scenario):
     # CasADi is imported here, only when a scenario names an Eco-CACC
     from .mpc.controller import EcoCACC
-    from .power_models import resolve_power_model
-
     file = str(getattr(scenario, "path", "")) or None
     key = f"controllers.{name}"
     ts = scenario.ts_s
     n = round(spec.horizon_s / ts)
     if n < 2 or abs(n * ts - spec.horizon_s) > 1e-9 * max(1.0, spec.horizon_s):
         raise InputError(file, f"{key}.horizon_s", spec.horizon_s, f"a multiple of ts_s = {ts} s, at least 2 samples")
-    pm = resolve_power_model(spec.power_model, preset)
-    return EcoCACC(name, spec, preset.vehicle, pm, ts)
+    from .controller_model import build_controller_model
+
+    model = build_controller_model(preset, spec.power_model, ts, spec.dmin_m, spec.dmax_m,
+                                   qss_params=getattr(scenario, "qss_params", None))
+    return EcoCACC(name, spec, preset.vehicle, getattr(model, "power", None), ts, model=model)
 
 
 def _offline_optimal(name, spec, preset, trace, scenario):

@@ -116,3 +116,18 @@ def motor_torque_limit_Nm(motor_speed_radps, p: VehicleParams):
     with np.errstate(divide="ignore"):
         lim = np.minimum(p.motor_torque_max_Nm, p.motor_power_max_W / np.maximum(w, 1e-12))
     return np.where(w <= p.motor_speed_max_radps, lim, 0.0)
+
+
+def rk4_step(f, t, y, h):
+    """One classical Runge-Kutta (RK4) step of dy/dt = f(t, y) from t to t + h.
+
+    ``y`` is a tuple of states and ``f(t, y)`` returns a tuple of their
+    derivatives; plain arithmetic only, so floats, numpy arrays and CasADi
+    symbols all work. The one RK4 of the project: the plant, the controller
+    model (MPC, RTI, full-information optimum) and the chapter 5 NLP call it.
+    """
+    k1 = f(t, y)
+    k2 = f(t + 0.5 * h, tuple(yi + 0.5 * h * ki for yi, ki in zip(y, k1)))
+    k3 = f(t + 0.5 * h, tuple(yi + 0.5 * h * ki for yi, ki in zip(y, k2)))
+    k4 = f(t + h, tuple(yi + h * ki for yi, ki in zip(y, k3)))
+    return tuple(yi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for yi, a, b, c, d in zip(y, k1, k2, k3, k4))

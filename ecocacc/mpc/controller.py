@@ -56,14 +56,15 @@ from .spec import EcoCACCSpec
 class EcoCACC:
     """Nonlinear MPC follower (``type: eco-cacc``)."""
 
-    def __init__(self, name: str, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams,
-                 ts_s: float):
+    def __init__(self, name: str, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams | None,
+                 ts_s: float, model=None):
         self.name = name
         self.spec = spec
         self.p = vehicle
         self.power_model = power_model
         self.ts = float(ts_s)
-        self.ocp = EcoOcp(spec, vehicle, power_model, self.ts)
+        # model: an ecocacc.controller_model.ControllerModel; None = eq. 4.18/4.19 with power_model
+        self.ocp = EcoOcp(spec, model) if model is not None else EcoOcp(spec, vehicle, power_model, self.ts)
         self.horizon_steps = self.ocp.N
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
                                 vehicle, self.ts)

@@ -1,14 +1,19 @@
 """The Eco-CACC optimal control problem (thesis eqs. 6.1-6.17), built once with CasADi.
 
+The model (dynamics, stage energy, envelope rows, terminal costs) is
+:mod:`ecocacc.controller_model`, shared with the RTI solver and the
+full-information optimum; this module only assembles the NLP.
+
 Decision variables, per sample k of the horizon (N = horizon / Ts):
 
 - states  x_k = [v_k, s_k]: ego speed and distance travelled since the
   present (s_0 = 0, so every position is relative to the ego now);
-- inputs  u_k = [Tm_k, Fb_k] for k < N: motor torque and friction brake;
+- inputs  u_k for k < N: the model's inputs (``[Tm_k, Fb_k]`` motor torque and
+  friction brake for the eq. 4.18/4.19 models);
 - slacks  σg_k, σv_k ≥ 0 for k ≥ 1: exact-penalty (L1) slacks of the gap and
   speed-difference constraints.
 
-All variables are scaled (v/25 m/s, s/250 m, Tm/Tmax, Fb/Fbmax) and ordered
+All variables are scaled by the model's x_scale/u_scale (v/25 m/s, s/250 m, Tm/Tmax, Fb/Fbmax) and ordered
 stage by stage ``[x0 u0 | x1 u1 σ1 | ... | xN σN]`` so that fatrop can use
 the OCP structure. Per-step data enter only as parameters (the forecast of
 the target, relative to the ego: gap-to-target-position g_k and speed vt_k)
@@ -51,21 +56,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..params import PowerModelParams, VehicleParams
-from ..powertrain import motor_power_model_W
-from ..vehicle import (
-    aero_drag_force_N,
-    linear_drag_fit,
-    motor_speed_radps,
-    rolling_resistance_N,
-    traction_force_N,
-)
+from ..controller_model import ROLL_SMOOTH_MPS, S_SCALE, V_SCALE  # noqa: F401  (re-exported)
+from ..params import PowerModelParams
 from .spec import EcoCACCSpec
 
-V_SCALE = 25.0
-S_SCALE = 250.0
 COST_SCALE = 1.0e4  # J per unit of the scaled objective
-ROLL_SMOOTH_MPS = 0.1
 
 SUCCESS_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "SUCCESS", "Success"}
 
@@ -88,6 +83,8 @@ class Solution:
     z: np.ndarray = field(repr=False)
     lam_x: np.ndarray = field(repr=False)
     lam_g: np.ndarray = field(repr=False)
+    inputs: np.ndarray | None = field(default=None, repr=False)
+    """The model's inputs (N × nu, physical units); torque/brake are their plant commands."""
 
     @property
     def max_slack(self) -> float:
@@ -132,58 +129,47 @@ def solver_options(name: str, max_iter: int, warm: bool = True) -> tuple[str, di
 class EcoOcp:
     """The parametric NLP of one Eco-CACC and its solver, built once.
 
+    The model (dynamics, stage energy, envelope rows, terminal costs) is a
+    :class:`ecocacc.controller_model.ControllerModel`; ``EcoOcp(spec, model)``,
+    or ``EcoOcp(spec, vehicle, power_model, ts_s)`` for the eq. 4.18/4.19 model
+    of a :class:`~ecocacc.params.PowerModelParams`.
+
     :meth:`solve` takes the initial speed, the forecast relative to the ego
     and an optional warm start (a previous :class:`Solution` shifted with
     :meth:`shifted_guess`).
     """
 
-    def __init__(self, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams, ts_s: float):
+    def __init__(self, spec: EcoCACCSpec, model, power_model: PowerModelParams | None = None,
+                 ts_s: float | None = None):
+        from ..controller_model import ControllerModel, TorqueBrakeModel
+
+        if not isinstance(model, ControllerModel):
+            if power_model is None or ts_s is None:
+                raise TypeError("EcoOcp(spec, vehicle, power_model, ts_s) needs the power model and Ts")
+            model = TorqueBrakeModel(model, power_model, ts_s, spec.dmin_m, spec.dmax_m, "coefficients")
         self.spec = spec
-        self.p = vehicle
-        self.pm = power_model
-        self.ts = float(ts_s)
+        self.model = model
+        self.p = model.vehicle
+        self.ts = float(model.ts_s)
         n = int(round(spec.horizon_s / self.ts))
         if n < 2 or abs(n * self.ts - spec.horizon_s) > 1e-6 * max(1.0, spec.horizon_s):
             raise ValueError(f"horizon_s {spec.horizon_s} must be a multiple (>= 2) of Ts {self.ts}")
         self.N = n
-        self.drag_fit = linear_drag_fit(vehicle, spec.dmin_m, spec.dmax_m)
-        self.t_scale = vehicle.motor_torque_max_Nm
-        self.f_scale = vehicle.brake_force_max_N
         self._build()
-
-    # ------------------------------------------------------------------ model
-    def _accel(self, v, gap, torque, brake):
-        p = self.p
-        cd = self.drag_fit(gap)
-        roll = rolling_resistance_N(p) * ca.tanh(v / ROLL_SMOOTH_MPS)
-        net = traction_force_N(torque, p) - brake - aero_drag_force_N(v, cd, p) - roll
-        return net / p.mass_kg
-
-    def _rk4(self, v, s, torque, brake, g0, vt0, vt1):
-        """One RK4 step of Ts. g0: target position (relative) at the step start; vt0/vt1 its speeds."""
-        h = self.ts
-        at = (vt1 - vt0) / h
-
-        def f(tau, vv, ss):
-            gap = g0 + vt0 * tau + 0.5 * at * tau * tau - ss
-            return vv, self._accel(vv, gap, torque, brake)
-
-        k1s, k1v = f(0.0, v, s)
-        k2s, k2v = f(h / 2, v + h / 2 * k1v, s + h / 2 * k1s)
-        k3s, k3v = f(h / 2, v + h / 2 * k2v, s + h / 2 * k2s)
-        k4s, k4v = f(h, v + h * k3v, s + h * k3s)
-        return v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v), s + h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s)
 
     # ------------------------------------------------------------------ NLP
     def _build(self) -> None:
-        N, spec, p = self.N, self.spec, self.p
+        N, spec, model = self.N, self.spec, self.model
         SX = ca.SX
         g_par = SX.sym("g", N + 1)   # target position relative to ego now (= gap if ego did not move)
         vt_par = SX.sym("vt", N + 1)
         par = ca.vertcat(g_par, vt_par)
+        nu = model.nu
+        ukeys = [f"u{j}" for j in range(nu)]
+        nh = len(model.lbh)
 
         z_parts, g_rows = [], []
-        idx: dict[str, list[int]] = {k: [] for k in ("v", "s", "T", "F", "sg", "sv")}
+        idx: dict[str, list[int]] = {k: [] for k in ("v", "s", *ukeys, "sg", "sv")}
         gidx: dict[str, list[int]] = {k: [] for k in ("dyn_v", "dyn_s", "pw", "v0", "s0", "glo", "ghi", "dlo", "dhi")}
         nz = 0
         ng = 0
@@ -206,36 +192,35 @@ class EcoOcp:
         cost = 0.0
         w_g = spec.gap_penalty_J_per_m / COST_SCALE
         w_v = spec.dv_penalty_J_per_mps / COST_SCALE
-        omega_per_v = p.gear_ratio / p.wheel_radius_m
+        xs, us = model.x_scale, model.u_scale
 
         vh = new_var("v0", "v")
         sh = new_var("s0", "s")
         for k in range(N + 1):
-            v = vh * V_SCALE
-            s = sh * S_SCALE
-            nu = 0
+            x = ca.vertcat(vh * xs[0], sh * xs[1])
+            n_u = 0
             if k >= 1:
                 sg = new_var(f"sg{k}", "sg")
                 sv = new_var(f"sv{k}", "sv")
-                nu += 2
+                n_u += 2
                 cost = cost + w_g * sg + w_v * sv
             if k < N:
-                th = new_var(f"T{k}", "T")
-                fh = new_var(f"F{k}", "F")
-                nu += 2
-                torque, brake = th * self.t_scale, fh * self.f_scale
-                v1, s1 = self._rk4(v, s, torque, brake, g_par[k], vt_par[k], vt_par[k + 1])
-                w_mean = 0.5 * (motor_speed_radps(v, p) + motor_speed_radps(v1, p))
-                cost = cost + self.ts * motor_power_model_W(torque, w_mean, self.pm) / COST_SCALE
+                u = ca.vertcat(*[new_var(f"u{j}_{k}", ukeys[j]) * us[j] for j in range(nu)])
+                n_u += nu
+                pk = ca.vertcat(g_par[k], vt_par[k], vt_par[k + 1])
+                x1 = model.step(x, u, pk)
+                cost = cost + model.stage_energy(x, u, pk) / COST_SCALE
                 vh_next = new_var(f"v{k + 1}", "v")
                 sh_next = new_var(f"s{k + 1}", "s")
                 # gap-closing constraints first (fatrop stage layout), then path rows of stage k
-                new_row(vh_next - v1 / V_SCALE, "dyn_v")
-                new_row(sh_next - s1 / S_SCALE, "dyn_s")
+                new_row(vh_next - x1[0] / xs[0], "dyn_v")
+                new_row(sh_next - x1[1] / xs[1], "dyn_s")
             n_path = 0
-            if k < N:
-                new_row(torque * v * omega_per_v / p.motor_power_max_W, "pw")
-                n_path += 1
+            if k < N and nh:
+                h = model.path(x, u, pk)
+                for j in range(nh):
+                    new_row(h[j] / model.h_scale[j], "pw")
+                n_path += nh
             if k == 0:
                 # initial state as equality rows, not as lbx == ubx: interior-point QP
                 # solvers (ipqp) cannot handle zero-width variable bounds
@@ -243,30 +228,26 @@ class EcoOcp:
                 new_row(sh, "s0")
                 n_path += 2
             if k >= 1:
+                s = x[1]
+                v = x[0]
                 new_row(-s + sg, "glo")   # ≥ dmin − g_k
                 new_row(-s - sg, "ghi")   # ≤ dmax − g_k
                 new_row(v + sv, "dlo")    # ≥ vt_k − δ
                 new_row(v - sv, "dhi")    # ≤ vt_k + δ
                 n_path += 4
             nx_list.append(2)
-            nu_list.append(nu)
+            nu_list.append(n_u)
             ng_list.append(n_path)
             if k < N:
                 vh, sh = vh_next, sh_next
 
         # terminal costs, state N
-        vN = vh * V_SCALE
-        sN = sh * S_SCALE
-        m = p.mass_kg
-        if "kinetic" in spec.terminal_costs:
-            cost = cost + 0.5 * spec.bk * m * (vt_par[N] ** 2 - vN ** 2) / COST_SCALE
-        if "distance" in spec.terminal_costs:
-            T = spec.horizon_s
-            A = p.cd0 * p.air_density_kgpm3 * p.frontal_area_m2 / (2.0 * T * T)
-            B = rolling_resistance_N(p)
-            S = g_par[N] - spec.dmin_m
-            cost = cost + (3.0 * A * S * S + B) * (S - sN) / COST_SCALE
+        xN = ca.vertcat(vh * xs[0], sh * xs[1])
+        pN = ca.vertcat(g_par[N], vt_par[N], vt_par[N])
+        if spec.terminal_costs:
+            cost = cost + model.terminal_cost(xN, pN, spec) / COST_SCALE
 
+        self.ukeys = ukeys
         self.idx = {k: np.array(v, dtype=int) for k, v in idx.items()}
         self.gidx = {k: np.array(v, dtype=int) for k, v in gidx.items()}
         self.nz, self.ng = nz, ng
@@ -283,24 +264,28 @@ class EcoOcp:
         # constant bounds
         lbx = np.full(nz, -np.inf)
         ubx = np.full(nz, np.inf)
-        lbx[self.idx["v"]] = 0.0
-        ubx[self.idx["v"]] = p.max_speed_mps / V_SCALE
-        lbx[self.idx["T"]] = -1.0
-        ubx[self.idx["T"]] = 1.0
-        lbx[self.idx["F"]] = 0.0
-        ubx[self.idx["F"]] = 1.0
+        lbx[self.idx["v"]] = model.lbx[0] / xs[0]
+        ubx[self.idx["v"]] = model.ubx[0] / xs[0]
+        for j, key in enumerate(ukeys):
+            lbx[self.idx[key]] = model.lbu[j] / us[j]
+            ubx[self.idx[key]] = model.ubu[j] / us[j]
         lbx[self.idx["sg"]] = 0.0
         lbx[self.idx["sv"]] = 0.0
         self._lbx, self._ubx = lbx, ubx
         lbg = np.zeros(ng)
         ubg = np.zeros(ng)
-        lbg[self.gidx["pw"]] = -1.0
-        ubg[self.gidx["pw"]] = 1.0
+        if nh:
+            lbg[self.gidx["pw"]] = np.tile(model.lbh / model.h_scale, N)
+            ubg[self.gidx["pw"]] = np.tile(model.ubh / model.h_scale, N)
         ubg[self.gidx["glo"]] = np.inf
         lbg[self.gidx["ghi"]] = -np.inf
         ubg[self.gidx["dlo"]] = np.inf
         lbg[self.gidx["dhi"]] = -np.inf
         self._lbg, self._ubg = lbg, ubg
+
+    def inputs(self, z: np.ndarray) -> np.ndarray:
+        """The plan's inputs (N × nu, physical units) from a decision vector."""
+        return np.stack([z[self.idx[k]] * self.model.u_scale[j] for j, k in enumerate(self.ukeys)], axis=-1)
 
     def _nlpsol(self, name, nlp, warm, nx_list, nu_list, ng_list):
         spec = self.spec
@@ -315,17 +300,16 @@ class EcoOcp:
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
-        """Cold start: hold the present speed with the cruise torque."""
-        N, p = self.N, self.p
+        """Cold start: hold the present speed with the cruise input."""
+        N, model = self.N, self.model
         z = np.zeros(self.nz)
         v = np.full(N + 1, v0)
         s = v0 * self.ts * np.arange(N + 1)
-        cd = self.drag_fit(np.clip(g - s, self.spec.dmin_m, self.spec.dmax_m))
-        force = aero_drag_force_N(v0, cd[:-1], p) + rolling_resistance_N(p) * np.tanh(v0 / ROLL_SMOOTH_MPS)
-        torque = force * p.wheel_radius_m / p.gear_ratio
-        z[self.idx["v"]] = v / V_SCALE
-        z[self.idx["s"]] = s / S_SCALE
-        z[self.idx["T"]] = np.clip(torque / self.t_scale, -1, 1)
+        u = model.cruise_input(np.full(N, v0), np.clip(g - s, self.spec.dmin_m, self.spec.dmax_m)[:-1])
+        z[self.idx["v"]] = v / model.x_scale[0]
+        z[self.idx["s"]] = s / model.x_scale[1]
+        for j, key in enumerate(self.ukeys):
+            z[self.idx[key]] = np.clip(u[:, j], model.lbu[j], model.ubu[j]) / model.u_scale[j]
         return z
 
     def shifted_guess(self, sol: Solution, v0: float, by: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -350,11 +334,12 @@ class EcoOcp:
             if len(ii) > 1:
                 shift(lg, ii)
         si, vi = self.idx["s"], self.idx["v"]
-        s_old = sol.z[si] * S_SCALE
-        v_last = sol.z[vi][-1] * V_SCALE
+        xs = self.model.x_scale
+        s_old = sol.z[si] * xs[1]
+        v_last = sol.z[vi][-1] * xs[0]
         s_new = np.concatenate([s_old[by:], s_old[-1] + v_last * self.ts * np.arange(1, by + 1)])
-        z[si] = (s_new - s_new[0]) / S_SCALE
-        z[vi[0]] = v0 / V_SCALE
+        z[si] = (s_new - s_new[0]) / xs[1]
+        z[vi[0]] = v0 / xs[0]
         return z, lx, lg
 
     # ------------------------------------------------------------------ solve
@@ -362,7 +347,7 @@ class EcoOcp:
         lbx, ubx = self._lbx, self._ubx
         lbg, ubg = self._lbg.copy(), self._ubg.copy()
         i0 = self.gidx["v0"][0]
-        lbg[i0] = ubg[i0] = min(max(v0, 0.0), self.p.max_speed_mps) / V_SCALE
+        lbg[i0] = ubg[i0] = min(max(v0, 0.0), self.p.max_speed_mps) / self.model.x_scale[0]
         spec = self.spec
         lbg[self.gidx["glo"]] = spec.dmin_m - g[1:]
         ubg[self.gidx["ghi"]] = spec.dmax_m - g[1:]
@@ -377,8 +362,9 @@ class EcoOcp:
         solvers a long feasibility phase when the forecast changed (e.g. the target brakes).
         """
         spec, ii = self.spec, self.idx
-        gap = g[1:] - z[ii["s"][1:]] * S_SCALE
-        dv = vt[1:] - z[ii["v"][1:]] * V_SCALE
+        xs = self.model.x_scale
+        gap = g[1:] - z[ii["s"][1:]] * xs[1]
+        dv = vt[1:] - z[ii["v"][1:]] * xs[0]
         need_g = np.maximum(spec.dmin_m - gap, gap - spec.dmax_m)
         need_v = np.abs(dv) - spec.dv_max_mps
         z = z.copy()
@@ -414,21 +400,25 @@ class EcoOcp:
         if self.plugin == "ipopt" and status == "Solved_To_Acceptable_Level":
             success = bool(np.all(np.isfinite(z)))
         iters = int(stats.get("iter_count", 0))
-        ii = self.idx
+        ii, xs = self.idx, self.model.x_scale
+        speed = z[ii["v"]] * xs[0]
+        u = self.inputs(z)
+        torque, brake = self.model.commands(speed, u)
         return Solution(
             success=success, status=status, iterations=iters, solve_time_s=dt,
             cost_J=float(res["f"]) * COST_SCALE,
-            speed_mps=z[ii["v"]] * V_SCALE, dist_m=z[ii["s"]] * S_SCALE,
-            torque_Nm=z[ii["T"]] * self.t_scale, brake_N=z[ii["F"]] * self.f_scale,
+            speed_mps=speed, dist_m=z[ii["s"]] * xs[1],
+            torque_Nm=torque, brake_N=brake, inputs=u,
             gap_slack_m=z[ii["sg"]], dv_slack_mps=z[ii["sv"]],
             z=z, lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
         )
 
     def _failed(self, status: str, dt: float, z: np.ndarray) -> Solution:
-        ii, n = self.idx, self.N
+        ii, n, xs = self.idx, self.N, self.model.x_scale
         nan = np.full(n, np.nan)
-        return Solution(False, status, 0, dt, np.nan, z[ii["v"]] * V_SCALE, z[ii["s"]] * S_SCALE,
-                        nan.copy(), nan.copy(), np.zeros(n), np.zeros(n), z, np.zeros(self.nz), np.zeros(self.ng))
+        return Solution(False, status, 0, dt, np.nan, z[ii["v"]] * xs[0], z[ii["s"]] * xs[1],
+                        nan.copy(), nan.copy(), np.zeros(n), np.zeros(n), z, np.zeros(self.nz), np.zeros(self.ng),
+                        inputs=np.full((n, self.model.nu), np.nan))
 
     def multipliers_J(self, sol: Solution) -> dict[str, np.ndarray]:
         """Constraint multipliers in physical units (J/m for gap rows, J/(m/s) for Δv rows)."""

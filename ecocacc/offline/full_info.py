@@ -85,24 +85,13 @@ def solve_full_info(vehicle: VehicleParams, power: PowerModelParams, ts_s: float
     N = len(P) - 1
     fit = linear_drag_fit(p, dmin_m, dmax_m)
 
+    from ..controller_model import TorqueBrakeModel
+
+    model = TorqueBrakeModel(p, pm, h, dmin_m, dmax_m, "coefficients")
     v, d, T, F, vt0, vt1 = (ca.SX.sym(n) for n in ("v", "d", "T", "F", "vt0", "vt1"))
-    at = (vt1 - vt0) / h
-
-    def accel(vv, gap):
-        roll = rolling_resistance_N(p) * ca.tanh(vv / ROLL_SMOOTH_MPS)
-        net = traction_force_N(T, p) - F - aero_drag_force_N(vv, fit(gap), p) - roll
-        return net / p.mass_kg
-
-    def f(tau, vv, ss):  # ss: distance travelled since the step start
-        gap = d + vt0 * tau + 0.5 * at * tau * tau - ss
-        return vv, accel(vv, gap)
-
-    k1s, k1v = f(0.0, v, 0.0)
-    k2s, k2v = f(h / 2, v + h / 2 * k1v, h / 2 * k1s)
-    k3s, k3v = f(h / 2, v + h / 2 * k2v, h / 2 * k2s)
-    k4s, k4v = f(h, v + h * k3v, h * k3s)
-    v_next = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-    ds = h / 6 * (k1s + 2 * k2s + 2 * k3s + k4s)
+    # the controller model's RK4 step from s = 0: x1 = [v_next, distance travelled in the step]
+    x1 = model.step(ca.vertcat(v, 0.0), ca.vertcat(T, F), ca.vertcat(d, vt0, vt1))
+    v_next, ds = x1[0], x1[1]
     step = ca.Function("step", [v, d, T, F, vt0, vt1], [v_next, ds]).map(N, "serial")
 
     X = ca.MX if _SYM == "MX" else ca.SX

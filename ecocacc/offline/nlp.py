@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from ..powertrain import motor_power_model_W
-from ..vehicle import aero_drag_force_N, motor_speed_radps, rolling_resistance_N, traction_force_N
+from ..vehicle import aero_drag_force_N, motor_speed_radps, rk4_step, rolling_resistance_N, traction_force_N
 from .problem import NlpSpec, OfflineProblem
 from .result import OfflineSolution, failed
 
@@ -68,17 +68,11 @@ def solve_nlp(problem: OfflineProblem, spec: NlpSpec = NlpSpec(), initial=None) 
     # One RK4 step as a CasADi function, mapped over the intervals (sparse, vectorised).
     v, s, tp, tn, fb = (ca.SX.sym(n) for n in ("v", "s", "tp", "tn", "fb"))
 
-    def f(vv):
-        a, pw = _rhs(problem, vv, tp, tn, fb)
-        return a, pw
+    def f(_t, y):
+        a, pw = _rhs(problem, y[0], tp, tn, fb)
+        return a, y[0], pw
 
-    k1v, k1e = f(v)
-    k2v, k2e = f(v + h / 2 * k1v)
-    k3v, k3e = f(v + h / 2 * k2v)
-    k4v, k4e = f(v + h * k3v)
-    v_next = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-    s_next = s + h / 6 * (v + 2 * (v + h / 2 * k1v) + 2 * (v + h / 2 * k2v) + (v + h * k3v))
-    e_step = h / 6 * (k1e + 2 * k2e + 2 * k3e + k4e)
+    v_next, s_next, e_step = rk4_step(f, 0.0, (v, s, 0.0), h)
     step = ca.Function("step", [v, s, tp, tn, fb], [v_next, s_next, e_step]).map(N)
     vn, sn, en = step(V[:-1].T, S[:-1].T, TP.T, TN.T, FB.T)
     opti.subject_to(V[1:] == vn.T)
@@ -145,8 +139,10 @@ def _net_cost(problem: OfflineProblem, h: float, v, torque, brake) -> float:
     tp = np.maximum(torque, 0.0)
     tn = np.maximum(-torque, 0.0)
     vv = np.asarray(v[:-1], dtype=float)
-    k1v, k1e = _rhs(problem, vv, tp, tn, brake)
-    k2v, k2e = _rhs(problem, vv + h / 2 * k1v, tp, tn, brake)
-    k3v, k3e = _rhs(problem, vv + h / 2 * k2v, tp, tn, brake)
-    _, k4e = _rhs(problem, vv + h * k3v, tp, tn, brake)
-    return float(np.sum(h / 6 * (k1e + 2 * k2e + 2 * k3e + k4e)))
+
+    def f(_t, y):
+        a, pw = _rhs(problem, y[0], tp, tn, brake)
+        return a, pw
+
+    _, e = rk4_step(f, 0.0, (vv, 0.0), h)
+    return float(np.sum(e))
