@@ -80,7 +80,8 @@ def savings_rows(runs: list[RunDir]) -> list[dict[str, Any]]:
                 "min_gap_m": r.get("min_gap_m"),
                 "fallback_steps": r.get("fallback_steps"),
             }
-            m_b, m = base.get("model_energy_kWh"), r.get("model_energy_kWh")
+            # the baseline priced by this controller's own model when recorded (else the preset's)
+            m_b, m = r.get("baseline_model_energy_kWh", base.get("model_energy_kWh")), r.get("model_energy_kWh")
             if not is_base and m_b and m is not None:
                 row["model_savings_pct"] = 100.0 * (m_b - m) / m_b
             if not is_base and e0_b is not None and r.get("energy_nominal_drag_kWh") is not None:

@@ -139,6 +139,10 @@ class ControllerModel:
         """Input holding speed(s) v at gap(s) gap (numpy; rows = samples)."""
         raise NotImplementedError
 
+    def trajectory_energy_J(self, columns: dict) -> np.ndarray:
+        """Per-step energy (J) of a recorded closed-loop trajectory by this model (``Trajectory.columns``)."""
+        raise NotImplementedError
+
     def input_from_command(self, torque_Nm, brake_N) -> np.ndarray:
         """Inverse of :meth:`command` for guesses from a recorded trajectory (rows = samples)."""
         raise NotImplementedError
@@ -185,7 +189,9 @@ class ControllerModel:
         model's :meth:`kinetic_price` at vt_N. p2 = c·(S − s_N), S = g_N − dmin the
         largest admissible distance, with c = (3AS² + B) of the thesis when
         ``spec.distance_price == "road-load"``, else the model's :meth:`distance_price`
-        at S/T (T the horizon)."""
+        at the target's terminal speed vt_N (the speed of the cruise the ego joins; the thesis's
+        S/T is the speed of the largest admissible distance, 1 m/s above a 22 m/s cruise 12 m
+        behind, and over-prices distance by ~6 %)."""
         vN, sN = xN[0], xN[1]
         gN, vtN = pN[0], pN[1]
         p = self.vehicle
@@ -201,11 +207,11 @@ class ControllerModel:
         if "distance" in terms:
             T = spec.horizon_s
             S = gN - self.dmin_m
-            if getattr(spec, "distance_price", "road-load") == "road-load":
+            if getattr(spec, "distance_price", "model") == "road-load":
                 A = p.cd0 * p.air_density_kgpm3 * p.frontal_area_m2 / (2.0 * T * T)
                 c = 3.0 * A * S * S + rolling_resistance_N(p)
             else:
-                c = c_f(vclip(S / T))
+                c = c_f(vclip(vtN))
             cost = cost + c * (S - sN)
         if not _is_symbolic(cost):
             return float(cost)
@@ -258,6 +264,12 @@ class TorqueBrakeModel(ControllerModel):
         u = np.atleast_2d(np.asarray(u, float))
         return u[:, 0].copy(), np.maximum(u[:, 1], 0.0)
 
+    def trajectory_energy_J(self, columns):
+        """Eq. 4.18/4.19 with the applied torque constant over each step and the mean motor speed."""
+        w = motor_speed_radps(np.asarray(columns["ego_speed_mps"], float), self.vehicle)
+        torque = np.asarray(columns["motor_torque_Nm"], float)[:-1]
+        return self.ts_s * motor_power_model_W(torque, 0.5 * (w[1:] + w[:-1]), self.power)
+
     def cruise_input(self, v, gap):
         p = self.vehicle
         v = np.asarray(v, float)
@@ -284,6 +296,239 @@ class TorqueBrakeModel(ControllerModel):
         return (pm.b1 * w + 2.0 * pm.b2 * torque + pm.b1p) * p.wheel_radius_m / p.gear_ratio
 
 
+# ---------------------------------------------------------------- the evaluator-consistent model
+EVAL_SPEED_STEP_MPS = 0.5
+EVAL_FORCE_STEP_N = 10.0
+EVAL_SMOOTH_N = 30.0
+EVAL_TABLE_DT_S = 1e-4
+
+
+def _force_knots(f_lo: float, f_hi: float) -> np.ndarray:
+    """Spline knots in wheel force: 40 N apart over [−4000, 1500] N (the regeneration edge and the
+    switch of the transmission efficiency at F = 0 lie there), 100 N on the motoring side above,
+    250 N in deep friction braking (flat)."""
+    parts = [np.arange(f_lo, -4000.0, 250.0), np.arange(max(-4000.0, f_lo), min(1500.0, f_hi), 40.0),
+             np.arange(1500.0, f_hi, 100.0), [f_hi]]
+    k = np.unique(np.round(np.concatenate(parts), 3))
+    return k[(k >= f_lo) & (k <= f_hi)]
+
+
+def evaluator_power_table(preset: VehiclePreset, qss_params=None):
+    """The evaluator's battery power per step as a table over mean speed × wheel force.
+
+    For every grid point (v̄, F) a step of mean speed v̄ whose wheel force demand is F
+    (acceleration a = (F − drag(v̄, cd0) − rolling)/m_eff) is put through the evaluator's
+    own chain (:func:`ecocacc.qss.evaluate`: vehicle block, regeneration envelope and
+    friction brake split, transmission with its efficiency switch, motor map with rotor
+    inertia, auxiliaries) with a tiny step (1e-4 s, so a and v̄ are those of the grid point);
+    its terminal power then goes through the battery block at the nominal (initial) SOC.
+    The steps between grid points that the trace needs are discarded.
+
+    Returns ``(speed_mps, force_N, chem_power_W, regen_edge_N)``: battery electrochemical
+    power [i_speed, i_force], and per speed the most negative wheel force the motor
+    absorbs (the rest goes to the friction brake).
+    """
+    from .qss import evaluate, qss_params_for
+    from .qss.battery import battery_block
+
+    q = qss_params or qss_params_for(preset)
+    p = preset.vehicle
+    vg = np.arange(0.0, p.max_speed_mps + 1e-9, EVAL_SPEED_STEP_MPS)
+    vg[0] = 1e-3                       # moving, as the evaluator's steps with v̄ > 0
+    f_drive = p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
+    f_lo = -1.05 * (f_drive + p.brake_force_max_N)
+    f_hi = 1.10 * f_drive
+    fg = np.arange(f_lo, f_hi + EVAL_FORCE_STEP_N, EVAL_FORCE_STEP_N)
+    V, F = np.meshgrid(vg, fg, indexing="ij")
+    m_eff = p.mass_kg + q.vehicle.wheel_inertia_kgm2 / p.wheel_radius_m ** 2
+    roll = rolling_resistance_N(p) + q.vehicle.linear_road_load_N_per_mps * V
+    a = (F - aero_drag_force_N(V, p.cd0, p) - roll) / m_eff
+    dt = EVAL_TABLE_DT_S
+    v0 = np.maximum(V - 0.5 * a * dt, 0.0)
+    v1 = np.maximum(V + 0.5 * a * dt, 0.0)
+    trace = np.stack([v0.ravel(), v1.ravel()], axis=1).ravel()
+    res = evaluate(trace, None, dt, preset, q)
+    st = res.steps
+    p_term = st["battery_power_W"][0::2]
+    bat = battery_block(p_term, 1e-12, q.battery)
+    chem = bat.chem_power_W.reshape(V.shape)
+    brake = st["brake_force_N"][0::2].reshape(V.shape)
+    # the regeneration edge: F + friction brake at the weakest braking that needs the brake
+    edge = np.zeros(len(vg))
+    for i in range(len(vg)):
+        jj = np.flatnonzero(brake[i] > 1e-9)
+        edge[i] = min(fg[jj[-1]] + brake[i, jj[-1]], 0.0) if jj.size else 0.0
+    return vg, fg, chem, edge
+
+
+def _smooth_in_force(P: np.ndarray, step_N: float, sigma_N: float) -> np.ndarray:
+    """Gaussian smoothing along the force axis (edges extended linearly): keeps linear pieces exact
+    and convexity, rounds the kinks (efficiency switch, regeneration edge) over ~±2σ."""
+    half = int(np.ceil(4 * sigma_N / step_N))
+    x = np.arange(-half, half + 1) * step_N
+    w = np.exp(-0.5 * (x / sigma_N) ** 2)
+    w /= w.sum()
+    lo = P[:, :1] + (P[:, :1] - P[:, 1:2]) * np.arange(half, 0, -1)[None, :]
+    hi = P[:, -1:] + (P[:, -1:] - P[:, -2:-1]) * np.arange(1, half + 1)[None, :]
+    ext = np.concatenate([lo, P, hi], axis=1)
+    return np.stack([np.convolve(row, w, mode="valid") for row in ext])
+
+
+_TABLES: dict[str, Any] = {}
+
+
+def _evaluator_surface(preset: VehiclePreset, qss_params):
+    """(speed knots, force knots, smoothed P on them, edge(v) knots, CasADi B-spline) — cached."""
+    from .qss import qss_params_for
+
+    q = qss_params or qss_params_for(preset)
+    key = preset.model_dump_json() + q.model_dump_json()
+    if key not in _TABLES:
+        vg, fg, chem, edge = evaluator_power_table(preset, q)
+        sm = _smooth_in_force(chem, EVAL_FORCE_STEP_N, EVAL_SMOOTH_N)
+        fk = _force_knots(fg[0], fg[-1])
+        P = np.stack([np.interp(fk, fg, row) for row in sm])
+        spline = ca.interpolant("P_batt_W", "bspline", [vg, fk], P.ravel(order="F"))
+        _TABLES[key] = (vg, fk, P, edge, spline, q)
+    return _TABLES[key]
+
+
+class EvaluatorModel(ControllerModel):
+    """``power_model: evaluator``: the evaluator's own battery energy per step as a smooth function.
+
+    Input ``[wheel_force_N]``: the force the powertrain and the friction brake apply at the
+    wheels (F_in). :meth:`command` splits it as the evaluator does: the motor takes all of it
+    down to the regeneration edge (the envelope, the regenerative torque cap, the fade at low
+    speed and the battery's charge-power limit, read from the evaluator), the friction brake
+    the rest.
+
+    Dynamics: eq. 4.11 with the nonlinear cd(d) of eq. 4.8 (the plant's and the evaluator's),
+    at max(gap, 0).
+
+    Stage energy: Ts·P(v̄_k, F_k), v̄_k = (v_k + v_{k+1})/2 and F_k = m_eff·(v_{k+1} − v_k)/Ts
+    + ½ρAf·cd(ḡ_k)·v̄_k² + cr·m·g·tanh(v̄_k/0.1) + B·v̄_k, i.e. the evaluator's vehicle block on
+    the step (mean gap ḡ_k, the same drag and inertia), and P the B-spline of
+    :func:`evaluator_power_table` (the evaluator's chain up to the battery's electrochemical
+    power at the nominal SOC), smoothed over ±2·30 N in force. Friction braking beyond the
+    regeneration edge gets a flat P: it recovers nothing, so it costs the kinetic energy it
+    throws away. Envelope: F_in ≤ η·Tmax·gr/rw, F_in·v_k ≤ η·Pmax (the motor envelope
+    behind the transmission, as the evaluator checks it) and the brake limit.
+    """
+
+    def __init__(self, preset: VehiclePreset, ts_s: float, dmin_m: float, dmax_m: float, qss_params=None):
+        super().__init__(preset.vehicle, float(ts_s), float(dmin_m), float(dmax_m), "evaluator")
+        p = preset.vehicle
+        vg, fk, P, edge, spline, q = _evaluator_surface(preset, qss_params)
+        self._vg, self._fk, self._P, self._edge, self._spline, self.qss = vg, fk, P, edge, spline, q
+        from .qss.transmission import efficiency
+
+        eta = efficiency(p, q.transmission)
+        self.eta = eta
+        self.m_eff = p.mass_kg + q.vehicle.wheel_inertia_kgm2 / p.wheel_radius_m ** 2
+        self.b_lin = q.vehicle.linear_road_load_N_per_mps
+        f_drive = p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
+        self.nu = 1
+        self.input_names = ("wheel_force_N",)
+        self.u_scale = np.array([f_drive])
+        self.lbu = np.array([-(f_drive + p.brake_force_max_N)])
+        self.ubu = np.array([eta * f_drive])
+        self.lbh = np.array([-np.inf, -p.motor_power_max_W])
+        self.ubh = np.array([eta * p.motor_power_max_W, np.inf])
+        self.h_scale = np.array([p.motor_power_max_W, p.motor_power_max_W])
+        self.info = {"table": f"{len(vg)} speeds × {len(fk)} forces (B-spline), evaluator params: {q.source}",
+                     "smoothing_N": EVAL_SMOOTH_N, "transmission_efficiency": eta}
+
+    def drag_cd(self, gap):
+        from .vehicle import drag_coefficient
+
+        g = ca.fmax(gap, 0.0) if _is_symbolic(gap) else np.maximum(gap, 0.0)
+        return drag_coefficient(g, self.vehicle)
+
+    def input_force_N(self, u):
+        return u[0]
+
+    def power_W(self, v_mean, force_N):
+        """P(v̄, F): the smoothed evaluator battery power (symbolic or numpy)."""
+        vg, fk = self._vg, self._fk
+        if _is_symbolic(v_mean, force_N):
+            vc = ca.fmin(ca.fmax(v_mean, vg[0]), vg[-1])
+            fc = ca.fmin(ca.fmax(force_N, fk[0]), fk[-1])
+            return self._spline(ca.vertcat(vc, fc))
+        v = np.clip(np.asarray(v_mean, float), vg[0], vg[-1])
+        f = np.clip(np.asarray(force_N, float), fk[0], fk[-1])
+        v, f = np.broadcast_arrays(v, f)
+        out = self._spline(np.vstack([v.ravel(), f.ravel()]))
+        return np.asarray(out).reshape(v.shape)
+
+    def step_force_N(self, v0, v1, gap_mean):
+        """The evaluator's wheel force demand of a step (vehicle block)."""
+        p = self.vehicle
+        vm = 0.5 * (v0 + v1)
+        return (self.m_eff * (v1 - v0) / self.ts_s + aero_drag_force_N(vm, self.drag_cd(gap_mean), p)
+                + _smooth_rolling_N(vm, p) + self.b_lin * vm)
+
+    def stage_energy(self, x, u, p):
+        x1 = self.step(x, u, p)
+        gap_mean = 0.5 * ((p[0] - x[1]) + self.gap_end(x1, p))
+        vm = 0.5 * (x[0] + x1[0])
+        return self.ts_s * self.power_W(vm, self.step_force_N(x[0], x1[0], gap_mean))
+
+    def trajectory_energy_J(self, columns) -> np.ndarray:
+        """Per-step energy of a recorded trajectory (speeds and gaps at the samples), J."""
+        v = np.asarray(columns["ego_speed_mps"], float)
+        g = np.asarray(columns["gap_m"], float)
+        f = self.step_force_N(v[:-1], v[1:], 0.5 * (g[:-1] + g[1:]))
+        return self.ts_s * self.power_W(0.5 * (v[:-1] + v[1:]), f)
+
+    def path(self, x, u, p):
+        v = x[0]
+        out = [u[0] * v, (u[0] + self.vehicle.brake_force_max_N) * v]
+        return ca.vertcat(*out) if _is_symbolic(v, u[0]) else np.array(out, float)
+
+    def regen_edge_N(self, v):
+        """Most negative wheel force the motor absorbs at speed v (evaluator's envelope)."""
+        return np.interp(np.asarray(v, float), self._vg, self._edge)
+
+    def command(self, x0, u0):
+        p = self.vehicle
+        f = float(u0[0])
+        edge = float(self.regen_edge_N(max(float(x0[0]), 0.0)))
+        f_motor = max(f, min(edge, 0.0))
+        return f_motor * p.wheel_radius_m / p.gear_ratio, max(f_motor - f, 0.0)
+
+    def commands(self, v, u):
+        p = self.vehicle
+        u = np.atleast_2d(np.asarray(u, float))
+        f = u[:, 0]
+        edge = np.minimum(self.regen_edge_N(np.maximum(np.asarray(v, float)[:len(f)], 0.0)), 0.0)
+        f_motor = np.maximum(f, edge)
+        return f_motor * p.wheel_radius_m / p.gear_ratio, np.maximum(f_motor - f, 0.0)
+
+    def cruise_input(self, v, gap):
+        p = self.vehicle
+        v = np.asarray(v, float)
+        force = aero_drag_force_N(v, self.drag_cd(np.asarray(gap, float)), p) + _smooth_rolling_N(v, p)
+        return np.atleast_1d(force)[:, None] if np.ndim(force) else np.array([float(force)])
+
+    def input_from_command(self, torque_Nm, brake_N):
+        p = self.vehicle
+        return (np.asarray(torque_Nm, float) * p.gear_ratio / p.wheel_radius_m - np.asarray(brake_N, float))[..., None]
+
+    def _road_N(self, v):
+        p = self.vehicle
+        return aero_drag_force_N(v, p.cd0, p) + rolling_resistance_N(p) + self.b_lin * v
+
+    def cruise_power_W(self, v):
+        v = np.asarray(v, float)
+        return self.power_W(v, self._road_N(v))
+
+    def marginal_force_cost(self, v):
+        v = np.asarray(v, float)
+        f = self._road_N(v)
+        d = 20.0
+        return (self.power_W(v, f + d) - self.power_W(v, f - d)) / (2 * d)
+
+
 def build_controller_model(preset: VehiclePreset, power_model_choice: Any, ts_s: float, dmin_m: float,
                            dmax_m: float, qss_params=None) -> ControllerModel:
     """The controller model a ``power_model:`` choice names for ``preset``.
@@ -295,6 +540,8 @@ def build_controller_model(preset: VehiclePreset, power_model_choice: Any, ts_s:
     """
     from .power_models import resolve_power_model
 
+    if power_model_choice == "evaluator":
+        return EvaluatorModel(preset, ts_s, dmin_m, dmax_m, qss_params)
     if isinstance(power_model_choice, PowerModelParams):
         power, name = power_model_choice, "coefficients"
     else:

@@ -11,12 +11,16 @@ from .vehicle import motor_speed_radps
 J_PER_KWH = 3.6e6
 
 
-def model_energy_J(traj: Trajectory) -> float:
-    """Electric energy by the controller's power model (eq. 4.18/4.19), signed.
+def model_energy_J(traj: Trajectory, model=None) -> float:
+    """Energy of the trajectory by a controller model, signed.
 
-    Per step the applied torque is constant and the motor speed is taken as
-    the mean of its values at the two ends of the step (trapezoidal rule).
+    ``model``: an :class:`ecocacc.controller_model.ControllerModel` (the controller's own,
+    resolved power model: its ``trajectory_energy_J``, the rule of its stage energy). None:
+    the preset's eq. 4.18/4.19 power model, per step the applied torque constant and the
+    motor speed the mean of its values at the two ends of the step (trapezoidal rule).
     """
+    if model is not None:
+        return float(np.sum(model.trajectory_energy_J(traj.columns)))
     c = traj.columns
     p, pm = traj.preset.vehicle, traj.preset.power_model
     w = motor_speed_radps(c["ego_speed_mps"], p)
@@ -25,13 +29,13 @@ def model_energy_J(traj: Trajectory) -> float:
     return float(np.sum(motor_power_model_W(torque, w_mid, pm)) * traj.ts_s)
 
 
-def kinematic_summary(traj: Trajectory) -> dict:
+def kinematic_summary(traj: Trajectory, model=None) -> dict:
     c = traj.columns
     gap = c["gap_m"]
     dv = c["target_speed_mps"] - c["ego_speed_mps"]
     distance = float(c["ego_pos_m"][-1] - c["ego_pos_m"][0])
     solve_ms = c["solve_time_s"][:-1] * 1e3
-    e_model = model_energy_J(traj)
+    e_model = model_energy_J(traj, model)
     return {
         "steps": int(traj.steps),
         "duration_s": float(c["t_s"][-1] - c["t_s"][0]),

@@ -12,7 +12,7 @@ from typing import Any, Callable
 from .acc.fixed_gap import FixedGapACC, FixedGapSpec
 from .errors import InputError
 from .mpc.spec import EcoCACCSpec
-from .offline.optimal import OfflineOptimalSpec
+from .optimum.controller import OfflineOptimalSpec
 
 
 def _fixed_gap(name, spec, preset, trace, scenario):
@@ -36,9 +36,12 @@ def _eco_cacc(name, spec, preset, trace, scenario):
 
 
 def _offline_optimal(name, spec, preset, trace, scenario):
-    from .offline.optimal import OfflineOptimal
+    from .optimum.controller import OfflineOptimal, baseline_run
 
-    return OfflineOptimal(name, spec, preset, trace, scenario.ts_s)
+    guess, end = baseline_run(scenario, name)
+    return OfflineOptimal(name, spec, preset, trace, scenario.ts_s, guess=guess,
+                          end_state=end if spec.end_state == "baseline" else None,
+                          qss_params=getattr(scenario, "qss_params", None))
 
 
 CONTROLLER_TYPES: dict[str, tuple[type, Callable[..., Any]]] = {

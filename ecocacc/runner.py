@@ -42,6 +42,14 @@ class RunResult:
         }
 
 
+def controller_model(ctrl):
+    """The controller's own model (ecocacc.controller_model.ControllerModel), or None (baselines)."""
+    model = getattr(ctrl, "model", None)
+    if model is None and getattr(ctrl, "ocp", None) is not None:
+        model = getattr(ctrl.ocp, "model", None)
+    return model
+
+
 def build_controller(scenario: Scenario, name: str):
     spec = scenario.controllers[name]
     _, factory = CONTROLLER_TYPES[spec.type]
@@ -79,7 +87,17 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
                         scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
                         progress=progress)
         trajectories[name] = traj
-        summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
+        summaries[name] = {"type": scenario.controllers[name].type,
+                           **kinematic_summary(traj, controller_model(ctrl))}
+    # "by the controller's own model": the baseline's trajectory priced by each controller's model
+    base = trajectories.get(scenario.baseline)
+    for name, ctrl in controllers.items():
+        model = controller_model(ctrl)
+        if model is not None and base is not None and name != scenario.baseline:
+            from .metrics import J_PER_KWH, model_energy_J
+
+            summaries[name]["model_power_model"] = model.power_model_name
+            summaries[name]["baseline_model_energy_kWh"] = model_energy_J(base, model) / J_PER_KWH
     result = RunResult(scenario, trajectories, summaries)
     if evaluate:
         from .evaluation import evaluate_run

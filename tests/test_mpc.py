@@ -54,8 +54,9 @@ def plans():
 # ---------------------------------------------------------------- spec / registry
 def test_spec_defaults_and_validation():
     s = EcoCACCSpec()
-    assert (s.horizon_s, s.dmin_m, s.dmax_m, s.dv_max_mps, s.bk) == (10.0, 2.0, 20.0, 4.0, 1.355)
+    assert (s.horizon_s, s.dmin_m, s.dmax_m, s.dv_max_mps, s.bk) == (10.0, 2.0, 20.0, 4.0, None)
     assert s.terminal_costs == ["kinetic", "distance"] and s.solver == "ipopt"
+    assert s.power_model == "evaluator" and s.distance_price == "model"
     with pytest.raises(ValueError, match="dmax_m"):
         EcoCACCSpec(dmin_m=5, dmax_m=5)
     with pytest.raises(ValueError, match="twice"):
@@ -99,7 +100,8 @@ def test_horizon_must_be_multiple_of_ts(tmp_path):
 def test_power_model_choices():
     from ecocacc.qss.fit import fitted_power_model
 
-    assert resolve_power_model(EcoCACCSpec().power_model, THESIS) == THESIS.power_model
+    assert EcoCACCSpec().power_model == "evaluator"
+    assert resolve_power_model("thesis", THESIS) == THESIS.power_model
     pm = resolve_power_model(EcoCACCSpec(power_model={"b1": 1.1, "b2": 0.05, "b0p": 300.0}).power_model, THESIS)
     assert (pm.b1, pm.b2, pm.b1p, pm.b0, pm.b0p) == (1.1, 0.05, 0.0, 0.0, 300.0)
     fitted = resolve_power_model(EcoCACCSpec(power_model="fitted").power_model, THESIS)

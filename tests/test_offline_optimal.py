@@ -10,7 +10,7 @@ from ecocacc.closedloop import simulate
 from ecocacc.errors import InputError
 from ecocacc.forecast import PerfectForecast
 from ecocacc.metrics import kinematic_summary, model_energy_J
-from ecocacc.offline.optimal import OfflineOptimal, OfflineOptimalSpec
+from ecocacc.optimum.controller import OfflineOptimal, OfflineOptimalSpec
 from ecocacc.params import preset
 from ecocacc.scenario import load_scenario
 from ecocacc.traces import trace_from_arrays
@@ -57,13 +57,13 @@ def test_tracks_its_plan_and_energy_matches(runs):
     plan_pos = ctrl.plan_pos_m
     err = np.abs(c["ego_pos_m"] - plan_pos)
     assert err.max() < 0.01, f"largest tracking error {err.max():.4f} m"
-    e_cl = model_energy_J(opt)
+    e_cl = model_energy_J(opt, ctrl.model)
     assert abs(e_cl - ctrl.plan.cost_J) < 0.005 * abs(ctrl.plan.cost_J) + 2e3, (e_cl, ctrl.plan.cost_J)
 
 
 def test_beats_the_acc(runs):
-    acc, opt, _ = runs
-    assert model_energy_J(opt) < model_energy_J(acc)
+    acc, opt, ctrl = runs
+    assert model_energy_J(opt, ctrl.model) < model_energy_J(acc, ctrl.model)
 
 
 def test_solver_failure_falls_back_without_crashing(stop_and_go):

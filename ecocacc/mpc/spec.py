@@ -67,11 +67,18 @@ class EcoCACCSpec(Frozen):
         description="δ of eq. 6.3, bound on |target − ego speed|. Thesis: not given; 4 m/s, our choice "
         "(dmax→dmin in one horizon needs 3.6 m/s; module docstring).",
     )
-    bk: float = Field(
-        1.355, gt=1.0, le=3.0,
-        description="bk of eq. 6.9 (> 1). Thesis: not given ('empiric'); 1.355, our choice: the marginal "
-        "electric cost of kinetic energy at cruise, b1 + 2·b2·Tc/ω = 1.335, raised to the smallest value that "
-        "makes the §6.5 cruise a closed-loop equilibrium (module docstring).",
+    bk: float | None = Field(
+        None, gt=1.0, le=3.0,
+        description="bk of eq. 6.9 (> 1). Thesis: not given ('empiric'). None (default): derived from the "
+        "controller's power model, the marginal battery energy per joule of kinetic energy added at a cruise "
+        "at the target's terminal speed (ecocacc.controller_model.ControllerModel.kinetic_price); a number "
+        "overrides it (the thesis-model runs of earlier versions used 1.355, module docstring).",
+    )
+    distance_price: Literal["model", "road-load"] = Field(
+        "model",
+        description="Price per metre of p2 (eq. 6.17 form c·(S − ΔsN)): model (default) = d/dv of the power "
+        "model's cruise battery power at S/T, the same rule that gives the thesis's 3AS² + B from the road-load "
+        "power; road-load = the thesis's 3AS² + B itself.",
     )
     terminal_costs: list[Literal["kinetic", "distance"]] = Field(
         default_factory=lambda: ["kinetic", "distance"],
@@ -84,7 +91,7 @@ class EcoCACCSpec(Frozen):
         "sqp-ipqp (CasADi sqpmethod, exact Hessian, no convexification, QPs by ipqp with sparse QR). "
         "sqp with qrqp is not offered: it broke down on this two-input problem (README).",
     )
-    power_model: PowerModelChoice = Field("thesis", description=POWER_MODEL_DESCRIPTION)
+    power_model: PowerModelChoice = Field("evaluator", description=POWER_MODEL_DESCRIPTION)
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0,
         description="L1 exact-penalty weight on gap-constraint slack, per sample. Our choice: 12× the largest "

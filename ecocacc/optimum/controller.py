@@ -1,10 +1,12 @@
 """``offline-optimal``: the full-information optimum as a closed-loop controller.
 
 At its first step the controller solves one NLP over the whole target trace
-(:mod:`.full_info`: the Eco-CACC's model, stage cost and constraints, perfect
-knowledge of the target's whole future, no terminal costs). It then drives
-the plant along that plan. Replaying the planned torques open loop would
-drift (the plant has the nonlinear cd(d), the plan the linear fit), so every
+(:mod:`.nlp`: the Eco-CACC's controller model, stage cost and constraints,
+perfect knowledge of the target's whole future, no terminal costs; by default
+the evaluator-consistent power model and the baseline's end state). It then
+drives the plant along that plan. Replaying the planned inputs open loop
+would drift (the plant integrates continuously what the plan took piecewise,
+and the eq. 4.18 models use the linear cd fit), so every
 step it asks the plant model for the command that puts the ego's speed at
 the end of the step at::
 
@@ -46,7 +48,7 @@ from scipy.optimize import brentq
 
 from ..control import Command, Observation
 from ..params import Frozen, VehiclePreset
-from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice, resolve_power_model
+from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
 from ..plant import Plant, TargetMotion
 from ..traces import TargetTrace
 
@@ -61,7 +63,13 @@ class OfflineOptimalSpec(Frozen):
     dmax_m: float = Field(20.0, gt=0, description="Maximum gap, eq. 6.2. Thesis Table II (20 m).")
     dv_max_mps: float = Field(
         4.0, gt=0, description="δ of eq. 6.3. Thesis: not given; 4 m/s, the Eco-CACC's default (ecocacc/mpc/spec.py).")
-    power_model: PowerModelChoice = Field("thesis", description=POWER_MODEL_DESCRIPTION)
+    power_model: PowerModelChoice = Field("evaluator", description=POWER_MODEL_DESCRIPTION)
+    end_state: Literal["baseline", "free"] = Field(
+        "baseline",
+        description="baseline (default): the plan ends at the scenario baseline's final speed and gap (found by "
+        "simulating the baseline first), so raw and equal-end-state savings agree and the optimum's energy is a "
+        "bound for controllers ending there; free: no end condition (it then 'saves' by ending slower and "
+        "farther back).")
     gap_penalty_J_per_m: float = Field(
         1.0e6, gt=0, description="L1 exact-penalty weight on gap slack per sample (the Eco-CACC's default).")
     dv_penalty_J_per_mps: float = Field(
@@ -92,11 +100,17 @@ class OfflineOptimal:
     horizon_steps = 0
 
     def __init__(self, name: str, spec: OfflineOptimalSpec, preset: VehiclePreset, trace: TargetTrace,
-                 ts_s: float, guess: Mapping[str, np.ndarray] | None = None):
+                 ts_s: float, guess: Mapping[str, np.ndarray] | None = None,
+                 end_state: tuple[float, float] | None = None, qss_params=None):
+        from ..controller_model import build_controller_model
+
         self.name = name
         self.spec = spec
         self.p = preset.vehicle
-        self.power = resolve_power_model(spec.power_model, preset)
+        self.model = build_controller_model(preset, spec.power_model, ts_s, spec.dmin_m, spec.dmax_m,
+                                            qss_params=qss_params)
+        self.power = getattr(self.model, "power", None)
+        self.end_state = end_state
         self.trace = trace
         self.ts = float(ts_s)
         self.plant = Plant(self.p, self.ts)
@@ -113,16 +127,20 @@ class OfflineOptimal:
 
     # ------------------------------------------------------------------
     def _solve(self, obs: Observation) -> None:
-        from .full_info import solve_full_info
+        from .nlp import solve_full_info
 
         offset = obs.target_pos_m - float(self.trace.pos_m[obs.k])
         target_pos = self.trace.pos_m + offset
         s = self.spec
+        guess = None
+        if self.guess is not None and obs.k == 0:
+            guess = self.guess
         self.plan = solve_full_info(
-            self.p, self.power, self.ts, target_pos[obs.k:], self.trace.speed_mps[obs.k:],
-            max(obs.ego_speed_mps, 0.0), obs.gap_m, s.dmin_m, s.dmax_m, s.dv_max_mps,
+            self.model, target_pos[obs.k:], self.trace.speed_mps[obs.k:],
+            max(obs.ego_speed_mps, 0.0), obs.gap_m, s.dv_max_mps,
             s.tracking_margin_gap_m, s.tracking_margin_dv_mps, s.gap_penalty_J_per_m, s.dv_penalty_J_per_mps,
-            s.max_iter, s.tolerance, s.linear_solver, guess=self.guess)
+            s.max_iter, s.tolerance, s.linear_solver, guess=guess,
+            end_state=self.end_state if s.end_state == "baseline" else None)
         self._k0 = obs.k
         self._target_pos = target_pos
         if self.plan.success:
@@ -221,3 +239,27 @@ class OfflineOptimal:
                         "brake_force_N": np.append(plan.brake_N, np.nan)}
         cmd.solve_time_s = time.perf_counter() - t0
         return cmd
+
+
+def baseline_run(scenario, name: str):
+    """The scenario baseline's closed-loop run, as (initial guess, (final speed, final gap)).
+
+    The optimum starts IPOPT from it (feasible, and close to the optimum's speed profile)
+    and by default ends in its final state. (None, None) when the baseline is itself an
+    ``offline-optimal`` or is this controller.
+    """
+    from ..closedloop import simulate
+    from ..forecast import make_forecast
+    from ..registry import CONTROLLER_TYPES
+
+    base = getattr(scenario, "baseline", None)
+    if base is None or base == name or scenario.controllers[base].type == "offline-optimal":
+        return None, None
+    spec = scenario.controllers[base]
+    ctrl = CONTROLLER_TYPES[spec.type][1](base, spec, scenario.preset, scenario.trace, scenario)
+    traj = simulate(ctrl, scenario.trace, scenario.preset, make_forecast(scenario.spec.forecast.type, scenario.trace),
+                    scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps)
+    c = traj.columns
+    guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
+             "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
+    return guess, (float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1]))
