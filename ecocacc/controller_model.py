@@ -329,12 +329,13 @@ def evaluator_power_table(preset: VehiclePreset, qss_params=None):
     absorbs (the rest goes to the friction brake).
     """
     from .qss import evaluate, qss_params_for
+    from .qss.auxiliary import auxiliary_power_W
     from .qss.battery import battery_block
 
     q = qss_params or qss_params_for(preset)
     p = preset.vehicle
     vg = np.arange(0.0, p.max_speed_mps + 1e-9, EVAL_SPEED_STEP_MPS)
-    vg[0] = 1e-3                       # moving, as the evaluator's steps with v̄ > 0
+    vg[0] = 1e-3                       # moving, as the evaluator's steps with v̄ > 0 (row corrected below)
     f_drive = p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
     f_lo = -1.05 * (f_drive + p.brake_force_max_N)
     f_hi = 1.10 * f_drive
@@ -352,6 +353,10 @@ def evaluator_power_table(preset: VehiclePreset, qss_params=None):
     p_term = st["battery_power_W"][0::2]
     bat = battery_block(p_term, 1e-12, q.battery)
     chem = bat.chem_power_W.reshape(V.shape)
+    # standing still (v̄ = 0, F = 0) the evaluator charges the auxiliaries only (inverter off); the row
+    # v̄ = 0 keeps the force dependence of v̄ = 1 mm/s but starts from that standstill power
+    stand = battery_block(np.array([float(auxiliary_power_W(np.zeros(1), q.auxiliary)[0])]), 1e-12, q.battery)
+    chem[0] = chem[0] - np.interp(0.0, fg, chem[0]) + float(stand.chem_power_W[0])
     brake = st["brake_force_N"][0::2].reshape(V.shape)
     # the regeneration edge: F + friction brake at the weakest braking that needs the brake
     edge = np.zeros(len(vg))
