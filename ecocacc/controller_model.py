@@ -387,7 +387,7 @@ def _evaluator_surface(preset: VehiclePreset, qss_params):
     from .qss import qss_params_for
 
     q = qss_params or qss_params_for(preset)
-    key = preset.model_dump_json() + q.model_dump_json()
+    key = preset.vehicle.model_dump_json() + q.model_dump_json()
     if key not in _TABLES:
         vg, fg, chem, edge = evaluator_power_table(preset, q)
         sm = _smooth_in_force(chem, EVAL_FORCE_STEP_N, EVAL_SMOOTH_N)

@@ -129,14 +129,27 @@ class PowerModelParams(Frozen):
 
 
 class VehiclePreset(Frozen):
-    """A vehicle with its controller power model."""
+    """A vehicle with its controller power model and the name of its evaluator parameters.
+
+    The one preset registry is :data:`PRESETS` here: each entry gives the vehicle, its eq.
+    4.18/4.19 power model and (``evaluator``) the key of its evaluator parameters in
+    ``ecocacc.qss.params.QSS_PRESETS`` (battery, motor map, auxiliaries, regeneration), so the
+    three always travel together. A custom vehicle names the preset it is based on and takes
+    that preset's evaluator parameters explicitly; it never inherits another car's battery or
+    map by falling through a name lookup.
+    """
 
     vehicle: VehicleParams
     power_model: PowerModelParams
+    evaluator: str | None = Field(
+        None,
+        description="Key of this vehicle's evaluator parameters in ecocacc.qss.params.QSS_PRESETS; set by "
+        "the preset registry (a custom vehicle: its base preset's). None: the vehicle's name must be a preset.",
+    )
 
 
 def _thesis() -> VehiclePreset:
-    return VehiclePreset(vehicle=VehicleParams(), power_model=PowerModelParams())
+    return VehiclePreset(vehicle=VehicleParams(), power_model=PowerModelParams(), evaluator="thesis")
 
 
 def _bmw_i3() -> VehiclePreset:
@@ -168,7 +181,7 @@ def _bmw_i3() -> VehiclePreset:
         b2=0.06,
         source="estimate from datasheet efficiencies (inverter 0.95, gearbox 0.985, final drive 0.93)",
     )
-    return VehiclePreset(vehicle=vehicle, power_model=power)
+    return VehiclePreset(vehicle=vehicle, power_model=power, evaluator="bmw-i3")
 
 
 PRESETS = {"thesis": _thesis, "bmw-i3": _bmw_i3}
@@ -185,18 +198,25 @@ def preset(name: str) -> VehiclePreset:
 def vehicle_from_spec(spec: str | Mapping[str, Any] | None, prefix: str = "vehicle") -> VehiclePreset:
     """A preset name, or a mapping ``{preset: NAME, <field>: value, power_model: {...}}``.
 
-    Unknown fields raise ParameterError with the dotted key path.
+    Unknown fields raise ParameterError with the dotted key path. A mapping that renames
+    the vehicle (``name:`` other than a preset's) must say which preset it is based on
+    (``preset:``): it takes that preset's power model and evaluator parameters (battery,
+    motor map), never silently the thesis car's.
     """
     if spec is None:
         return preset("thesis")
     if isinstance(spec, str):
         return preset(spec)
     spec = dict(spec)
-    base = preset(spec.pop("preset", "thesis"))
+    if "preset" not in spec and spec.get("name", "thesis") not in PRESETS:
+        raise ParameterError(f"{prefix}.preset", None,
+                             f"a custom vehicle ({prefix}.name: {spec.get('name')!r}) must name the preset whose "
+                             f"power model, battery and motor map it takes: {', '.join(sorted(PRESETS))}")
+    base = preset(spec.pop("preset", spec.get("name", "thesis")))
     pm_over = spec.pop("power_model", None) or {}
     if not isinstance(pm_over, Mapping):
         raise ParameterError(f"{prefix}.power_model", pm_over, "a mapping of power-model coefficients")
     vehicle = build(VehicleParams, {**base.vehicle.model_dump(), **spec}, prefix)
     power = build(PowerModelParams, {**base.power_model.model_dump(), **pm_over}, f"{prefix}.power_model")
-    return VehiclePreset(vehicle=vehicle, power_model=power)
+    return VehiclePreset(vehicle=vehicle, power_model=power, evaluator=base.evaluator)
 

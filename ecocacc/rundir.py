@@ -33,7 +33,8 @@ class RunDir:
     @cached_property
     def preset(self) -> VehiclePreset:
         return VehiclePreset(vehicle=VehicleParams(**self.summary["vehicle_params"]),
-                             power_model=PowerModelParams(**self.summary["power_model"]))
+                             power_model=PowerModelParams(**self.summary["power_model"]),
+                             evaluator=self.summary.get("evaluator_preset"))
 
     def table(self, name: str) -> pd.DataFrame:
         f = self.path / f"{name}.parquet"

@@ -33,6 +33,7 @@ class RunResult:
             "vehicle": self.scenario.preset.vehicle.name,
             "vehicle_params": self.scenario.preset.vehicle.model_dump(),
             "power_model": self.scenario.preset.power_model.model_dump(),
+            "evaluator_preset": self.scenario.preset.evaluator,
             "scenario_file": str(self.scenario.path),
             "trace": self.scenario.trace.source,
             "forecast": self.scenario.spec.forecast.type,

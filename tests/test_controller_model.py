@@ -114,3 +114,19 @@ def test_thesis_model_reproduces_eq_4_19():
     wm = 0.5 * (w[1:] + w[:-1])
     expected = TS * (1.005 * np.array([100.0, -50.0]) * wm + 0.18 * np.array([100.0, -50.0]) ** 2)
     np.testing.assert_allclose(model.trajectory_energy_J(cols), expected, rtol=1e-12)
+
+
+def test_one_preset_registry_and_no_silent_inheritance():
+    from ecocacc.params import ParameterError, vehicle_from_spec
+
+    assert preset("bmw-i3").evaluator == "bmw-i3" and preset("thesis").evaluator == "thesis"
+    assert qss_params_for(preset("bmw-i3")).motor.regen_torque_max_Nm == 83.5
+    # a custom vehicle must name its base preset; it then takes that preset's evaluator explicitly
+    with pytest.raises(ParameterError) as e:
+        vehicle_from_spec({"name": "mycar", "mass_kg": 1800})
+    assert e.value.key == "vehicle.preset" and "mycar" in str(e.value)
+    custom = vehicle_from_spec({"preset": "bmw-i3", "name": "mycar", "mass_kg": 1800})
+    assert custom.vehicle.name == "mycar" and custom.evaluator == "bmw-i3"
+    assert qss_params_for(custom) == qss_params_for(preset("bmw-i3"))
+    with pytest.raises(ParameterError):
+        qss_params_for("mycar")

@@ -27,8 +27,8 @@ def test_cycle_acceptance(cycle, bundled_runs):
     assert np.max(np.abs(dv)) <= spec.dv_max_mps + 0.01
     assert not s["collision"]
     assert s["fallback_steps"] < 0.005 * s["steps"]
-    acc = kinematic_summary(res.trajectories["acc"])
-    assert s["model_energy_kWh"] < acc["model_energy_kWh"]
+    # the evaluator confirms the saving (equal end state)
+    assert res.summaries["eco"]["savings_corrected_pct"] > 0
 
 
 def test_sudden_brake_without_warning_no_collision(bundled_runs):

@@ -104,6 +104,38 @@ def test_full_cycles_beat_the_acc(name, bundled_runs):
             assert opt["model_energy_kWh"] <= run["model_energy_kWh"] * (1 + 1e-3)
 
 
+def _with_optimum() -> list[str]:
+    import yaml
+
+    from .paths import closed_loop_scenarios
+
+    out = []
+    for name in closed_loop_scenarios():
+        raw = yaml.safe_load((CONFIGS / name).read_text())
+        if any(c.get("type") == "offline-optimal" for c in raw["controllers"].values()):
+            out.append(name)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", _with_optimum())
+def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
+    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings) and its
+    evaluator energy at equal end state is not above any controller's."""
+    res = bundled_runs(config)
+    s = res.summaries
+    opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
+    base = res.scenario.baseline
+    for o in opt:
+        assert s[o]["fallback_steps"] == 0
+        assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
+        assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
+        assert s[o]["savings_pct"] == pytest.approx(s[o]["savings_corrected_pct"], abs=0.05)
+        for name, r in s.items():
+            if name != base and name not in opt:
+                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.05, (name, r)
+
+
 @pytest.mark.slow
 def test_compare_prints_the_captured_fraction(bundled_runs, tmp_path):
     import json

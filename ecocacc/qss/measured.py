@@ -178,7 +178,7 @@ def dyno_setup(base: VehiclePreset | None = None, qss: QSSParams | None = None) 
     """The bmw-i3 preset as it sits on the dynamometer (road-load air density, driven wheels only)."""
     base = base or get_preset("bmw-i3")
     vehicle = base.vehicle.replace(air_density_kgpm3=ROAD_LOAD_AIR_DENSITY)
-    pr = VehiclePreset(vehicle=vehicle, power_model=base.power_model)
+    pr = VehiclePreset(vehicle=vehicle, power_model=base.power_model, evaluator=base.evaluator)
     q = (qss or qss_params_for(base)).with_overrides({"vehicle": {"wheel_inertia_kgm2": DRIVEN_WHEELS_INERTIA}})
     return pr, q
 

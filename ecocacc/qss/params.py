@@ -6,8 +6,9 @@ resistance, gear ratio, motor envelope) is the preset's
 :class:`ecocacc.params.VehicleParams`: the evaluator does not duplicate it.
 
 ``qss_params_for(preset)`` gives the evaluator parameters belonging to a
-vehicle preset (by its name: ``thesis`` or ``bmw-i3``; any other name gets
-the thesis values).
+vehicle preset (its ``evaluator`` key from the preset registry,
+:data:`ecocacc.params.PRESETS`, else its name: ``thesis`` or ``bmw-i3``; any
+other name is an error, never a silent fall-back to the thesis values).
 """
 
 from __future__ import annotations
@@ -259,6 +260,14 @@ QSS_PRESETS = {"thesis": _thesis, "bmw-i3": _bmw_i3}
 
 
 def qss_params_for(preset: VehiclePreset | str) -> QSSParams:
-    """Evaluator parameters for a vehicle preset (or its name)."""
-    name = preset if isinstance(preset, str) else preset.vehicle.name
-    return QSS_PRESETS.get(name, _thesis)()
+    """Evaluator parameters for a vehicle preset (or a preset name); ParameterError if it has none."""
+    from ..params import ParameterError
+
+    if isinstance(preset, str):
+        name = preset
+    else:
+        name = preset.evaluator or preset.vehicle.name
+    if name not in QSS_PRESETS:
+        raise ParameterError("vehicle", name, "a vehicle preset with evaluator parameters ("
+                             f"{', '.join(sorted(QSS_PRESETS))}); a custom vehicle names its base with preset:")
+    return QSS_PRESETS[name]()
