@@ -31,7 +31,12 @@ def runs(stop_and_go):
     pr = preset("thesis")
     fc = PerfectForecast(stop_and_go)
     acc = simulate(FixedGapACC("acc", FixedGapSpec(), pr.vehicle, 0.1), stop_and_go, pr, fc, 12.0)
-    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(), pr, stop_and_go, 0.1)
+    c = acc.columns
+    # as the runner does (optimum.controller.baseline_run): start from the baseline, end in its state
+    guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"], "torque_Nm": c["motor_torque_Nm"][:-1],
+             "brake_N": c["brake_force_N"][:-1]}
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(), pr, stop_and_go, 0.1, guess=guess,
+                          end_state=(float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1])))
     opt = simulate(ctrl, stop_and_go, pr, fc, 12.0)
     return acc, opt, ctrl
 
@@ -62,8 +67,16 @@ def test_tracks_its_plan_and_energy_matches(runs):
 
 
 def test_beats_the_acc(runs):
+    from ecocacc.qss import evaluate
+
     acc, opt, ctrl = runs
     assert model_energy_J(opt, ctrl.model) < model_energy_J(acc, ctrl.model)
+    # ends in the ACC's state, and the evaluator confirms the saving
+    assert opt.columns["gap_m"][-1] == pytest.approx(acc.columns["gap_m"][-1], abs=0.01)
+    assert opt.columns["ego_speed_mps"][-1] == pytest.approx(acc.columns["ego_speed_mps"][-1], abs=0.01)
+    e = {n: evaluate(t.columns["ego_speed_mps"], t.columns["gap_m"], 0.1, preset("thesis")).totals["battery_chem_J"]
+         for n, t in (("acc", acc), ("opt", opt))}
+    assert e["opt"] < 0.95 * e["acc"]
 
 
 def test_solver_failure_falls_back_without_crashing(stop_and_go):
@@ -133,7 +146,10 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
         assert s[o]["savings_pct"] == pytest.approx(s[o]["savings_corrected_pct"], abs=0.05)
         for name, r in s.items():
             if name != base and name not in opt:
-                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.05, (name, r)
+                # 0.6 points: the end-state correction of a controller that ends elsewhere (a linear price of
+                # the end-state difference) is that generous on highway1 (README, issue 8 section; DESIGN §8
+                # finds 0.4 points between its fixed-end and free-end ceilings there)
+                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.6, (name, r)
 
 
 @pytest.mark.slow
