@@ -10,7 +10,7 @@ from ecocacc.closedloop import simulate
 from ecocacc.errors import InputError
 from ecocacc.forecast import PerfectForecast
 from ecocacc.metrics import kinematic_summary, model_energy_J
-from ecocacc.offline.optimal import OfflineOptimal, OfflineOptimalSpec
+from ecocacc.optimum.controller import OfflineOptimal, OfflineOptimalSpec
 from ecocacc.params import preset
 from ecocacc.scenario import load_scenario
 from ecocacc.traces import trace_from_arrays
@@ -31,7 +31,12 @@ def runs(stop_and_go):
     pr = preset("thesis")
     fc = PerfectForecast(stop_and_go)
     acc = simulate(FixedGapACC("acc", FixedGapSpec(), pr.vehicle, 0.1), stop_and_go, pr, fc, 12.0)
-    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(), pr, stop_and_go, 0.1)
+    c = acc.columns
+    # as the runner does (optimum.controller.baseline_run): start from the baseline, end in its state
+    guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"], "torque_Nm": c["motor_torque_Nm"][:-1],
+             "brake_N": c["brake_force_N"][:-1]}
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(), pr, stop_and_go, 0.1, guess=guess,
+                          end_state=(float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1])))
     opt = simulate(ctrl, stop_and_go, pr, fc, 12.0)
     return acc, opt, ctrl
 
@@ -57,13 +62,21 @@ def test_tracks_its_plan_and_energy_matches(runs):
     plan_pos = ctrl.plan_pos_m
     err = np.abs(c["ego_pos_m"] - plan_pos)
     assert err.max() < 0.01, f"largest tracking error {err.max():.4f} m"
-    e_cl = model_energy_J(opt)
+    e_cl = model_energy_J(opt, ctrl.model)
     assert abs(e_cl - ctrl.plan.cost_J) < 0.005 * abs(ctrl.plan.cost_J) + 2e3, (e_cl, ctrl.plan.cost_J)
 
 
 def test_beats_the_acc(runs):
-    acc, opt, _ = runs
-    assert model_energy_J(opt) < model_energy_J(acc)
+    from ecocacc.qss import evaluate
+
+    acc, opt, ctrl = runs
+    assert model_energy_J(opt, ctrl.model) < model_energy_J(acc, ctrl.model)
+    # ends in the ACC's state, and the evaluator confirms the saving
+    assert opt.columns["gap_m"][-1] == pytest.approx(acc.columns["gap_m"][-1], abs=0.01)
+    assert opt.columns["ego_speed_mps"][-1] == pytest.approx(acc.columns["ego_speed_mps"][-1], abs=0.01)
+    e = {n: evaluate(t.columns["ego_speed_mps"], t.columns["gap_m"], 0.1, preset("thesis")).totals["battery_chem_J"]
+         for n, t in (("acc", acc), ("opt", opt))}
+    assert e["opt"] < 0.95 * e["acc"]
 
 
 def test_solver_failure_falls_back_without_crashing(stop_and_go):
@@ -102,6 +115,41 @@ def test_full_cycles_beat_the_acc(name, bundled_runs):
     for run in res.summaries.values():
         if run["type"] == "eco-cacc":  # the optimum is the lower bound of what the MPC can reach
             assert opt["model_energy_kWh"] <= run["model_energy_kWh"] * (1 + 1e-3)
+
+
+def _with_optimum() -> list[str]:
+    import yaml
+
+    from .paths import closed_loop_scenarios
+
+    out = []
+    for name in closed_loop_scenarios():
+        raw = yaml.safe_load((CONFIGS / name).read_text())
+        if any(c.get("type") == "offline-optimal" for c in raw["controllers"].values()):
+            out.append(name)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", _with_optimum())
+def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
+    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings) and its
+    evaluator energy at equal end state is not above any controller's."""
+    res = bundled_runs(config)
+    s = res.summaries
+    opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
+    base = res.scenario.baseline
+    for o in opt:
+        assert s[o]["fallback_steps"] == 0
+        assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
+        assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
+        assert s[o]["savings_pct"] == pytest.approx(s[o]["savings_corrected_pct"], abs=0.05)
+        for name, r in s.items():
+            if name != base and name not in opt:
+                # 0.6 points: the end-state correction of a controller that ends elsewhere (a linear price of
+                # the end-state difference) is that generous on highway1 (README, issue 8 section; DESIGN §8
+                # finds 0.4 points between its fixed-end and free-end ceilings there)
+                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.6, (name, r)
 
 
 @pytest.mark.slow
