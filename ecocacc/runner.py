@@ -80,6 +80,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
                         progress=progress)
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type, **kinematic_summary(traj)}
+        extra = getattr(ctrl, "summary_extra", None)   # controller-specific counters (e.g. rti_fallback_steps)
+        if extra is not None:
+            summaries[name].update(extra())
     result = RunResult(scenario, trajectories, summaries)
     if evaluate:
         from .evaluation import evaluate_run

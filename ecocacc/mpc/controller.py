@@ -34,6 +34,13 @@ Counters recorded per step in the Command (and summed by metrics.py):
     input sequence satisfies the hard constraints of eqs. 6.2-6.3 for this
     forecast, up to tolerances). A step can be both.
 
+RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
+shifted previous iterate. A step whose KKT residual check fails (QP failure, non-finite
+result, constraint violation or stationarity residual above ``rti_tol_pr``/``rti_tol_du``)
+is replaced by the full IPOPT solve of the same OCP (cold start; then the policy above),
+and the RTI restarts from IPOPT's solution; those steps are counted in
+``rti_fallback_steps`` (summary). The first step is always an IPOPT solve.
+
 ``status`` is ``ok``, ``slack`` (converged, slack active), ``fallback-plan``,
 ``fallback-safe`` or ``emergency``; ``extra["solver_status"]`` is the solver's own return
 status.
@@ -42,6 +49,7 @@ status.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -63,8 +71,15 @@ class EcoCACC:
         self.p = vehicle
         self.power_model = power_model
         self.ts = float(ts_s)
-        self.ocp = EcoOcp(spec, vehicle, power_model, self.ts)
+        self.use_rti = spec.solver == "rti"
+        # RTI: IPOPT on the same OCP is its first step and its fallback
+        self.ocp = EcoOcp(spec.replace(solver="ipopt") if self.use_rti else spec, vehicle, power_model, self.ts)
         self.horizon_steps = self.ocp.N
+        self.rti = None
+        if self.use_rti:
+            from .rti import RtiOcp, model_of
+
+            self.rti = RtiOcp(model_of(self.ocp), spec, self.ts, self.ocp.N)
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
                                 vehicle, self.ts)
         self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=0.5 * spec.dmin_m)
@@ -73,6 +88,11 @@ class EcoCACC:
     def reset(self) -> None:
         self._last: Solution | None = None   # last converged solution
         self._age = 0                         # steps since it was computed
+        self._last_rti: np.ndarray | None = None   # iterate of the last accepted RTI step (if newer)
+        self.rti_fallback_steps = 0
+        self.rti_steps = 0
+        if self.rti is not None:
+            self.rti.initialised = False
         self.safe.reset()
         self.monitor.reset()
 
@@ -106,7 +126,13 @@ class EcoCACC:
         g = np.asarray(fc.pos_m, dtype=float) - obs.ego_pos_m
         vt = np.asarray(fc.speed_mps, dtype=float)
         v0 = max(float(obs.ego_speed_mps), 0.0)
-        guess = self.ocp.shifted_guess(self._last, v0, self._age + 1) if self._last is not None else None
+        if self.rti is not None:
+            cmd = self._rti_step(t, obs, g, vt, v0)
+            if cmd is not None:
+                return self._finish(cmd, obs, vt, t0, c0)
+            guess = None   # RTI failed or not started: full IPOPT solve from a cold start
+        else:
+            guess = self.ocp.shifted_guess(self._last, v0, self._age + 1) if self._last is not None else None
         sol = self.ocp.solve(v0, g, vt, guess)
         if not sol.success and guess is not None:
             # one retry from a cold start before giving up on this step
@@ -115,23 +141,30 @@ class EcoCACC:
             sol = sol_cold
         extra = {"solver_status": sol.status, "solver_time_s": sol.solve_time_s, "max_slack": sol.max_slack}
         if sol.success:
-            self._last, self._age = sol, 0
+            self._last, self._age, self._last_rti = sol, 0, None
+            if self.rti is not None:
+                self._load_rti(sol)
             slack = sol.max_slack > self.spec.slack_tol
             cmd = Command(float(sol.torque_Nm[0]), float(max(sol.brake_N[0], 0.0)),
                           status="slack" if slack else "ok", iterations=sol.iterations,
                           fallback=False, infeasible=slack, plan=self._plan(t, sol, g, vt), extra=extra)
         else:
             last = self._last
-            if last is not None and self._age + 1 < self.ocp.N and self._inside(obs):
+            if (last is not None or self._last_rti is not None) and self._age + 1 < self.ocp.N and self._inside(obs):
                 self._age += 1
-                k = self._age
-                cmd = Command(float(last.torque_Nm[k]), float(max(last.brake_N[k], 0.0)), status="fallback-plan",
+                torque, brake = self._plan_command(self._age)
+                cmd = Command(torque, brake, status="fallback-plan",
                               iterations=sol.iterations, fallback=True, infeasible=True, extra=extra)
             else:
-                self._last, self._age = None, 0
+                self._last, self._age, self._last_rti = None, 0, None
+                if self.rti is not None:
+                    self.rti.initialised = False
                 safe = self.safe.step(t, obs)
                 cmd = Command(safe.torque_Nm, safe.brake_N, status="fallback-safe", iterations=sol.iterations,
                               fallback=True, infeasible=True, extra=extra)
+        return self._finish(cmd, obs, vt, t0, c0)
+
+    def _finish(self, cmd: Command, obs: Observation, vt: np.ndarray, t0: float, c0: float) -> Command:
         if self.monitor.update(obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps, vt):
             cmd.torque_Nm, cmd.brake_N = self.monitor.command(obs.ego_speed_mps)
             cmd.status, cmd.fallback = "emergency", True
@@ -139,3 +172,89 @@ class EcoCACC:
         cmd.solve_time_s = time.perf_counter() - t0
         cmd.extra["cpu_time_s"] = time.thread_time() - c0
         return cmd
+
+    # ------------------------------------------------------------------ RTI
+    def _rti_step(self, t: float, obs: Observation, g: np.ndarray, vt: np.ndarray, v0: float) -> Command | None:
+        """One RTI step; None when it is not started or fails its KKT check (then IPOPT solves)."""
+        rti = self.rti
+        if not rti.initialised:
+            return None
+        rti.shift(self._age + 1)
+        t_solve = time.perf_counter()
+        try:
+            viol, stat, dstep, _ = rti.step(v0, g, vt)
+        except RuntimeError:   # CasADi refused the data (e.g. NaN): a failed step, never a crash
+            viol = stat = np.nan
+        spec = self.spec
+        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+            self.rti_fallback_steps += 1
+            rti.initialised = False
+            return None
+        dt = time.perf_counter() - t_solve
+        rti.accept()
+        self.rti_steps += 1
+        self._last_rti, self._age = rti.w, 0
+        sg, sv = rti.slacks()
+        max_slack = float(max(sg.max(), sv.max()))
+        slack = max_slack > spec.slack_tol
+        torque, brake = rti.model.command(rti.state(0), rti.first_input())
+        return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
+                       fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
+                       extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    def _load_rti(self, sol: Solution) -> None:
+        lam_dyn = None
+        gi = self.ocp.gidx
+        if "dyn_v" in gi and "dyn_s" in gi:
+            # ocp.py writes the dynamics as x_{k+1} − F, the RTI as F − x_{k+1}: opposite multipliers
+            lam_dyn = -np.stack([sol.lam_g[gi["dyn_v"]], sol.lam_g[gi["dyn_s"]]], axis=1)
+        self.rti.set_solution(sol.speed_mps, sol.dist_m, np.stack([sol.torque_Nm, sol.brake_N], axis=1),
+                              sol.gap_slack_m, sol.dv_slack_mps, lam_dyn)
+
+    def _plan_command(self, k: int) -> tuple[float, float]:
+        """Input k of the last converged plan (RTI iterate or IPOPT solution), as (torque, brake)."""
+        if self._last_rti is not None:
+            rti = self.rti
+            u = rti.inputs(self._last_rti)[k]
+            torque, brake = rti.model.command(rti.state(k, self._last_rti), u)
+            return float(torque), float(max(brake, 0.0))
+        return float(self._last.torque_Nm[k]), float(max(self._last.brake_N[k], 0.0))
+
+    def summary_extra(self) -> dict:
+        """Counters for summary.json beyond the common ones."""
+        if self.rti is None:
+            return {}
+        return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps)}
+
+
+class _RtiPlan(Mapping):
+    """The open-loop plan of an RTI step, built only when read (plots keep a few plans)."""
+
+    def __init__(self, ctrl: EcoCACC, t: float, w: np.ndarray, g: np.ndarray, vt: np.ndarray):
+        self._args = (ctrl, t, w, np.array(g), np.array(vt))
+        self._d: dict | None = None
+
+    def _data(self) -> dict:
+        if self._d is None:
+            ctrl, t, w, g, vt = self._args
+            rti, n = ctrl.rti, ctrl.ocp.N
+            v, s, u = rti.speeds(w), rti.dists(w), rti.inputs(w)
+            cmds = np.array([rti.model.command(rti.state(k, w), u[k]) for k in range(n)], dtype=float)
+            sg, sv = rti.slacks(w)
+            pad = np.full(1, np.nan)
+            self._d = {
+                "t_s": t + ctrl.ts * np.arange(n + 1), "ego_speed_mps": v, "ego_dist_m": s, "gap_m": g - s,
+                "target_speed_mps": vt, "motor_torque_Nm": np.concatenate([cmds[:, 0], pad]),
+                "brake_force_N": np.concatenate([np.maximum(cmds[:, 1], 0.0), pad]),
+                "gap_slack_m": np.concatenate([[0.0], sg]), "dv_slack_mps": np.concatenate([[0.0], sv]),
+            }
+        return self._d
+
+    def __getitem__(self, key):
+        return self._data()[key]
+
+    def __iter__(self):
+        return iter(self._data())
+
+    def __len__(self):
+        return len(self._data())

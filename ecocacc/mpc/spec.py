@@ -52,7 +52,7 @@ from ..params import Frozen
 from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
 
 TERMINAL_COSTS = ("kinetic", "distance")
-SOLVERS = ("ipopt", "fatrop", "sqp-ipqp")
+SOLVERS = ("rti", "ipopt", "fatrop", "sqp-ipqp")
 
 
 class EcoCACCSpec(Frozen):
@@ -78,9 +78,11 @@ class EcoCACCSpec(Frozen):
         description="Terminal costs of §6.3-6.4: kinetic (p1, eq. 6.9), distance (p2, eq. 6.17). "
         "Thesis: both, in every simulation after §6.5.",
     )
-    solver: Literal["ipopt", "fatrop", "sqp-ipqp"] = Field(
-        "ipopt",
-        description="NLP solver: ipopt (default, robust), fatrop (structure-exploiting interior point), "
+    solver: Literal["rti", "ipopt", "fatrop", "sqp-ipqp"] = Field(
+        "rti",
+        description="NLP solver: rti (default: real-time iteration, one SQP step per sample on a stage-structured "
+        "QP solved by HPIPM, IPOPT for the first step and as the fallback; ecocacc/mpc/rti.py), ipopt (full "
+        "solve every step, robust), fatrop (structure-exploiting interior point), "
         "sqp-ipqp (CasADi sqpmethod, exact Hessian, no convexification, QPs by ipqp with sparse QR). "
         "sqp with qrqp is not offered: it broke down on this two-input problem (README).",
     )
@@ -103,6 +105,17 @@ class EcoCACCSpec(Frozen):
         100, ge=1, le=3000,
         description="Iteration limit per solve (our choice; converged solves need 3-30). A solve that hits it "
         "is a failed solve and falls back.",
+    )
+    rti_tol_pr: float = Field(
+        1e-3, gt=0,
+        description="RTI KKT check: largest constraint violation (scaled rows: speed/25 m/s, distance/250 m, "
+        "power/Pmax, gap in m, Δv in m/s) after the step above which the step is rejected and IPOPT solves. "
+        "Our choice: accepted RTI steps on highway1/udds stay below 1e-6; a failed QP gives NaN or O(1).",
+    )
+    rti_tol_du: float = Field(
+        1.0, gt=0,
+        description="RTI KKT check: largest stationarity residual |∇f + Jᵀλ + λx| (cost in units of 10 kJ per "
+        "scaled variable) after the step above which IPOPT solves instead. Our choice (see rti_tol_pr).",
     )
     slack_tol: float = Field(
         1e-3, gt=0,

@@ -1,0 +1,89 @@
+"""Compiled CasADi functions, built once and cached across runs and processes.
+
+:func:`compiled` generates C code for a CasADi function, compiles it with the
+system C compiler into a shared library in a user cache folder and loads it
+with :func:`casadi.external`. The library's name is a hash of the function's
+serialised expression graph (its structure and every constant in it), the
+CasADi version and the compiler flags, so a changed model or option gets a
+new library and an unchanged one is reused: the build cost is paid once per
+machine, not once per run.
+
+Cache folder: ``$ECOCACC_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ecocacc``,
+else ``~/.cache/ecocacc``. ``ECOCACC_CACHE_DIR=off`` (or ``0``/``none``)
+disables compilation. Any failure (no compiler, read-only folder, a compile
+error) gives the uncompiled function back, with a one-line warning: compiled
+code is an optimisation, never a requirement.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+CFLAGS = ("-O2", "-fPIC", "-shared")
+_DISABLED = {"off", "0", "none", "false", "no"}
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, or None when compiled code is switched off."""
+    env = os.environ.get("ECOCACC_CACHE_DIR")
+    if env is not None:
+        if env.strip().lower() in _DISABLED:
+            return None
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "ecocacc"
+
+
+def structure_hash(fun: ca.Function) -> str:
+    h = hashlib.sha256()
+    h.update(ca.__version__.encode())
+    h.update(" ".join(CFLAGS).encode())
+    h.update(fun.serialize().encode() if isinstance(fun.serialize(), str) else bytes(fun.serialize()))
+    return h.hexdigest()[:20]
+
+
+def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function:
+    """``fun`` compiled to a cached shared library, or ``fun`` itself if that is not possible."""
+    folder = cache_dir()
+    if folder is None:
+        return fun
+    try:
+        key = structure_hash(fun)
+        lib = folder / f"{fun.name()}_{key}.so"
+        if not lib.exists():
+            _build(fun, lib, label)
+        return ca.external(fun.name(), str(lib))
+    except Exception as exc:  # noqa: BLE001 - any failure: run uncompiled
+        warnings.warn(f"ecocacc: compiling {fun.name()} failed ({str(exc).strip().splitlines()[-1][:160]}); "
+                      "running it uncompiled", RuntimeWarning, stacklevel=2)
+        return fun
+
+
+def _build(fun: ca.Function, lib: Path, label: str) -> None:
+    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        raise RuntimeError("no C compiler (gcc/cc) found")
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    print(f"ecocacc: compiling {label} once ({fun.name()}, cached in {lib.parent}) ...", file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        src = Path(tmp) / f"{fun.name()}.c"
+        cg = ca.CodeGenerator(src.name, {"with_header": False})
+        cg.add(fun)
+        cg.generate(tmp + os.sep)
+        out = Path(tmp) / lib.name
+        res = subprocess.run([cc, *CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"{cc} failed: {res.stderr.strip()[-300:]}")
+        os.replace(out, lib)  # atomic: a concurrent process sees the whole library or none
+    print(f"ecocacc: compiled {fun.name()} in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)

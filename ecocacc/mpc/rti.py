@@ -1,0 +1,391 @@
+"""Real-time iteration (RTI) Eco-CACC: one SQP step per sample on a stage-structured QP (HPIPM).
+
+The OCP is the one of :mod:`ecocacc.mpc.ocp` (same controller model, same cost, same
+constraints, same exact L1 penalties), laid out so that a Riccati-based QP solver can use
+its stage structure:
+
+- variables, stage by stage, scaled by the model's typical magnitudes:
+  ``[x0 u0 σ0 | x1 u1 σ1 | ... | xN]`` with ``x = [v, s]``, ``u`` the model's inputs and
+  ``σ_k = [σg, σv] ≥ 0`` the L1 slacks of the gap and speed-difference constraints of
+  sample ``k+1``. The slacks are extra inputs of stage ``k``, so the terminal stage has
+  states only (HPIPM's layout);
+- rows of stage k < N: the dynamics ``F(x_k, u_k)/x_scale − x_{k+1} = 0`` (the ``−I``
+  block HPIPM expects), the model's path rows ``h(x_k, u_k)`` (power envelope, scaled
+  to ±1), and the gap / Δv rows of sample ``k+1`` written on the prediction
+  ``F(x_k, u_k)``, which equals ``x_{k+1}`` at every feasible point::
+
+      dmin − σg ≤ g_{k+1} − F_s ≤ dmax + σg,   −δ − σv ≤ vt_{k+1} − F_v ≤ δ + σv
+
+  so every constraint of sample k+1 is local to stage k and the softening survives the
+  stage structure;
+- the initial state by equal bounds on ``x0`` (HPIPM takes them as they are).
+
+One RTI step linearises at the shifted previous solution, solves the QP for the full
+primal step and the new multipliers, and takes the full step. The Hessian is the exact
+Hessian of the Lagrangian per stage, made positive definite by a modified LDLᵀ
+factorisation with the inputs first: each pivot is clipped from below (Gill-Murray bound,
+so the factor stays bounded), i.e. where the stage problem is convex in the inputs (the
+b2·T² term) the Hessian is left exactly as it is and only the indefinite state part (the
+bilinear T·ω term, the concave kinetic terminal cost) is lifted to the smallest
+positive definite completion. All of this and the bound arithmetic are one CasADi
+expression graph, compiled once (:mod:`.codecache`), so a step is one call into C.
+
+After the step the KKT residual of the new iterate is computed in the same call:
+the largest violation of the rows and bounds (scaled units) and of the stationarity
+condition ∇f + Jᵀλ + λx = 0 (scaled cost). The caller treats a step above the
+tolerances, a failed QP or a non-finite result as a failed step (fall back to IPOPT).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .codecache import compiled
+
+
+def DMfix(a):
+    """A DM of a numpy vector with ±inf kept."""
+    return ca.DM(np.asarray(a, dtype=float))
+
+COST_SCALE = 1.0e4  # J per unit of the scaled objective (as ocp.py)
+PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled units)
+SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
+
+HPIPM_OPTIONS = {"mode": "speed", "iter_max": 50, "warm_start": 0}
+
+
+def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
+    """A positive definite matrix close to the symmetric ``H``: modified LDLᵀ, pivots clipped.
+
+    d_j ← max(d_j, PIVOT_MIN, θ_j²/β²) with θ_j the largest |entry| below the pivot and β²
+    the largest |diagonal or off-diagonal| entry of H (Gill & Murray), so that
+    |L_ij|·√d_j ≤ β: the factor stays bounded when a pivot is clipped. Where H is
+    positive definite with pivots above those bounds, the result is H itself.
+    """
+    n = H.shape[0]
+    beta2 = ca.fmax(ca.mmax(ca.fabs(H)), 1e-3)
+    L = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
+    d = [ca.SX(0) for _ in range(n)]
+    for j in range(n):
+        dj = H[j, j] - sum((L[j][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0))
+        c = [H[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0)) for i in range(j + 1, n)]
+        theta2 = ca.SX(0)
+        for ci in c:
+            theta2 = ca.fmax(theta2, ci * ci)
+        dj = ca.fmax(ca.fmax(dj, PIVOT_MIN), theta2 / beta2)
+        d[j] = dj
+        L[j][j] = ca.SX(1)
+        for i, ci in zip(range(j + 1, n), c):
+            L[i][j] = ci / dj
+    Lm = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i + 1):
+            Lm[i, j] = L[i][j]
+    return ca.mtimes([Lm, ca.diag(ca.vertcat(*d)), Lm.T])
+
+
+def model_of(ocp):
+    """The controller model of an :class:`~ecocacc.mpc.ocp.EcoOcp` (its ``model`` attribute once
+    ``ecocacc.controller_model`` provides it; until then the adapter of the present model)."""
+    model = getattr(ocp, "model", None)
+    if model is not None:
+        return model
+    from ._legacy_model import LegacyControllerModel
+
+    return LegacyControllerModel(ocp)
+
+
+class RtiOcp:
+    """The stage-structured OCP and its one-call RTI step, built once per controller.
+
+    ``model`` follows the controller-model API (/work/notes/interface.md): nx = 2,
+    any nu and nh. ``spec`` is the :class:`~ecocacc.mpc.spec.EcoCACCSpec`.
+    """
+
+    def __init__(self, model, spec, ts_s: float, N: int, compile_code: bool = True):
+        self.model, self.spec, self.ts, self.N = model, spec, float(ts_s), int(N)
+        self.nx, self.nu = int(model.nx), int(model.nu)
+        if self.nx != 2:
+            raise ValueError(f"RTI expects states [v, s], got nx = {self.nx}")
+        self.nh = len(np.atleast_1d(model.lbh))
+        self.nus = self.nu + 2                 # inputs + the two slacks
+        self.nst = self.nx + self.nus          # variables of stage k < N
+        self.ngs = self.nx + self.nh + 4       # rows of stage k < N
+        self.nz = self.N * self.nst + self.nx
+        self.ng = self.N * self.ngs
+        t0 = time.perf_counter()
+        self._build(compile_code)
+        self.build_time_s = time.perf_counter() - t0
+        self._index_arrays()
+        self.w = np.zeros(self.nz)
+        self.lam = np.zeros(self.ng)
+        self.initialised = False
+
+    # ------------------------------------------------------------------ build
+    def _stage_functions(self):
+        """SX functions of one stage and of the terminal stage (independent of N: compiled once)."""
+        m, spec, nx, nu, nh = self.model, self.spec, self.nx, self.nu, self.nh
+        SX = ca.SX
+        xs, us, hs = self.xs, self.us, self.h_scale
+        w_g = spec.gap_penalty_J_per_m / COST_SCALE
+        w_v = spec.dv_penalty_J_per_mps / COST_SCALE
+        x = SX.sym("x", nx)
+        u = SX.sym("u", self.nus)
+        x1 = SX.sym("x1", nx)
+        p = SX.sym("p", 3)          # g_k, vt_k, vt_{k+1}
+        gn = SX.sym("gn", 1)        # g_{k+1}
+        lam = SX.sym("lam", self.ngs)
+        X, U = x * xs, u[:nu] * us
+        sg, sv = u[nu], u[nu + 1]
+        X1 = m.step(X, U, p)
+        hk = ca.vertcat(m.path(X, U, p)) / hs if nh else SX(0, 1)
+        ck = m.stage_energy(X, U, p) / COST_SCALE
+        cost = ck + w_g * sg + w_v * sv
+        rows = ca.vertcat(X1 / xs - x1, hk, -X1[1] + sg, -X1[1] - sg, X1[0] + sv, X1[0] - sv)
+        inf = np.inf
+        lb = ca.vertcat(SX.zeros(nx), SX(self.lbh / hs) if nh else SX(0, 1),
+                        spec.dmin_m - gn, -inf, p[2] - spec.dv_max_mps, -inf)
+        ub = ca.vertcat(SX.zeros(nx), SX(self.ubh / hs) if nh else SX(0, 1),
+                        inf, spec.dmax_m - gn, inf, p[2] + spec.dv_max_mps)
+        z = ca.vertcat(x, u)
+        lag = cost + ca.dot(lam, rows)
+        # Hessian: inputs first (see _modified_ldl), slacks and x_{k+1} enter linearly
+        y = ca.vertcat(u[:nu], x)
+        Hy = _modified_ldl(ca.hessian(lag, y)[0])
+        perm = list(range(nu, nu + nx)) + list(range(nu))
+        Hz = ca.diagcat(Hy[perm, perm], SLACK_REG * SX.eye(2))
+        hsp = ca.diagcat(ca.DM.ones(nx + nu, nx + nu), ca.DM.eye(2)).sparsity()
+        Hz = ca.project(ca.densify(Hz), hsp)
+        J = ca.jacobian(rows, ca.vertcat(z))       # stage rows wrt (x_k, u_k): C, D and A, B blocks
+        gradz = ca.gradient(cost, z)
+        viol = ca.mmax(ca.vertcat(ca.fmax(lb - rows, 0), ca.fmax(rows - ub, 0)))
+        gl = ca.gradient(lag, ca.vertcat(z, x1))
+        self._hsp_stage, self._jsp_stage = Hz.sparsity(), J.sparsity()
+        # H and J as their nonzeros (column-major), so that mapped outputs concatenate stage by stage
+        qp = ca.Function("ecocacc_rti_stage", [x, u, x1, p, gn, lam],
+                         [ca.vertcat(*Hz.nonzeros()), gradz, ca.vertcat(*J.nonzeros()), lb - rows, ub - rows],
+                         ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"])
+        ev = ca.Function("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
+                         [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"])
+        xN = SX.sym("xN", nx)
+        pN = SX.sym("pN", 3)
+        cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
+        cN = cN if isinstance(cN, SX) else SX(cN)
+        HN = ca.vec(ca.densify(ca.hessian(cN, xN)[0]))
+        term = ca.Function("ecocacc_rti_term", [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
+                           ["h", "grad", "cost"])
+        return qp, ev, term
+
+    def _build(self, compile_code: bool) -> None:
+        m, N, nx, nst, ngs = self.model, self.N, self.nx, self.nst, self.ngs
+        self.xs = np.asarray(m.x_scale, dtype=float)
+        self.us = np.asarray(m.u_scale, dtype=float)
+        self.lbh = np.atleast_1d(np.asarray(m.lbh, dtype=float))
+        self.ubh = np.atleast_1d(np.asarray(m.ubh, dtype=float))
+        hs = np.ones(self.nh)
+        for i in range(self.nh):
+            fin = [abs(b) for b in (self.lbh[i], self.ubh[i]) if np.isfinite(b) and b != 0.0]
+            hs[i] = max(fin) if fin else 1.0
+        self.h_scale = hs
+        stage, stage_kkt, term = self._stage_functions()
+        if compile_code:
+            stage = compiled(stage, "the Eco-CACC RTI stage functions")
+            stage_kkt = compiled(stage_kkt, "the Eco-CACC RTI stage functions")
+            term = compiled(term, "the Eco-CACC RTI stage functions")
+        self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
+
+        # ---- global sparsity of H and A, and where each stage nonzero goes
+        hr, hc = (np.array(a) for a in self._hsp_stage.get_triplet())
+        hrN, hcN = (np.array(a) for a in ca.Sparsity.dense(nx, nx).get_triplet())
+        rows = np.concatenate([hr + k * nst for k in range(N)] + [hrN + N * nst])
+        cols = np.concatenate([hc + k * nst for k in range(N)] + [hcN + N * nst])
+        Hsp = ca.Sparsity.triplet(self.nz, self.nz, rows.tolist(), cols.tolist())
+        h_perm = np.lexsort((rows, cols))
+        jr, jc = (np.array(a) for a in self._jsp_stage.get_triplet())
+        # stage rows wrt its own variables, then the −I of the dynamics rows on x_{k+1}
+        arows = [jr + k * ngs for k in range(N)] + [np.arange(nx) + k * ngs for k in range(N)]
+        acols = [jc + k * nst for k in range(N)] + [np.arange(nx) + (k + 1) * nst for k in range(N)]
+        arows, acols = np.concatenate(arows), np.concatenate(acols)
+        Asp = ca.Sparsity.triplet(self.ng, self.nz, arows.tolist(), acols.tolist())
+        a_perm = np.lexsort((arows, acols))
+        assert Hsp.nnz() == len(rows) and Asp.nnz() == len(arows)
+
+        # ---- bounds (scaled); x0 fixed to the measurement at each step
+        lbw = np.zeros(self.nz)
+        ubw = np.zeros(self.nz)
+        xlb, xub = np.asarray(m.lbx, float) / self.xs, np.asarray(m.ubx, float) / self.xs
+        ulb, uub = np.asarray(m.lbu, float) / self.us, np.asarray(m.ubu, float) / self.us
+        for k in range(N):
+            o = k * nst
+            lbw[o:o + nx], ubw[o:o + nx] = xlb, xub
+            lbw[o + nx:o + nx + self.nu], ubw[o + nx:o + nx + self.nu] = ulb, uub
+            lbw[o + nx + self.nu:o + nst], ubw[o + nx + self.nu:o + nst] = 0.0, np.inf
+        lbw[N * nst:], ubw[N * nst:] = xlb, xub
+        self._lbw_const, self._ubw_const = lbw, ubw
+
+        # ---- the step: one MX graph, stage functions mapped over the horizon
+        MX = ca.MX
+        W, LAM, PAR, V0 = MX.sym("w", self.nz), MX.sym("lam", self.ng), MX.sym("p", 2 * N + 2), MX.sym("v0")
+        G, VT = PAR[:N + 1], PAR[N + 1:]
+
+        def stage_args(w, lam):
+            Z = ca.reshape(w[:N * nst], nst, N)
+            Xk, Uk = Z[:nx, :], Z[nx:, :]
+            X1 = ca.horzcat(Xk[:, 1:], w[N * nst:])
+            P = ca.vertcat(G[:N].T, VT[:N].T, VT[1:].T)
+            return Xk, Uk, X1, P, G[1:].T, ca.reshape(lam, ngs, N)
+
+        stage_map = stage.map(N, "serial")
+        kkt_map = stage_kkt.map(N, "serial")
+        wN_of = lambda w: w[N * nst:]  # noqa: E731
+        pN = ca.vertcat(G[N], VT[N], VT[N])
+        Hk, gk, Jk, lbak, ubak = stage_map(*stage_args(W, LAM))
+        HN, gN, _ = term(wN_of(W), pN)
+        h_nz = ca.vertcat(ca.vec(Hk), ca.vec(HN))[h_perm.tolist()]
+        a_nz = ca.vertcat(ca.vec(Jk), -MX.ones(N * nx))[a_perm.tolist()]
+        H = MX(Hsp, h_nz)
+        A = MX(Asp, a_nz)
+        grad = ca.vertcat(ca.vec(gk), gN)
+        lbw_c, ubw_c = lbw.copy(), ubw.copy()
+        lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0], set below
+        v0c = ca.fmin(ca.fmax(V0, float(m.lbx[0])), float(m.ubx[0])) / self.xs[0]
+        sel = np.zeros(self.nz)
+        sel[0] = 1.0
+        lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
+        ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
+        nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
+                 "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False}
+        self.qpsol = ca.conic("ecocacc_rti_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
+        sol = self.qpsol(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+        dW = sol["x"]
+        Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
+        # KKT residual of the new iterate
+        viol_k, gl_k, cost_k = kkt_map(*stage_args(Wn, LAMn))
+        _, gNn, cNn = term(wN_of(Wn), pN)
+        gz = gl_k[:nst, :]
+        gx1 = gl_k[nst:, :]
+        gz = gz + ca.vertcat(ca.horzcat(MX.zeros(nx, 1), gx1[:, :N - 1]), MX.zeros(self.nus, N))
+        gradL = ca.vertcat(ca.vec(gz), gNn + gx1[:, N - 1]) + LXn
+        viol = ca.fmax(ca.mmax(viol_k), ca.mmax(ca.fmax(ca.fmax(lbw_m - Wn, Wn - ubw_m), 0)))
+        info = ca.vertcat(viol, ca.norm_inf(gradL), ca.norm_inf(dW), ca.sum2(cost_k) + cNn)
+        self.step_fun = ca.Function("ecocacc_rti_step", [W, LAM, PAR, V0], [Wn, LAMn, info, gradL],
+                                    ["w", "lam", "p", "v0"], ["w_next", "lam_next", "info", "gradL"])
+        # zero-copy evaluation: preallocated arguments and results
+        self._buf, self._eval = self.step_fun.buffer()
+        self._p = np.zeros(2 * N + 2)
+        self._v0 = np.zeros(1)
+        self._w_in = np.zeros(self.nz)
+        self._lam_in = np.zeros(self.ng)
+        self.w_out = np.zeros(self.nz)
+        self.lam_out = np.zeros(self.ng)
+        self.info = np.zeros(4)
+        self.grad_lagrangian = np.zeros(self.nz)   # stationarity residual per variable (diagnostics)
+        for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
+            self._buf.set_res(i, memoryview(a))
+
+    def _index_arrays(self) -> None:
+        """Index arrays of the layout and of the shift by 1..N stages (computed once)."""
+        N, nst, nx, nu = self.N, self.nst, self.nx, self.nu
+        base = np.arange(N)[:, None] * nst
+        self.iv = np.arange(N + 1) * nst
+        self.is_ = self.iv + 1
+        self.iu = (base + nx + np.arange(nu)).reshape(N, nu)
+        self.isg = (np.arange(N) * nst + nx + nu)
+        self.isv = self.isg + 1
+        self.x_scale = np.asarray(self.model.x_scale, float)
+        self.u_scale = np.asarray(self.model.u_scale, float)
+        self._shift_w, self._shift_lam, self._tail = {}, {}, {}
+
+    def _shift_index(self, by: int):
+        """Gather indices of the shift by ``by`` stages: state k <- old state min(k+by, N), inputs and
+        slacks of stage k <- old stage min(k+by, N-1), rows likewise; ``tail`` counts the samples
+        past the old end (their position is extrapolated at the old terminal speed)."""
+        if by not in self._shift_w:
+            N, nst, ngs, nx = self.N, self.nst, self.ngs, self.nx
+            k = np.arange(N)
+            xsrc = np.minimum(k + by, N) * nst
+            usrc = np.minimum(k + by, N - 1) * nst + nx
+            iw = np.concatenate([xsrc[:, None] + np.arange(nx), usrc[:, None] + np.arange(self.nus)], axis=1)
+            iw = np.concatenate([iw.ravel(), N * nst + np.arange(nx)])
+            il = (np.minimum(k + by, N - 1)[:, None] * ngs + np.arange(ngs)).ravel()
+            tail = np.maximum(np.arange(N + 1) + by - N, 0).astype(float)
+            self._shift_w[by], self._shift_lam[by], self._tail[by] = iw, il, tail
+        return self._shift_w[by], self._shift_lam[by], self._tail[by]
+
+    # ------------------------------------------------------------------ data in/out
+    def set_solution(self, v: np.ndarray, s: np.ndarray, u: np.ndarray, sigma_g: np.ndarray,
+                     sigma_v: np.ndarray, lam_dyn: np.ndarray | None = None) -> None:
+        """Load a full solution (physical units: v, s of N+1 samples, u (N, nu), slacks of samples 1..N)."""
+        w = self.w
+        w[self.iv] = np.asarray(v, float) / self.x_scale[0]
+        w[self.is_] = (np.asarray(s, float) - float(s[0])) / self.x_scale[1]
+        w[self.iu] = np.asarray(u, float).reshape(self.N, self.nu) / self.u_scale
+        w[self.isg] = np.maximum(sigma_g, 0.0)
+        w[self.isv] = np.maximum(sigma_v, 0.0)
+        self.lam[:] = 0.0
+        if lam_dyn is not None:
+            rows = (np.arange(self.N) * self.ngs)[:, None] + np.arange(self.nx)
+            self.lam[rows.ravel()] = np.asarray(lam_dyn, float).ravel()
+        self.initialised = True
+
+    def shift(self, by: int = 1) -> None:
+        """Shift the stored solution by ``by`` samples (last stage repeated), positions re-referenced."""
+        by = int(min(max(by, 1), self.N))
+        iw, il, tail = self._shift_index(by)
+        w_old = self.w
+        vN = w_old[self.iv[-1]] * self.x_scale[0]
+        w = w_old[iw]
+        s = w[self.is_] * self.x_scale[1] + tail * (vN * self.ts)
+        w[self.is_] = (s - s[0]) / self.x_scale[1]
+        self.w = w
+        self.lam = self.lam[il]
+
+    # ------------------------------------------------------------------ step
+    def step(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
+        """One RTI step from the stored (shifted) iterate; returns info = [viol, stat, |step|, cost].
+
+        The new iterate is in ``w_out``/``lam_out``; :meth:`accept` makes it the stored one.
+        """
+        n1 = self.N + 1
+        self._p[:n1] = g
+        self._p[n1:] = vt
+        self._v0[0] = v0
+        self._w_in[:] = self.w
+        self._lam_in[:] = self.lam
+        self._eval()
+        return self.info
+
+    def accept(self) -> None:
+        self.w = self.w_out.copy()
+        self.lam = self.lam_out.copy()
+
+    # ------------------------------------------------------------------ views (physical units)
+    def speeds(self, w=None) -> np.ndarray:
+        w = self.w if w is None else w
+        return w[self.iv] * self.x_scale[0]
+
+    def dists(self, w=None) -> np.ndarray:
+        w = self.w if w is None else w
+        return w[self.is_] * self.x_scale[1]
+
+    def inputs(self, w=None) -> np.ndarray:
+        w = self.w if w is None else w
+        return w[self.iu] * self.u_scale
+
+    def slacks(self, w=None) -> tuple[np.ndarray, np.ndarray]:
+        w = self.w if w is None else w
+        return w[self.isg], w[self.isv]
+
+    def state(self, k: int, w=None) -> np.ndarray:
+        w = self.w if w is None else w
+        o = k * self.nst
+        return w[o:o + self.nx] * self.x_scale
+
+    def first_input(self, w=None) -> np.ndarray:
+        w = self.w if w is None else w
+        return w[self.nx:self.nx + self.nu] * self.u_scale
