@@ -64,8 +64,8 @@ from .spec import EcoCACCSpec
 class EcoCACC:
     """Nonlinear MPC follower (``type: eco-cacc``)."""
 
-    def __init__(self, name: str, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams,
-                 ts_s: float):
+    def __init__(self, name: str, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams | None,
+                 ts_s: float, model=None):
         self.name = name
         self.spec = spec
         self.p = vehicle
@@ -73,13 +73,15 @@ class EcoCACC:
         self.ts = float(ts_s)
         self.use_rti = spec.solver == "rti"
         # RTI: IPOPT on the same OCP is its first step and its fallback
-        self.ocp = EcoOcp(spec.replace(solver="ipopt") if self.use_rti else spec, vehicle, power_model, self.ts)
+        ocp_spec = spec.replace(solver="ipopt") if self.use_rti else spec
+        # model: an ecocacc.controller_model.ControllerModel; None = eq. 4.18/4.19 with power_model
+        self.ocp = EcoOcp(ocp_spec, model) if model is not None else EcoOcp(ocp_spec, vehicle, power_model, self.ts)
         self.horizon_steps = self.ocp.N
         self.rti = None
         if self.use_rti:
-            from .rti import RtiOcp, model_of
+            from .rti import RtiOcp
 
-            self.rti = RtiOcp(model_of(self.ocp), spec, self.ts, self.ocp.N)
+            self.rti = RtiOcp(self.ocp.model, spec, self.ts, self.ocp.N)
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
                                 vehicle, self.ts)
         self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=0.5 * spec.dmin_m)
@@ -208,8 +210,8 @@ class EcoCACC:
         if "dyn_v" in gi and "dyn_s" in gi:
             # ocp.py writes the dynamics as x_{k+1} − F, the RTI as F − x_{k+1}: opposite multipliers
             lam_dyn = -np.stack([sol.lam_g[gi["dyn_v"]], sol.lam_g[gi["dyn_s"]]], axis=1)
-        self.rti.set_solution(sol.speed_mps, sol.dist_m, np.stack([sol.torque_Nm, sol.brake_N], axis=1),
-                              sol.gap_slack_m, sol.dv_slack_mps, lam_dyn)
+        u = sol.inputs if sol.inputs is not None else np.stack([sol.torque_Nm, sol.brake_N], axis=1)
+        self.rti.set_solution(sol.speed_mps, sol.dist_m, u, sol.gap_slack_m, sol.dv_slack_mps, lam_dyn)
 
     def _plan_command(self, k: int) -> tuple[float, float]:
         """Input k of the last converged plan (RTI iterate or IPOPT solution), as (torque, brake)."""

@@ -87,17 +87,6 @@ def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
     return ca.mtimes([Lm, ca.diag(ca.vertcat(*d)), Lm.T])
 
 
-def model_of(ocp):
-    """The controller model of an :class:`~ecocacc.mpc.ocp.EcoOcp` (its ``model`` attribute once
-    ``ecocacc.controller_model`` provides it; until then the adapter of the present model)."""
-    model = getattr(ocp, "model", None)
-    if model is not None:
-        return model
-    from ._legacy_model import LegacyControllerModel
-
-    return LegacyControllerModel(ocp)
-
-
 class RtiOcp:
     """The stage-structured OCP and its one-call RTI step, built once per controller.
 
@@ -189,7 +178,8 @@ class RtiOcp:
         for i in range(self.nh):
             fin = [abs(b) for b in (self.lbh[i], self.ubh[i]) if np.isfinite(b) and b != 0.0]
             hs[i] = max(fin) if fin else 1.0
-        self.h_scale = hs
+        # the model's own row scale when it has one (then the multipliers match the IPOPT OCP's)
+        self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
         stage, stage_kkt, term = self._stage_functions()
         if compile_code:
             stage = compiled(stage, "the Eco-CACC RTI stage functions")
