@@ -1,18 +1,21 @@
 """Benchmark the Eco-CACC solver options on one scenario (default: highway 1).
 
-Not a test: it measures wall-clock time. Every solver runs the same closed
-loop in the same process, one after the other, and the table reports per-step
-solve time (median / p95 / max, whole controller step), iterations, fallback
-and infeasible steps, and the closed-loop energy by the controller's power
-model, with ratios against IPOPT.
+Not a test: it measures wall-clock time. For every horizon (default N = 50, 100, 200) every
+solver runs the same closed loop in the same process, one after the other, and the table
+reports per-step time of the whole controller step (wall median / p95 / p99 / max, thread
+CPU median and its ratio to IPOPT's at the same horizon), iterations, fallback and
+infeasible steps, RTI steps replaced by IPOPT, and the closed-loop energy by the
+controller's power model with its difference to IPOPT's; the load average before and
+after is printed (the machine may be shared: compare ratios, not absolute times).
 
-    PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers ipopt,fatrop,...]
-        [--controller eco] [--steps N]
+    PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers rti,ipopt,...]
+        [--horizons 5,10,20] [--controller eco] [--steps N]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -50,7 +53,9 @@ def main(argv=None) -> int:
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
+    ap.add_argument("--horizons", default="5,10,20", help="Horizons in seconds (default 5,10,20: N = 50, 100, 200)")
     args = ap.parse_args(argv)
+    load0 = os.getloadavg()
 
     sc = load_scenario(args.scenario)
     name = args.controller or next((n for n, s in sc.controllers.items() if s.type == "eco-cacc"), None)
@@ -62,12 +67,16 @@ def main(argv=None) -> int:
     forecast = make_forecast(sc.spec.forecast.type, trace)
     _, factory = CONTROLLER_TYPES["eco-cacc"]
     rows = []
-    variants = [(sv, False) for sv in args.solvers.split(",")]
+    solvers = args.solvers.split(",")
+    if "ipopt" in solvers:   # the reference first, so every ratio is against a run of this process
+        solvers = ["ipopt"] + [s for s in solvers if s != "ipopt"]
+    variants = [(sv, False) for sv in solvers]
     if args.jit:
-        variants += [(sv, True) for sv in args.solvers.split(",")]
-    for solver, jit in variants:
+        variants += [(sv, True) for sv in solvers if sv != "rti"]
+    variants = [(float(h), sv, jit) for h in args.horizons.split(",") for sv, jit in variants]
+    for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
-        spec = base_spec.replace(solver=solver, jit=jit)
+        spec = base_spec.replace(solver=solver, jit=jit, horizon_s=horizon)
         t_build = time.perf_counter()
         ctrl = factory(f"{name}-{solver}", spec, sc.preset, trace, sc)
         t_build = time.perf_counter() - t_build
@@ -84,33 +93,36 @@ def main(argv=None) -> int:
         s = kinematic_summary(traj)
         it = traj.columns["iterations"][:-1]
         cpu_ms = 1e3 * np.asarray(cpu)
-        rows.append({"solver": label, "build_s": t_build, "median": s["solve_ms_median"], "p95": s["solve_ms_p95"],
-                     "max": s["solve_ms_max"], "cpu_med": float(np.median(cpu_ms)), "cpu_p95": float(np.percentile(cpu_ms, 95)),
+        solve_ms = traj.columns["solve_time_s"][:-1] * 1e3
+        extra = ctrl.summary_extra() if hasattr(ctrl, "summary_extra") else {}
+        rows.append({"solver": label, "N": ctrl.horizon_steps, "build_s": t_build, "median": s["solve_ms_median"],
+                     "p95": s["solve_ms_p95"], "p99": float(np.percentile(solve_ms, 99)),
+                     "max": s["solve_ms_max"], "rti_fb": extra.get("rti_fallback_steps"), "cpu_med": float(np.median(cpu_ms)), "cpu_p95": float(np.percentile(cpu_ms, 95)),
                      "it_med": float(np.median(it)), "it_max": int(it.max()),
                      "fallback": s["fallback_steps"], "infeasible": s["infeasible_steps"],
                      "energy_kWh": s["model_energy_kWh"], "min_gap": s["min_gap_m"], "max_dv": s["max_abs_dv_mps"],
                      "collision": s["collision"]})
-        print(f"  done {label}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
-    ref = next((r for r in rows if r["solver"] == "ipopt"), rows[0])
-    print(f"\n{sc.name}, controller {name}, {trace.steps} steps of Ts = {sc.ts_s} s, horizon {base_spec.horizon_s} s, "
-          f"forecast {sc.spec.forecast.type}; solve time = whole controller step; x cpu and dE vs {ref['solver']}")
-    hdr = (f"{'solver':12s} {'build s':>7s} {'wall med':>8s} {'wall p95':>8s} {'wall max':>8s} {'cpu med':>7s} "
-           f"{'cpu p95':>7s} {'x cpu':>6s} {'it med':>6s} {'it max':>6s} {'fallbk':>6s} {'infeas':>6s} "
+        print(f"  done N={ctrl.horizon_steps} {label}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
+    load1 = os.getloadavg()
+    print(f"\n{sc.name}, controller {name}, {trace.steps} steps of Ts = {sc.ts_s} s, forecast {sc.spec.forecast.type}; "
+          "times in ms per whole controller step; x cpu (thread-CPU median ratio) and dE vs ipopt at the same N")
+    hdr = (f"{'N':>4s} {'solver':12s} {'build s':>7s} {'wall med':>8s} {'p95':>7s} {'p99':>7s} {'max':>7s} "
+           f"{'cpu med':>7s} {'x cpu':>6s} {'x wall':>6s} {'it med':>6s} {'fallbk':>6s} {'infeas':>6s} {'rti->ip':>7s} "
            f"{'energy kWh':>10s} {'dE %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
-    print(hdr + "   (times in ms per step)")
+    print(hdr)
     print("-" * len(hdr))
     for r in rows:
+        ref = next((q for q in rows if q["solver"] == "ipopt" and q["N"] == r["N"]), r)
         de = 100.0 * (r["energy_kWh"] - ref["energy_kWh"]) / abs(ref["energy_kWh"])
-        print(f"{r['solver']:12s} {r['build_s']:7.2f} {r['median']:8.2f} {r['p95']:8.2f} {r['max']:8.1f} "
-              f"{r['cpu_med']:7.2f} {r['cpu_p95']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.2f} {r['it_med']:6.1f} "
-              f"{r['it_max']:6d} {r['fallback']:6d} {r['infeasible']:6d} {r['energy_kWh']:10.5f} {de:+8.3f} "
-              f"{r['min_gap']:7.3f} {r['max_dv']:7.3f}" + ("  COLLISION" if r["collision"] else ""))
-    try:
-        import os
-        print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
-              "(wall times include waiting for the CPU; cpu = thread CPU time of the controller step)")
-    except OSError:
-        pass
+        fb = "-" if r["rti_fb"] is None else str(r["rti_fb"])
+        print(f"{r['N']:4d} {r['solver']:12s} {r['build_s']:7.2f} {r['median']:8.2f} {r['p95']:7.2f} {r['p99']:7.2f} "
+              f"{r['max']:7.1f} {r['cpu_med']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.3f} "
+              f"{r['median'] / ref['median']:6.3f} {r['it_med']:6.1f} {r['fallback']:6d} {r['infeasible']:6d} {fb:>7s} "
+              f"{r['energy_kWh']:10.5f} {de:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
+              + ("  COLLISION" if r["collision"] else ""))
+    print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
+          f"{load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs (wall times include waiting for a CPU; cpu = thread "
+          "CPU time of the controller step)")
     return 0
 
 

@@ -5,6 +5,18 @@ import pytest
 from .paths import CONFIGS
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _no_compiled_code_cache():
+    """Tests never depend on (or write) the user's compiled-code cache: CasADi functions run uncompiled.
+
+    ``tests/test_rti.py`` exercises the cache itself in a temporary folder.
+    """
+    mp = pytest.MonkeyPatch()
+    mp.setenv("ECOCACC_CACHE_DIR", "off")
+    yield
+    mp.undo()
+
+
 @pytest.fixture
 def thesis():
     from ecocacc.params import preset

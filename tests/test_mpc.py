@@ -55,7 +55,7 @@ def plans():
 def test_spec_defaults_and_validation():
     s = EcoCACCSpec()
     assert (s.horizon_s, s.dmin_m, s.dmax_m, s.dv_max_mps, s.bk) == (10.0, 2.0, 20.0, 4.0, 1.355)
-    assert s.terminal_costs == ["kinetic", "distance"] and s.solver == "ipopt"
+    assert s.terminal_costs == ["kinetic", "distance"] and s.solver == "rti"
     with pytest.raises(ValueError, match="dmax_m"):
         EcoCACCSpec(dmin_m=5, dmax_m=5)
     with pytest.raises(ValueError, match="twice"):
@@ -198,7 +198,7 @@ def test_slack_only_when_hard_problem_infeasible():
 
 
 def test_failed_solve_falls_back_to_plan_then_safety_law(monkeypatch):
-    ctrl = EcoCACC("eco", EcoCACCSpec(), THESIS.vehicle, THESIS.power_model, TS)
+    ctrl = EcoCACC("eco", EcoCACCSpec(solver="ipopt"), THESIS.vehicle, THESIS.power_model, TS)
     n = ctrl.horizon_steps
     g, vt = cruise_forecast(n)
     first = ctrl.step(0.0, _obs(0, 12.0, 22.0, 22.0, g, vt))
@@ -232,7 +232,7 @@ def test_short_closed_loop_every_solver_agrees():
     t = np.arange(0, 5.01, 1.0)
     trace = trace_from_arrays(t, 20.0 + 0.5 * t, TS, "ramp")
     runs = {}
-    for solver in ("ipopt", "fatrop", "sqp-ipqp"):
+    for solver in ("ipopt", "rti", "fatrop", "sqp-ipqp"):
         ctrl = EcoCACC("eco", EcoCACCSpec(solver=solver), THESIS.vehicle, THESIS.power_model, TS)
         traj = simulate(ctrl, trace, THESIS, make_forecast("perfect", trace), 12.0)
         s = kinematic_summary(traj)

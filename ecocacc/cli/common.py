@@ -8,7 +8,6 @@ import sys
 import click
 
 from ..errors import InputError
-from ..params import ParameterError
 
 
 class UserError(click.ClickException):
@@ -25,6 +24,8 @@ def handle_errors(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from ..params import ParameterError  # here, not at import: pydantic is not needed for --help
+
         try:
             return fn(*args, **kwargs)
         except InputError as exc:
