@@ -13,9 +13,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 from .runner import RunResult  # noqa: E402
 
 
-def _save(fig, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+def _save(fig, path: Path, tight: bool = False) -> None:
+    # Fixed margins (in inches) instead of tight_layout, which draws every figure an extra time (half the
+    # plotting time of a run); tight only where a legend sits outside the axes. Fast PNG compression.
+    if tight:
+        fig.tight_layout()
+    else:
+        w, h = fig.get_size_inches()
+        fig.subplots_adjust(left=0.8 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.4 / h, hspace=0.3)
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 
@@ -151,7 +157,7 @@ def plot_energy_breakdown(result: RunResult, path: Path) -> None:
     ax.grid(alpha=0.3, axis="y")
     ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
     ax.set_title(f"{result.scenario.name}: energy breakdown")
-    _save(fig, path)
+    _save(fig, path, tight=True)
 
 
 def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:
@@ -176,7 +182,7 @@ def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:
         ax_s.set_title(f"R² = {r['r2']:.4f}")
         ax_s.grid(alpha=0.3)
     axes[-1][0].set_xlabel("time [s]")
-    _save(fig, path)
+    _save(fig, path, tight=True)
 
 
 def plot_run(result: RunResult, folder: Path) -> list[Path]:

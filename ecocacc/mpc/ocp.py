@@ -147,6 +147,8 @@ class EcoOcp:
             if power_model is None or ts_s is None:
                 raise TypeError("EcoOcp(spec, vehicle, power_model, ts_s) needs the power model and Ts")
             model = TorqueBrakeModel(model, power_model, ts_s, spec.dmin_m, spec.dmax_m, "coefficients")
+        if spec.solver == "rti":   # the full NLP of an RTI controller (its first step and fallback) is IPOPT's
+            spec = spec.replace(solver="ipopt")
         self.spec = spec
         self.model = model
         self.p = model.vehicle
