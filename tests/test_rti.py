@@ -131,17 +131,18 @@ def test_shift_moves_every_stage_and_rereferences_positions():
         rti.set_solution(v, s, u, sg, sv, lam)
         lam_before = rti.lam.copy()
         rti.shift(by)
+        w = rti._w_in          # the shift writes the next step's starting point into its input buffers
         src = np.minimum(np.arange(n + 1) + by, n)
-        np.testing.assert_allclose(rti.speeds(), v[src])
+        np.testing.assert_allclose(rti.speeds(w), v[src])
         tail = np.maximum(np.arange(n + 1) + by - n, 0)
         expect_s = s[src] + tail * v[-1] * TS
-        np.testing.assert_allclose(rti.dists(), expect_s - expect_s[0], atol=1e-12)
+        np.testing.assert_allclose(rti.dists(w), expect_s - expect_s[0], atol=1e-12)
         usrc = np.minimum(np.arange(n) + by, n - 1)
-        np.testing.assert_allclose(rti.inputs(), u[usrc])
-        np.testing.assert_allclose(rti.slacks()[0], sg[usrc])
-        np.testing.assert_allclose(rti.slacks()[1], sv[usrc])
+        np.testing.assert_allclose(rti.inputs(w), u[usrc])
+        np.testing.assert_allclose(rti.slacks(w)[0], sg[usrc])
+        np.testing.assert_allclose(rti.slacks(w)[1], sv[usrc])
         rows = (usrc[:, None] * rti.ngs + np.arange(rti.ngs)).ravel()
-        np.testing.assert_array_equal(rti.lam, lam_before[rows])
+        np.testing.assert_array_equal(rti._lam_in, lam_before[rows])
 
 
 def test_rti_works_for_a_model_with_other_inputs_and_rows():

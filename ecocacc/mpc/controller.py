@@ -196,8 +196,7 @@ class EcoCACC:
         rti.accept()
         self.rti_steps += 1
         self._last_rti, self._age = rti.w, 0
-        sg, sv = rti.slacks()
-        max_slack = float(max(sg.max(), sv.max()))
+        max_slack = rti.max_slack()
         slack = max_slack > spec.slack_tol
         torque, brake = rti.model.command(rti.state(0), rti.first_input())
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
@@ -233,7 +232,7 @@ class _RtiPlan(Mapping):
     """The open-loop plan of an RTI step, built only when read (plots keep a few plans)."""
 
     def __init__(self, ctrl: EcoCACC, t: float, w: np.ndarray, g: np.ndarray, vt: np.ndarray):
-        self._args = (ctrl, t, w, np.array(g), np.array(vt))
+        self._args = (ctrl, t, w, g, vt)   # fresh arrays of this step: references, no copies
         self._d: dict | None = None
 
     def _data(self) -> dict:

@@ -289,6 +289,8 @@ class RtiOcp:
         self.isv = self.isg + 1
         self.x_scale = np.asarray(self.model.x_scale, float)
         self.u_scale = np.asarray(self.model.u_scale, float)
+        self._v_to_s = self.x_scale[0] * self.ts / self.x_scale[1]   # scaled distance per scaled speed and step
+        self._shifted = False
         self._shift_w, self._shift_lam, self._tail = {}, {}, {}
 
     def _shift_index(self, by: int):
@@ -311,7 +313,7 @@ class RtiOcp:
     def set_solution(self, v: np.ndarray, s: np.ndarray, u: np.ndarray, sigma_g: np.ndarray,
                      sigma_v: np.ndarray, lam_dyn: np.ndarray | None = None) -> None:
         """Load a full solution (physical units: v, s of N+1 samples, u (N, nu), slacks of samples 1..N)."""
-        w = self.w
+        w = self.w = np.zeros(self.nz)   # a new array: plans may hold the previous one
         w[self.iv] = np.asarray(v, float) / self.x_scale[0]
         w[self.is_] = (np.asarray(s, float) - float(s[0])) / self.x_scale[1]
         w[self.iu] = np.asarray(u, float).reshape(self.N, self.nu) / self.u_scale
@@ -324,52 +326,61 @@ class RtiOcp:
         self.initialised = True
 
     def shift(self, by: int = 1) -> None:
-        """Shift the stored solution by ``by`` samples (last stage repeated), positions re-referenced."""
+        """Shift the stored iterate by ``by`` samples into the step's input buffers (last stage repeated,
+        positions re-referenced to the ego now and extrapolated at the old terminal speed)."""
         by = int(min(max(by, 1), self.N))
         iw, il, tail = self._shift_index(by)
-        w_old = self.w
-        vN = w_old[self.iv[-1]] * self.x_scale[0]
-        w = w_old[iw]
-        s = w[self.is_] * self.x_scale[1] + tail * (vN * self.ts)
-        w[self.is_] = (s - s[0]) / self.x_scale[1]
-        self.w = w
-        self.lam = self.lam[il]
+        w_in = self._w_in
+        np.take(self.w, iw, out=w_in)
+        np.take(self.lam, il, out=self._lam_in)
+        s = w_in[1::self.nst]                        # a view: s_0 .. s_N (scaled)
+        s += tail * (self.w[self.iv[-1]] * self._v_to_s)
+        s -= s[0]
+        self._shifted = True
 
     # ------------------------------------------------------------------ step
     def step(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
-        """One RTI step from the stored (shifted) iterate; returns info = [viol, stat, |step|, cost].
+        """One RTI step; returns info = [violation, stationarity, |step|∞, cost/1e4 J] of the new iterate.
 
-        The new iterate is in ``w_out``/``lam_out``; :meth:`accept` makes it the stored one.
+        It starts from the iterate :meth:`shift` put into the input buffers (or, without a shift, from
+        the stored one). The new iterate is in ``w_out``/``lam_out``; :meth:`accept` makes it the stored one.
         """
         n1 = self.N + 1
         self._p[:n1] = g
         self._p[n1:] = vt
         self._v0[0] = v0
-        self._w_in[:] = self.w
-        self._lam_in[:] = self.lam
+        if not self._shifted:
+            self._w_in[:] = self.w
+            self._lam_in[:] = self.lam
+        self._shifted = False
         self._eval()
         return self.info
 
     def accept(self) -> None:
+        """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
         self.w = self.w_out.copy()
-        self.lam = self.lam_out.copy()
+        self.lam, self.lam_out = self.lam_out, self.lam
+        self._buf.set_res(1, memoryview(self.lam_out))
 
     # ------------------------------------------------------------------ views (physical units)
+    def _stages(self, w):
+        return (self.w if w is None else w)[:self.N * self.nst].reshape(self.N, self.nst)
+
     def speeds(self, w=None) -> np.ndarray:
-        w = self.w if w is None else w
-        return w[self.iv] * self.x_scale[0]
+        return (self.w if w is None else w)[0::self.nst] * self.x_scale[0]
 
     def dists(self, w=None) -> np.ndarray:
-        w = self.w if w is None else w
-        return w[self.is_] * self.x_scale[1]
+        return (self.w if w is None else w)[1::self.nst] * self.x_scale[1]
 
     def inputs(self, w=None) -> np.ndarray:
-        w = self.w if w is None else w
-        return w[self.iu] * self.u_scale
+        return self._stages(w)[:, self.nx:self.nx + self.nu] * self.u_scale
 
     def slacks(self, w=None) -> tuple[np.ndarray, np.ndarray]:
-        w = self.w if w is None else w
-        return w[self.isg], w[self.isv]
+        z = self._stages(w)
+        return z[:, self.nx + self.nu], z[:, self.nx + self.nu + 1]
+
+    def max_slack(self, w=None) -> float:
+        return float(self._stages(w)[:, self.nx + self.nu:].max())
 
     def state(self, k: int, w=None) -> np.ndarray:
         w = self.w if w is None else w
