@@ -257,7 +257,8 @@ class EcoOcp:
         g = ca.vertcat(*g_rows)
         nlp = {"x": z, "p": par, "f": cost, "g": g}
         base = "ecocacc_" + spec.solver.replace("-", "_")
-        self.solver = self._nlpsol(base, nlp, True, nx_list, nu_list, ng_list)
+        # the warm-start solver is built on first use (an RTI controller only ever cold-starts IPOPT)
+        self._warm_args, self._solver = (base, nlp, True, nx_list, nu_list, ng_list), None
         if spec.solver == "ipopt":
             self.solver_cold = self._nlpsol(base + "_cold", nlp, False, nx_list, nu_list, ng_list)
         else:
@@ -288,6 +289,12 @@ class EcoOcp:
     def inputs(self, z: np.ndarray) -> np.ndarray:
         """The plan's inputs (N × nu, physical units) from a decision vector."""
         return np.stack([z[self.idx[k]] * self.model.u_scale[j] for j, k in enumerate(self.ukeys)], axis=-1)
+
+    @property
+    def solver(self):
+        if self._solver is None:
+            self._solver = self._nlpsol(*self._warm_args)
+        return self._solver
 
     def _nlpsol(self, name, nlp, warm, nx_list, nu_list, ng_list):
         spec = self.spec
