@@ -74,6 +74,13 @@ def main(argv=None) -> int:
     if args.jit:
         variants += [(sv, True) for sv in solvers if sv != "rti"]
     variants = [(float(h), sv, jit) for h in args.horizons.split(",") for sv, jit in variants]
+    print(f"{sc.name}, controller {name}, {trace.steps} steps of Ts = {sc.ts_s} s, forecast {sc.spec.forecast.type}; "
+          "times in ms per whole controller step; x cpu (thread-CPU median ratio) and dE vs ipopt at the same N")
+    hdr = (f"{'N':>4s} {'solver':12s} {'build s':>7s} {'wall med':>8s} {'p95':>7s} {'p99':>7s} {'max':>7s} "
+           f"{'cpu med':>7s} {'x cpu':>6s} {'x wall':>6s} {'it med':>6s} {'fallbk':>6s} {'infeas':>6s} {'rti->ip':>7s} "
+           f"{'energy kWh':>10s} {'dE %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
+    print(hdr)
+    print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
         spec = base_spec.replace(solver=solver, jit=jit, horizon_s=horizon)
@@ -103,15 +110,7 @@ def main(argv=None) -> int:
                      "energy_kWh": s["model_energy_kWh"], "min_gap": s["min_gap_m"], "max_dv": s["max_abs_dv_mps"],
                      "collision": s["collision"]})
         print(f"  done N={ctrl.horizon_steps} {label}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
-    load1 = os.getloadavg()
-    print(f"\n{sc.name}, controller {name}, {trace.steps} steps of Ts = {sc.ts_s} s, forecast {sc.spec.forecast.type}; "
-          "times in ms per whole controller step; x cpu (thread-CPU median ratio) and dE vs ipopt at the same N")
-    hdr = (f"{'N':>4s} {'solver':12s} {'build s':>7s} {'wall med':>8s} {'p95':>7s} {'p99':>7s} {'max':>7s} "
-           f"{'cpu med':>7s} {'x cpu':>6s} {'x wall':>6s} {'it med':>6s} {'fallbk':>6s} {'infeas':>6s} {'rti->ip':>7s} "
-           f"{'energy kWh':>10s} {'dE %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
-    print(hdr)
-    print("-" * len(hdr))
-    for r in rows:
+        r = rows[-1]
         ref = next((q for q in rows if q["solver"] == "ipopt" and q["N"] == r["N"]), r)
         de = 100.0 * (r["energy_kWh"] - ref["energy_kWh"]) / abs(ref["energy_kWh"])
         fb = "-" if r["rti_fb"] is None else str(r["rti_fb"])
@@ -119,7 +118,8 @@ def main(argv=None) -> int:
               f"{r['max']:7.1f} {r['cpu_med']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.3f} "
               f"{r['median'] / ref['median']:6.3f} {r['it_med']:6.1f} {r['fallback']:6d} {r['infeasible']:6d} {fb:>7s} "
               f"{r['energy_kWh']:10.5f} {de:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
-              + ("  COLLISION" if r["collision"] else ""))
+              + ("  COLLISION" if r["collision"] else ""), flush=True)
+    load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
           f"{load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs (wall times include waiting for a CPU; cpu = thread "
           "CPU time of the controller step)")

@@ -21,14 +21,26 @@ its stage structure:
 - the initial state by equal bounds on ``x0`` (HPIPM takes them as they are).
 
 One RTI step linearises at the shifted previous solution, solves the QP for the full
-primal step and the new multipliers, and takes the full step. The Hessian is the exact
-Hessian of the Lagrangian per stage, made positive definite by a modified LDLᵀ
-factorisation with the inputs first: each pivot is clipped from below (Gill-Murray bound,
-so the factor stays bounded), i.e. where the stage problem is convex in the inputs (the
-b2·T² term) the Hessian is left exactly as it is and only the indefinite state part (the
-bilinear T·ω term, the concave kinetic terminal cost) is lifted to the smallest
-positive definite completion. All of this and the bound arithmetic are one CasADi
-expression graph, compiled once (:mod:`.codecache`), so a step is one call into C.
+primal step and the new multipliers, and takes the full step. Hessian (``STAGE_HESSIAN``):
+
+- ``"exact"`` (default): the exact Hessian of the Lagrangian, stage by stage, terminal
+  stage included (the concave kinetic price −½·bk·m·v_N²). HPIPM's Riccati recursion
+  needs only the reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k to be positive definite, not
+  every stage block, and on these OCPs the input costs provide that. Should a step not
+  be solvable, it fails the KKT check below and IPOPT solves (counted).
+- ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
+  with the inputs first, pivots clipped from below (Gill-Murray bound): a convex QP by
+  construction. It over-states the curvature in speed where the price is bilinear in
+  force and speed: with the evaluator power model (one input, the wheel force) one step
+  from the shifted optimum of highway1's step 1 moved the first input to 248.99 N·m
+  where IPOPT's optimum is 254.17 (exact Hessian: 254.172), and clipping the terminal
+  block as well left a stationarity residual of 0.05 and a 0.09 % energy gap to IPOPT on
+  highway1 with the thesis power model. Kept for models whose reduced Hessian is not
+  positive definite.
+
+All of a step (stage functions mapped over the horizon, the QP, the KKT residual of the
+new iterate) is one CasADi expression graph, and the stage functions are compiled once
+(:mod:`.codecache`), so a step is one call into C.
 
 After the step the KKT residual of the new iterate is computed in the same call:
 the largest violation of the rows and bounds (scaled units) and of the stationarity
@@ -53,6 +65,7 @@ def DMfix(a):
 COST_SCALE = 1.0e4  # J per unit of the scaled objective (as ocp.py)
 PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled units)
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
+STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
 HPIPM_OPTIONS = {"mode": "speed", "iter_max": 50, "warm_start": 0}
 
@@ -143,7 +156,9 @@ class RtiOcp:
         lag = cost + ca.dot(lam, rows)
         # Hessian: inputs first (see _modified_ldl), slacks and x_{k+1} enter linearly
         y = ca.vertcat(u[:nu], x)
-        Hy = _modified_ldl(ca.hessian(lag, y)[0])
+        Hy = ca.hessian(lag, y)[0]
+        if STAGE_HESSIAN == "ldl":
+            Hy = _modified_ldl(Hy)
         perm = list(range(nu, nu + nx)) + list(range(nu))
         Hz = ca.diagcat(Hy[perm, perm], SLACK_REG * SX.eye(2))
         hsp = ca.diagcat(ca.DM.ones(nx + nu, nx + nu), ca.DM.eye(2)).sparsity()
@@ -163,7 +178,8 @@ class RtiOcp:
         pN = SX.sym("pN", 3)
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
         cN = cN if isinstance(cN, SX) else SX(cN)
-        HN = ca.vec(ca.densify(ca.hessian(cN, xN)[0]))
+        HN = ca.hessian(cN, xN)[0]
+        HN = ca.vec(ca.densify(_modified_ldl(HN) if STAGE_HESSIAN == "ldl" else HN))
         term = ca.Function("ecocacc_rti_term", [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
                            ["h", "grad", "cost"])
         return qp, ev, term
