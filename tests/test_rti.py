@@ -73,7 +73,7 @@ def test_rti_closed_loop_agrees_with_ipopt_on_a_few_steps():
         runs[solver] = (np.array(torques), statuses, ctrl)
     rti_torque, rti_status, rti_ctrl = runs["rti"]
     assert rti_status[0] == "Solve_Succeeded" and set(rti_status[1:]) == {"rti"}
-    assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0}
+    assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0, "rti_convex_steps": 0}
     np.testing.assert_allclose(rti_torque, runs["ipopt"][0], atol=0.5)   # N·m, of ~200
     plan = rti_ctrl.step(0.6, _obs(6, 0.0, 21.0, *_ramp(rti_ctrl.horizon_steps, k0=6))).plan
     assert len(plan["t_s"]) == rti_ctrl.horizon_steps + 1 and np.isnan(plan["motor_torque_Nm"][-1])
@@ -92,12 +92,25 @@ def test_rti_failed_step_falls_back_to_ipopt_and_is_counted(monkeypatch):
         return info
 
     monkeypatch.setattr(ctrl.rti, "step", failing)
+    monkeypatch.setattr(ctrl.rti, "retry_convex", lambda: np.full(4, np.nan))
     cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
     assert cmd.status == "ok" and not cmd.fallback and cmd.extra["solver_status"] == "Solve_Succeeded"
     assert ctrl.summary_extra()["rti_fallback_steps"] == 1
     monkeypatch.setattr(ctrl.rti, "step", real_step)
     cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
-    assert cmd.extra["solver_status"] == "rti" and ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1}
+    assert cmd.extra["solver_status"] == "rti"
+    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1}
+
+
+def test_rti_failed_exact_step_retries_convex(monkeypatch):
+    ctrl = EcoCACC("eco", EcoCACCSpec(horizon_s=5.0), THESIS.vehicle, THESIS.power_model, TS)
+    n = ctrl.horizon_steps
+    ctrl.step(0.0, _obs(0, 0.0, 21.0, *_ramp(n)))
+    real_step = ctrl.rti.step
+    monkeypatch.setattr(ctrl.rti, "step", lambda *a: real_step(*a) * np.nan)
+    cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
+    assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
+    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 0, "rti_convex_steps": 1}
 
 
 def test_rti_and_ipopt_both_failing_uses_the_policy(monkeypatch):
@@ -107,6 +120,7 @@ def test_rti_and_ipopt_both_failing_uses_the_policy(monkeypatch):
     ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))      # an accepted RTI step: the plan to fall back on
     planned = ctrl.rti.inputs()[1, 0]
     monkeypatch.setattr(ctrl.rti, "step", lambda *a: np.full(4, np.nan))
+    monkeypatch.setattr(ctrl.rti, "retry_convex", lambda: np.full(4, np.nan))
     real_solve = ctrl.ocp.solve
 
     def failing(*a, **k):

@@ -35,9 +35,11 @@ Counters recorded per step in the Command (and summed by metrics.py):
     forecast, up to tolerances). A step can be both.
 
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
-shifted previous iterate. A step whose KKT residual check fails (QP failure, non-finite
-result, constraint violation or stationarity residual above ``rti_tol_pr``/``rti_tol_du``)
-is replaced by the full IPOPT solve of the same OCP (cold start; then the policy above),
+shifted previous iterate (exact Hessian). A step whose KKT residual check fails (QP failure,
+non-finite result, constraint violation or stationarity residual above
+``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians
+(``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
+OCP (cold start; then the policy above),
 and the RTI restarts from IPOPT's solution; those steps are counted in
 ``rti_fallback_steps`` (summary). The first step is always an IPOPT solve.
 
@@ -92,6 +94,7 @@ class EcoCACC:
         self._age = 0                         # steps since it was computed
         self._last_rti: np.ndarray | None = None   # iterate of the last accepted RTI step (if newer)
         self.rti_fallback_steps = 0
+        self.rti_convex_steps = 0
         self.rti_steps = 0
         if self.rti is not None:
             self.rti.initialised = False
@@ -189,6 +192,13 @@ class EcoCACC:
             viol = stat = np.nan
         spec = self.spec
         if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+            # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
+            try:
+                viol, stat, dstep, _ = rti.retry_convex()
+            except RuntimeError:
+                viol = stat = np.nan
+            self.rti_convex_steps += 1
+        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
             self.rti_fallback_steps += 1
             rti.initialised = False
             return None
@@ -225,7 +235,8 @@ class EcoCACC:
         """Counters for summary.json beyond the common ones."""
         if self.rti is None:
             return {}
-        return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps)}
+        return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
+                "rti_convex_steps": int(self.rti_convex_steps)}
 
 
 class _RtiPlan(Mapping):

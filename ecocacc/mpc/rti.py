@@ -67,7 +67,14 @@ PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled u
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
 STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
-HPIPM_OPTIONS = {"mode": "speed", "iter_max": 50, "warm_start": 0}
+HPIPM_OPTIONS = {"mode": "speed", "iter_max": 15, "warm_start": 0}   # see HPIPM_NOTE
+HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
+# HPIPM_NOTE: in "speed" mode HPIPM often runs to its iteration limit on these QPs without meeting
+# its own (tight) tolerances, while its iterate after ~10 iterations is already accurate to far
+# below what one RTI step achieves: with the evaluator power model, 15 iterations took 3.5 ms
+# and left a stationarity residual of 3e-3 after the step, 50 iterations 8.8 ms and 9e-4
+# (highway1 step 1, N = 100, loaded machine). The rest is corrected at the next sample, and
+# the KKT check guards against a step that is not good enough.
 
 
 def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
@@ -127,7 +134,7 @@ class RtiOcp:
         self.initialised = False
 
     # ------------------------------------------------------------------ build
-    def _stage_functions(self):
+    def _stage_functions(self, hessian: str, sfx: str = ""):
         """SX functions of one stage and of the terminal stage (independent of N: compiled once)."""
         m, spec, nx, nu, nh = self.model, self.spec, self.nx, self.nu, self.nh
         SX = ca.SX
@@ -157,7 +164,7 @@ class RtiOcp:
         # Hessian: inputs first (see _modified_ldl), slacks and x_{k+1} enter linearly
         y = ca.vertcat(u[:nu], x)
         Hy = ca.hessian(lag, y)[0]
-        if STAGE_HESSIAN == "ldl":
+        if hessian == "ldl":
             Hy = _modified_ldl(Hy)
         perm = list(range(nu, nu + nx)) + list(range(nu))
         Hz = ca.diagcat(Hy[perm, perm], SLACK_REG * SX.eye(2))
@@ -169,7 +176,7 @@ class RtiOcp:
         gl = ca.gradient(lag, ca.vertcat(z, x1))
         self._hsp_stage, self._jsp_stage = Hz.sparsity(), J.sparsity()
         # H and J as their nonzeros (column-major), so that mapped outputs concatenate stage by stage
-        qp = ca.Function("ecocacc_rti_stage", [x, u, x1, p, gn, lam],
+        qp = ca.Function("ecocacc_rti_stage" + sfx, [x, u, x1, p, gn, lam],
                          [ca.vertcat(*Hz.nonzeros()), gradz, ca.vertcat(*J.nonzeros()), lb - rows, ub - rows],
                          ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"])
         ev = ca.Function("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
@@ -179,8 +186,8 @@ class RtiOcp:
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
         cN = cN if isinstance(cN, SX) else SX(cN)
         HN = ca.hessian(cN, xN)[0]
-        HN = ca.vec(ca.densify(_modified_ldl(HN) if STAGE_HESSIAN == "ldl" else HN))
-        term = ca.Function("ecocacc_rti_term", [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
+        HN = ca.vec(ca.densify(_modified_ldl(HN) if hessian == "ldl" else HN))
+        term = ca.Function("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
                            ["h", "grad", "cost"])
         return qp, ev, term
 
@@ -196,12 +203,15 @@ class RtiOcp:
             hs[i] = max(fin) if fin else 1.0
         # the model's own row scale when it has one (then the multipliers match the IPOPT OCP's)
         self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
-        stage, stage_kkt, term = self._stage_functions()
+        other = "ldl" if STAGE_HESSIAN == "exact" else "exact"
+        stage, stage_kkt, term = self._stage_functions(STAGE_HESSIAN)
+        stage_c, _, term_c = self._stage_functions("ldl", "_ldl")
         if compile_code:
-            stage = compiled(stage, "the Eco-CACC RTI stage functions")
-            stage_kkt = compiled(stage_kkt, "the Eco-CACC RTI stage functions")
-            term = compiled(term, "the Eco-CACC RTI stage functions")
+            label = "the Eco-CACC RTI stage functions"
+            stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
+            stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
         self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
+        del other
 
         # ---- global sparsity of H and A, and where each stage nonzero goes
         hr, hc = (np.array(a) for a in self._hsp_stage.get_triplet())
@@ -244,43 +254,48 @@ class RtiOcp:
             P = ca.vertcat(G[:N].T, VT[:N].T, VT[1:].T)
             return Xk, Uk, X1, P, G[1:].T, ca.reshape(lam, ngs, N)
 
-        stage_map = stage.map(N, "serial")
+        def make_step(stage, term, kkt_map, name):
+            stage_map = stage.map(N, "serial")
+            wN_of = lambda w: w[N * nst:]  # noqa: E731
+            pN = ca.vertcat(G[N], VT[N], VT[N])
+            Hk, gk, Jk, lbak, ubak = stage_map(*stage_args(W, LAM))
+            HN, gN, _ = term(wN_of(W), pN)
+            h_nz = ca.vertcat(ca.vec(Hk), ca.vec(HN))[h_perm.tolist()]
+            a_nz = ca.vertcat(ca.vec(Jk), -MX.ones(N * nx))[a_perm.tolist()]
+            H = MX(Hsp, h_nz)
+            A = MX(Asp, a_nz)
+            grad = ca.vertcat(ca.vec(gk), gN)
+            lbw_c, ubw_c = lbw.copy(), ubw.copy()
+            lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0], set below
+            v0c = ca.fmin(ca.fmax(V0, float(m.lbx[0])), float(m.ubx[0])) / self.xs[0]
+            sel = np.zeros(self.nz)
+            sel[0] = 1.0
+            lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
+            ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
+            nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
+                     "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False, "inf": HPIPM_INF}
+            qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
+            sol = qpsol(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+            dW = sol["x"]
+            Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
+            # KKT residual of the new iterate
+            viol_k, gl_k, cost_k = kkt_map(*stage_args(Wn, LAMn))
+            _, gNn, cNn = term(wN_of(Wn), pN)
+            gz = gl_k[:nst, :]
+            gx1 = gl_k[nst:, :]
+            gz = gz + ca.vertcat(ca.horzcat(MX.zeros(nx, 1), gx1[:, :N - 1]), MX.zeros(self.nus, N))
+            gradL = ca.vertcat(ca.vec(gz), gNn + gx1[:, N - 1]) + LXn
+            viol = ca.fmax(ca.mmax(viol_k), ca.mmax(ca.fmax(ca.fmax(lbw_m - Wn, Wn - ubw_m), 0)))
+            info = ca.vertcat(viol, ca.norm_inf(gradL), ca.norm_inf(dW), ca.sum2(cost_k) + cNn)
+            return ca.Function(name, [W, LAM, PAR, V0], [Wn, LAMn, info, gradL],
+                               ["w", "lam", "p", "v0"], ["w_next", "lam_next", "info", "gradL"])
+
         kkt_map = stage_kkt.map(N, "serial")
-        wN_of = lambda w: w[N * nst:]  # noqa: E731
-        pN = ca.vertcat(G[N], VT[N], VT[N])
-        Hk, gk, Jk, lbak, ubak = stage_map(*stage_args(W, LAM))
-        HN, gN, _ = term(wN_of(W), pN)
-        h_nz = ca.vertcat(ca.vec(Hk), ca.vec(HN))[h_perm.tolist()]
-        a_nz = ca.vertcat(ca.vec(Jk), -MX.ones(N * nx))[a_perm.tolist()]
-        H = MX(Hsp, h_nz)
-        A = MX(Asp, a_nz)
-        grad = ca.vertcat(ca.vec(gk), gN)
-        lbw_c, ubw_c = lbw.copy(), ubw.copy()
-        lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0], set below
-        v0c = ca.fmin(ca.fmax(V0, float(m.lbx[0])), float(m.ubx[0])) / self.xs[0]
-        sel = np.zeros(self.nz)
-        sel[0] = 1.0
-        lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
-        ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
-        nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
-                 "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False}
-        self.qpsol = ca.conic("ecocacc_rti_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
-        sol = self.qpsol(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
-        dW = sol["x"]
-        Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
-        # KKT residual of the new iterate
-        viol_k, gl_k, cost_k = kkt_map(*stage_args(Wn, LAMn))
-        _, gNn, cNn = term(wN_of(Wn), pN)
-        gz = gl_k[:nst, :]
-        gx1 = gl_k[nst:, :]
-        gz = gz + ca.vertcat(ca.horzcat(MX.zeros(nx, 1), gx1[:, :N - 1]), MX.zeros(self.nus, N))
-        gradL = ca.vertcat(ca.vec(gz), gNn + gx1[:, N - 1]) + LXn
-        viol = ca.fmax(ca.mmax(viol_k), ca.mmax(ca.fmax(ca.fmax(lbw_m - Wn, Wn - ubw_m), 0)))
-        info = ca.vertcat(viol, ca.norm_inf(gradL), ca.norm_inf(dW), ca.sum2(cost_k) + cNn)
-        self.step_fun = ca.Function("ecocacc_rti_step", [W, LAM, PAR, V0], [Wn, LAMn, info, gradL],
-                                    ["w", "lam", "p", "v0"], ["w_next", "lam_next", "info", "gradL"])
+        self.step_fun = make_step(stage, term, kkt_map, "ecocacc_rti_step")
+        self.step_fun_convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl")
         # zero-copy evaluation: preallocated arguments and results
         self._buf, self._eval = self.step_fun.buffer()
+        self._buf_c, self._eval_c = self.step_fun_convex.buffer()
         self._p = np.zeros(2 * N + 2)
         self._v0 = np.zeros(1)
         self._w_in = np.zeros(self.nz)
@@ -289,10 +304,11 @@ class RtiOcp:
         self.lam_out = np.zeros(self.ng)
         self.info = np.zeros(4)
         self.grad_lagrangian = np.zeros(self.nz)   # stationarity residual per variable (diagnostics)
-        for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
-            self._buf.set_res(i, memoryview(a))
+        for buf in (self._buf, self._buf_c):
+            for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
+                buf.set_arg(i, memoryview(a))
+            for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
+                buf.set_res(i, memoryview(a))
 
     def _index_arrays(self) -> None:
         """Index arrays of the layout and of the shift by 1..N stages (computed once)."""
@@ -372,11 +388,18 @@ class RtiOcp:
         self._eval()
         return self.info
 
+    def retry_convex(self) -> np.ndarray:
+        """The same step again (same starting point and data) with every stage Hessian made positive
+        definite (modified LDL): a convex QP whatever the exact Hessian was, a shorter step."""
+        self._eval_c()
+        return self.info
+
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
         self.w = self.w_out.copy()
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
+        self._buf_c.set_res(1, memoryview(self.lam_out))
 
     # ------------------------------------------------------------------ views (physical units)
     def _stages(self, w):
