@@ -35,10 +35,10 @@ Counters recorded per step in the Command (and summed by metrics.py):
     forecast, up to tolerances). A step can be both.
 
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
-shifted previous iterate (exact Hessian). A step whose KKT residual check fails (QP failure,
+shifted previous iterate. A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
-``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians
-(``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
+``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians when the
+RTI uses exact ones (``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
 OCP (cold start; then the policy above),
 and the RTI restarts from IPOPT's solution; those steps are counted in
 ``rti_fallback_steps`` (summary). The first step is always an IPOPT solve.
@@ -193,11 +193,12 @@ class EcoCACC:
         spec = self.spec
         if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
-            try:
-                viol, stat, dstep, _ = rti.retry_convex()
-            except RuntimeError:
-                viol = stat = np.nan
-            self.rti_convex_steps += 1
+            if rti.step_fun_convex is not None:
+                try:
+                    viol, stat, dstep, _ = rti.retry_convex()
+                except RuntimeError:
+                    viol = stat = np.nan
+                self.rti_convex_steps += 1
         if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
             self.rti_fallback_steps += 1
             rti.initialised = False
