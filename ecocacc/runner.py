@@ -103,6 +103,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type,
                            **kinematic_summary(traj, controller_model(ctrl))}
+        extra = getattr(ctrl, "summary_extra", None)   # controller-specific counters (e.g. rti_fallback_steps)
+        if extra is not None:
+            summaries[name].update(extra())
     # "by the controller's own model": the baseline's trajectory priced by each controller's model
     base = trajectories.get(scenario.baseline)
     for name, ctrl in controllers.items():
