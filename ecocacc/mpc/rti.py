@@ -23,25 +23,20 @@ its stage structure:
 One RTI step linearises at the shifted previous solution, solves the QP for the full
 primal step and the new multipliers, and takes the full step. Hessian (``STAGE_HESSIAN``):
 
-- ``"exact"``: the exact Hessian of the Lagrangian, stage by stage. HPIPM's Riccati recursion
+- ``"exact"`` (default): the exact Hessian of the Lagrangian, stage by stage, terminal
+  stage included (the concave kinetic price −½·bk·m·v_N²). HPIPM's Riccati recursion
   needs only the reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k to be positive definite, not
-  every stage block. A step that fails the KKT check is retried with the ``"ldl"``
-  Hessian, then IPOPT solves (counted). Not the default: on the whole of highway1 with the
-  evaluator power model 1525 of 2195 steps needed the retry and the closed loop used 4 %
-  more energy than with ``"ldl"`` (HPIPM's Riccati met indefinite reduced Hessians).
-- ``"ldl"`` (default): every stage block made positive definite by a modified LDLᵀ factorisation
+  every stage block, and on these OCPs the input costs provide that. Should a step not
+  be solvable, it fails the KKT check below and IPOPT solves (counted).
+- ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
   with the inputs first, pivots clipped from below (Gill-Murray bound): a convex QP by
   construction. It over-states the curvature in speed where the price is bilinear in
   force and speed: with the evaluator power model (one input, the wheel force) one step
   from the shifted optimum of highway1's step 1 moved the first input to 248.99 N·m
   where IPOPT's optimum is 254.17 (exact Hessian: 254.172), and clipping the terminal
   block as well left a stationarity residual of 0.05 and a 0.09 % energy gap to IPOPT on
-  highway1 with the thesis power model. Over whole cycles it is robust (no step replaced
-  by IPOPT on highway1, 9 of 13680 on udds) and within 0.002 % of IPOPT's energy on
-  highway1 (thesis power model). The terminal block (the concave kinetic price
-  −½·bk·m·v_N²) is kept exact in both variants: the input costs keep the Riccati
-  recursion positive definite, and clipping it too slowed convergence at the end of the
-  horizon (the 0.09 % above).
+  highway1 with the thesis power model. Kept for models whose reduced Hessian is not
+  positive definite.
 
 All of a step (stage functions mapped over the horizon, the QP, the KKT residual of the
 new iterate) is one CasADi expression graph, and the stage functions are compiled once
@@ -70,16 +65,24 @@ def DMfix(a):
 COST_SCALE = 1.0e4  # J per unit of the scaled objective (as ocp.py)
 PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled units)
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
-STAGE_HESSIAN = "ldl"   # "ldl": stage blocks made positive definite (modified LDL); "exact": as they are
+STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
-HPIPM_OPTIONS = {"mode": "speed", "iter_max": 50, "warm_start": 0}   # see HPIPM_NOTE
+HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0}   # see HPIPM_NOTE
 HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
-# HPIPM_NOTE: in "speed" mode HPIPM often runs to its iteration limit on these QPs without meeting
-# its own (tight) tolerances, while its iterate after ~10 iterations is already accurate to far
-# below what one RTI step achieves: with the evaluator power model, 15 iterations took 3.5 ms
-# and left a stationarity residual of 3e-3 after the step, 50 iterations 8.8 ms and 9e-4
-# (highway1 step 1, N = 100, loaded machine). The rest is corrected at the next sample, and
-# the KKT check guards against a step that is not good enough.
+# HPIPM_NOTE: HPIPM's "robust" mode, not "speed". With the evaluator power model (one input, the
+# wheel force; the battery power nearly linear in it) the QP is nearly an LP in some directions
+# (where in [dmin, dmax] the plan ends). In "speed" mode HPIPM's iterate after its 15 (or even 100)
+# iterations was inaccurate enough that repeated RTI steps on one fixed problem, started at IPOPT's
+# optimum, jumped between plans ending at dmin and at dmax (stationarity 0.1-8, no convergence);
+# in closed loop 1525 of 2199 highway1 steps failed the KKT check with the exact Hessian and were
+# retaken with the modified-LDL Hessian, whose over-stated curvature gives very short steps: the RTI
+# lagged IPOPT while the ego closes the gap (gap 10.5 m vs 9.4 m after 5 s of highway1) and the
+# whole cycle differed by +0.65 % in energy (controller model and evaluator; now +0.011 %). In "robust" mode the same fixed-problem iterations stay at
+# IPOPT's optimum (stationarity 2e-6, step 3e-6 -> 1e-14) and over highway1's first 300 steps no
+# step needed the LDL retry or IPOPT (stationarity median 2e-6, p95 7e-4; before: 0.034 and 0.64),
+# at about 1.3x the CPU of a "speed" step (benchmarks/README.md). 15 iterations: 30 gave the same
+# closed loop within 0.002 % in energy. With the thesis power model (curvature b2·T² in the input)
+# "speed" mode had been accurate enough.
 
 
 def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
@@ -191,7 +194,7 @@ class RtiOcp:
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
         cN = cN if isinstance(cN, SX) else SX(cN)
         HN = ca.hessian(cN, xN)[0]
-        HN = ca.vec(ca.densify(HN))   # the terminal block is kept exact in both variants (module docstring)
+        HN = ca.vec(ca.densify(_modified_ldl(HN) if hessian == "ldl" else HN))
         term = ca.Function("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
                            ["h", "grad", "cost"])
         return qp, ev, term
@@ -210,13 +213,11 @@ class RtiOcp:
         self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
         other = "ldl" if STAGE_HESSIAN == "exact" else "exact"
         stage, stage_kkt, term = self._stage_functions(STAGE_HESSIAN)
-        convex_retry = STAGE_HESSIAN != "ldl"
-        stage_c, _, term_c = self._stage_functions("ldl", "_ldl") if convex_retry else (None, None, None)
+        stage_c, _, term_c = self._stage_functions("ldl", "_ldl")
         if compile_code:
             label = "the Eco-CACC RTI stage functions"
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
-            if convex_retry:
-                stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
+            stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
         self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
         del other
 
@@ -299,10 +300,10 @@ class RtiOcp:
 
         kkt_map = stage_kkt.map(N, "serial")
         self.step_fun = make_step(stage, term, kkt_map, "ecocacc_rti_step")
-        self.step_fun_convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl") if convex_retry else None
+        self.step_fun_convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl")
         # zero-copy evaluation: preallocated arguments and results
         self._buf, self._eval = self.step_fun.buffer()
-        self._buf_c, self._eval_c = self.step_fun_convex.buffer() if convex_retry else (None, None)
+        self._buf_c, self._eval_c = self.step_fun_convex.buffer()
         self._p = np.zeros(2 * N + 2)
         self._v0 = np.zeros(1)
         self._w_in = np.zeros(self.nz)
@@ -311,7 +312,7 @@ class RtiOcp:
         self.lam_out = np.zeros(self.ng)
         self.info = np.zeros(4)
         self.grad_lagrangian = np.zeros(self.nz)   # stationarity residual per variable (diagnostics)
-        for buf in (b for b in (self._buf, self._buf_c) if b is not None):
+        for buf in (self._buf, self._buf_c):
             for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
                 buf.set_arg(i, memoryview(a))
             for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
@@ -398,8 +399,6 @@ class RtiOcp:
     def retry_convex(self) -> np.ndarray:
         """The same step again (same starting point and data) with every stage Hessian made positive
         definite (modified LDL): a convex QP whatever the exact Hessian was, a shorter step."""
-        if self._eval_c is None:       # the stage Hessians are convexified already: nothing else to try
-            return np.full(4, np.nan)
         self._eval_c()
         return self.info
 
@@ -408,8 +407,7 @@ class RtiOcp:
         self.w = self.w_out.copy()
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
-        if self._buf_c is not None:
-            self._buf_c.set_res(1, memoryview(self.lam_out))
+        self._buf_c.set_res(1, memoryview(self.lam_out))
 
     # ------------------------------------------------------------------ views (physical units)
     def _stages(self, w):
