@@ -54,6 +54,33 @@ def test_rti_converges_to_ipopt_on_a_fixed_problem():
     assert cost * 1e4 == pytest.approx(exact.cost_J, rel=1e-4)
 
 
+def test_rti_stays_at_ipopt_optimum_with_the_evaluator_model():
+    """Repeated RTI steps on one fixed problem, started at IPOPT's optimum, must stay there.
+
+    With the evaluator power model (one input, battery power nearly linear in the wheel force) the QP is
+    nearly an LP in some directions; HPIPM in "speed" mode then returned inaccurate steps (stationarity
+    0.15-7.8 here, first input 280 N off) and the closed loop lagged IPOPT (issue 9); "robust" mode keeps
+    the iterate at the optimum (stationarity 2e-6)."""
+    from ecocacc.controller_model import build_controller_model
+
+    spec = EcoCACCSpec(horizon_s=10.0)
+    assert spec.power_model == "evaluator"
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    n = ctrl.horizon_steps
+    g, vt = _ramp(n, v0=16.0, a=0.8, gap=12.0)   # the target pulls away: the ego closes in from 12 m
+    exact = ctrl.ocp.solve(16.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    rti = ctrl.rti
+    for _ in range(6):
+        viol, stat, _, _ = rti.step(16.0, g, vt)
+        rti.accept()
+        assert viol < 1e-6 and stat < 1e-4
+    np.testing.assert_allclose(rti.inputs()[:, 0], exact.inputs[:, 0], atol=1.0)   # N, of ~1000
+    np.testing.assert_allclose(rti.speeds(), exact.speed_mps, atol=1e-3)
+
+
 def test_rti_closed_loop_agrees_with_ipopt_on_a_few_steps():
     """First step by IPOPT, then one SQP step per sample: the same inputs as full IPOPT solves."""
     runs = {}
