@@ -5,7 +5,8 @@ solver runs the same closed loop in the same process, one after the other, and t
 reports per-step time of the whole controller step (wall median / p95 / p99 / max, thread
 CPU median and its ratio to IPOPT's at the same horizon), iterations, fallback and
 infeasible steps, RTI steps replaced by IPOPT, and the closed-loop energy by the
-controller's power model with its difference to IPOPT's; the load average before and
+controller's power model with its difference to IPOPT's (and the difference of the evaluator's
+battery energy, `dE ev`); the load average before and
 after is printed (the machine may be shared: compare ratios, not absolute times).
 
     PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers rti,ipopt,...]
@@ -29,7 +30,9 @@ from ecocacc.closedloop import simulate  # noqa: E402
 from ecocacc.forecast import make_forecast  # noqa: E402
 from ecocacc.metrics import kinematic_summary  # noqa: E402
 from ecocacc.mpc.spec import SOLVERS  # noqa: E402
+from ecocacc.qss import evaluate  # noqa: E402
 from ecocacc.registry import CONTROLLER_TYPES  # noqa: E402
+from ecocacc.runner import controller_model  # noqa: E402
 from ecocacc.scenario import load_scenario  # noqa: E402
 from ecocacc.traces import TargetTrace  # noqa: E402
 
@@ -78,7 +81,7 @@ def main(argv=None) -> int:
           "times in ms per whole controller step; x cpu (thread-CPU median ratio) and dE vs ipopt at the same N")
     hdr = (f"{'N':>4s} {'solver':12s} {'build s':>7s} {'wall med':>8s} {'p95':>7s} {'p99':>7s} {'max':>7s} "
            f"{'cpu med':>7s} {'x cpu':>6s} {'x wall':>6s} {'it med':>6s} {'fallbk':>6s} {'infeas':>6s} {'rti->ip':>7s} "
-           f"{'energy kWh':>10s} {'dE %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
+           f"{'energy kWh':>10s} {'dE %':>8s} {'dE ev %':>8s} {'min gap':>7s} {'max|dv|':>7s}")
     print(hdr)
     print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
@@ -97,7 +100,9 @@ def main(argv=None) -> int:
 
         ctrl.step = timed_step
         traj = simulate(ctrl, trace, sc.preset, forecast, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
-        s = kinematic_summary(traj)
+        s = kinematic_summary(traj, controller_model(ctrl))   # energy by the controller's own power model
+        c = traj.columns
+        ev = evaluate(np.maximum(c["ego_speed_mps"], 0.0), c["gap_m"], sc.ts_s, sc.preset, getattr(sc, "qss_params", None))
         it = traj.columns["iterations"][:-1]
         cpu_ms = 1e3 * np.asarray(cpu)
         solve_ms = traj.columns["solve_time_s"][:-1] * 1e3
@@ -107,17 +112,18 @@ def main(argv=None) -> int:
                      "max": s["solve_ms_max"], "rti_fb": extra.get("rti_fallback_steps"), "cpu_med": float(np.median(cpu_ms)), "cpu_p95": float(np.percentile(cpu_ms, 95)),
                      "it_med": float(np.median(it)), "it_max": int(it.max()),
                      "fallback": s["fallback_steps"], "infeasible": s["infeasible_steps"],
-                     "energy_kWh": s["model_energy_kWh"], "min_gap": s["min_gap_m"], "max_dv": s["max_abs_dv_mps"],
+                     "energy_kWh": s["model_energy_kWh"], "eval_kWh": ev.totals["energy_kWh"], "min_gap": s["min_gap_m"], "max_dv": s["max_abs_dv_mps"],
                      "collision": s["collision"]})
         print(f"  done N={ctrl.horizon_steps} {label}: {traj.steps} steps, {traj.wall_time_s:.1f} s", file=sys.stderr)
         r = rows[-1]
         ref = next((q for q in rows if q["solver"] == "ipopt" and q["N"] == r["N"]), r)
         de = 100.0 * (r["energy_kWh"] - ref["energy_kWh"]) / abs(ref["energy_kWh"])
+        de_ev = 100.0 * (r["eval_kWh"] - ref["eval_kWh"]) / abs(ref["eval_kWh"])
         fb = "-" if r["rti_fb"] is None else str(r["rti_fb"])
         print(f"{r['N']:4d} {r['solver']:12s} {r['build_s']:7.2f} {r['median']:8.2f} {r['p95']:7.2f} {r['p99']:7.2f} "
               f"{r['max']:7.1f} {r['cpu_med']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.3f} "
               f"{r['median'] / ref['median']:6.3f} {r['it_med']:6.1f} {r['fallback']:6d} {r['infeasible']:6d} {fb:>7s} "
-              f"{r['energy_kWh']:10.5f} {de:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
+              f"{r['energy_kWh']:10.5f} {de:+8.4f} {de_ev:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
               + ("  COLLISION" if r["collision"] else ""), flush=True)
     load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
