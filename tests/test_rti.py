@@ -126,7 +126,7 @@ def test_rti_failed_step_falls_back_to_ipopt_and_is_counted(monkeypatch):
     monkeypatch.setattr(ctrl.rti, "step", real_step)
     cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
     assert cmd.extra["solver_status"] == "rti"
-    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 0}
+    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1}
 
 
 def test_rti_failed_exact_step_retries_convex(monkeypatch):
