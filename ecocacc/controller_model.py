@@ -301,6 +301,10 @@ EVAL_SPEED_STEP_MPS = 0.5
 EVAL_FORCE_STEP_N = 10.0
 EVAL_SMOOTH_N = 30.0
 EVAL_TABLE_DT_S = 1e-4
+# P is read at sqrt(v̄² + e²) − e: smooth and even in v̄ around standstill, where the table steps from
+# the standstill power (inverter off) to the moving one. A plain clip at v̄ = 0 put a kink exactly
+# where a stopped plan sits (v = 0 active): IPOPT stalled there (urban, issue 8). Our choice, e = 0.05.
+STANDSTILL_SMOOTH_MPS = 0.05
 
 
 def _force_knots(f_lo: float, f_hi: float) -> np.ndarray:
@@ -390,6 +394,8 @@ def _evaluator_surface(preset: VehiclePreset, qss_params):
     key = preset.vehicle.model_dump_json() + q.model_dump_json()
     if key not in _TABLES:
         vg, fg, chem, edge = evaluator_power_table(preset, q)
+        vg = vg.copy()
+        vg[0] = 0.0   # the row of v̄ = 1 mm/s (standstill corrected) is the knot v = 0: no kink at the clip
         sm = _smooth_in_force(chem, EVAL_FORCE_STEP_N, EVAL_SMOOTH_N)
         fk = _force_knots(fg[0], fg[-1])
         P = np.stack([np.interp(fk, fg, row) for row in sm])
@@ -455,11 +461,13 @@ class EvaluatorModel(ControllerModel):
     def power_W(self, v_mean, force_N):
         """P(v̄, F): the smoothed evaluator battery power (symbolic or numpy)."""
         vg, fk = self._vg, self._fk
+        e = STANDSTILL_SMOOTH_MPS
         if _is_symbolic(v_mean, force_N):
-            vc = ca.fmin(ca.fmax(v_mean, vg[0]), vg[-1])
+            vc = ca.fmin(ca.sqrt(v_mean * v_mean + e * e) - e, vg[-1])
             fc = ca.fmin(ca.fmax(force_N, fk[0]), fk[-1])
             return self._spline(ca.vertcat(vc, fc))
-        v = np.clip(np.asarray(v_mean, float), vg[0], vg[-1])
+        v = np.asarray(v_mean, float)
+        v = np.clip(np.sqrt(v * v + e * e) - e, vg[0], vg[-1])
         f = np.clip(np.asarray(force_N, float), fk[0], fk[-1])
         v, f = np.broadcast_arrays(v, f)
         out = self._spline(np.vstack([v.ravel(), f.ravel()]))
