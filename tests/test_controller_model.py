@@ -130,3 +130,39 @@ def test_one_preset_registry_and_no_silent_inheritance():
     assert qss_params_for(custom) == qss_params_for(preset("bmw-i3"))
     with pytest.raises(ParameterError):
         qss_params_for("mycar")
+
+
+@pytest.mark.parametrize("v0, gap", [(1.1505710100002406, 8.463959160541329), (1.0188870069108953, 7.16298254106438)])
+def test_ipopt_converges_creeping_towards_a_stopped_target(v0, gap):
+    """Urban (UDDS 340-630 s), 90-96 s: the ego creeps at ~1 m/s towards a stopped target. With the
+    evaluator power model clipped at v̄ = 1 mm/s the cold IPOPT solve (the RTI's fallback) stalled
+    on a stationarity residual ~0.1 at the stop (the kink sat where v = 0 is active) and hit
+    max_iter; the states are two of those failing steps."""
+    from ecocacc.mpc.ocp import EcoOcp
+    from ecocacc.mpc.spec import EcoCACCSpec
+
+    spec = EcoCACCSpec()
+    model = build_controller_model(preset("thesis"), "evaluator", TS, spec.dmin_m, spec.dmax_m)
+    ocp = EcoOcp(spec, model)
+    n = ocp.N
+    sol = ocp.solve(v0, np.full(n + 1, gap), np.zeros(n + 1))
+    assert sol.success, (sol.status, sol.iterations)
+    assert sol.iterations < spec.max_iter
+    gaps = gap - sol.dist_m
+    assert gaps.min() >= spec.dmin_m - 1e-3
+    assert sol.speed_mps.min() >= -1e-6
+    assert sol.speed_mps[-1] < 1e-2          # it stops behind the stopped target
+
+
+def test_evaluator_power_is_smooth_through_standstill():
+    """P(v̄, F) has a continuous slope through v̄ = 0 (even in v̄, slope 0 at rest) and meets the
+    standstill power. The clip at 1 mm/s had slope 0 below and ~600-1400 W/(m/s) just above."""
+    model = build_controller_model(preset("thesis"), "evaluator", TS, 2.0, 20.0)
+    d = 1e-3
+    for f in (-500.0, 0.0, 200.0):
+        slopes = [(float(model.power_W(v + d, f)) - float(model.power_W(v, f))) / d for v in (0.0, d, 2 * d)]
+        assert max(abs(s) for s in slopes) < 100.0, slopes            # W per m/s: no step in slope
+        assert slopes[0] < slopes[1] < slopes[2]                       # and it grows continuously
+        assert float(model.power_W(-d, f)) == pytest.approx(float(model.power_W(d, f)), abs=1e-9)
+    # at rest with no force: the evaluator's standstill power (auxiliaries only, inverter off)
+    assert float(model.power_W(0.0, 0.0)) == pytest.approx(float(model._P[0][np.argmin(np.abs(model._fk))]), rel=0.02)
