@@ -301,9 +301,10 @@ EVAL_SPEED_STEP_MPS = 0.5
 EVAL_FORCE_STEP_N = 10.0
 EVAL_SMOOTH_N = 30.0
 EVAL_TABLE_DT_S = 1e-4
-# P is read at sqrt(v̄² + e²) − e: smooth and even in v̄ around standstill, where the table steps from
-# the standstill power (inverter off) to the moving one. A plain clip at v̄ = 0 put a kink exactly
-# where a stopped plan sits (v = 0 active): IPOPT stalled there (urban, issue 8). Our choice, e = 0.05.
+# P is read at v̄²/sqrt(v̄² + e²) (= v̄ − e²/(2v̄) + ..., 1.3 mm/s low at 1 m/s): smooth and even
+# in v̄ around standstill, where the table steps from the standstill power (inverter off) to the
+# moving one. The clip at v̄ = 1 mm/s put a kink exactly where a stopped plan sits (v = 0 active):
+# IPOPT stalled there (urban, issue 8). Our choice, e = 0.05 m/s.
 STANDSTILL_SMOOTH_MPS = 0.05
 
 
@@ -463,11 +464,11 @@ class EvaluatorModel(ControllerModel):
         vg, fk = self._vg, self._fk
         e = STANDSTILL_SMOOTH_MPS
         if _is_symbolic(v_mean, force_N):
-            vc = ca.fmin(ca.sqrt(v_mean * v_mean + e * e) - e, vg[-1])
+            vc = ca.fmin(v_mean * v_mean / ca.sqrt(v_mean * v_mean + e * e), vg[-1])
             fc = ca.fmin(ca.fmax(force_N, fk[0]), fk[-1])
             return self._spline(ca.vertcat(vc, fc))
         v = np.asarray(v_mean, float)
-        v = np.clip(np.sqrt(v * v + e * e) - e, vg[0], vg[-1])
+        v = np.clip(v * v / np.sqrt(v * v + e * e), vg[0], vg[-1])
         f = np.clip(np.asarray(force_N, float), fk[0], fk[-1])
         v, f = np.broadcast_arrays(v, f)
         out = self._spline(np.vstack([v.ravel(), f.ravel()]))
