@@ -132,15 +132,7 @@ def check_output_dir(out: str | Path, kind: str, overwrite: bool = False, option
                 raise InputError(name, option, Problem(f"holds files this tool did not write ({', '.join(foreign[:3])}"
                                                        f"{', ...' if len(foreign) > 3 else ''})"),
                                  "move them out first; --overwrite replaces only what a run wrote")
-    base = _nearest_existing(absolute.parent)
-    if not base.is_dir():
-        raise InputError(name, option, Problem(f"{base} is a file, not a folder"), "a path whose parents are folders")
-    try:
-        probe = tempfile.mkdtemp(prefix=".ecocacc-probe-", dir=base)
-        os.rmdir(probe)
-    except OSError as exc:
-        raise InputError(name, option, Problem(f"cannot write in {base} ({exc.strerror or type(exc).__name__})"),
-                         "a folder you can write to") from None
+    _check_writable_parent(absolute.parent, name, option)
     return out
 
 
@@ -154,7 +146,13 @@ def check_output_file(out: str | Path, option: str = "-o") -> Path:
     name = str(out)
     if out.is_dir():
         raise InputError(name, option, Problem("is a folder"), "a file name, e.g. table.parquet")
-    base = _nearest_existing(Path(os.path.abspath(out)).parent)
+    _check_writable_parent(Path(os.path.abspath(out)).parent, name, option)
+    return out
+
+
+def _check_writable_parent(parent: Path, name: str, option: str) -> None:
+    """The nearest existing ancestor of ``parent`` is a folder we can create entries in (probed)."""
+    base = _nearest_existing(parent)
     if not base.is_dir():
         raise InputError(name, option, Problem(f"{base} is a file, not a folder"), "a path whose parents are folders")
     try:
@@ -163,7 +161,6 @@ def check_output_file(out: str | Path, option: str = "-o") -> Path:
     except OSError as exc:
         raise InputError(name, option, Problem(f"cannot write in {base} ({exc.strerror or type(exc).__name__})"),
                          "a folder you can write to") from None
-    return out
 
 
 def _umask() -> int:
