@@ -64,23 +64,25 @@ def check_speeds(vehicle, max_target_mps: float, initial_speed_mps: float | None
                          f"a speed up to the vehicle's top speed {top:.1f} m/s")
 
 
+ENVELOPE_PROBLEMS = (
+    ("qss_over_battery_power_steps",
+     "the battery could not deliver the power needed on {n} steps (energy figures are not physical)"),
+    ("qss_over_torque_steps", "{n} steps need more motor torque than the envelope"),
+    ("qss_over_speed_steps", "{n} steps above the motor speed limit"),
+    ("qss_over_battery_current_steps", "{n} steps beyond the battery's current limits"),
+)
+"""The evaluator's envelope counters of a summary and the warning each non-zero count gives."""
+
+
 def result_problems(run: dict[str, Any]) -> list[str]:
     """What is impossible or unsafe in one controller's summary (empty: plausible)."""
     out = []
     if run.get("collision"):
         out.append(f"collision (minimum gap {run.get('min_gap_m', float('nan')):.2f} m)")
-    n = run.get("qss_over_battery_power_steps", 0)
-    if n:
-        out.append(f"the battery could not deliver the power needed on {n} steps (energy figures are not physical)")
-    n = run.get("qss_over_torque_steps", 0)
-    if n:
-        out.append(f"{n} steps need more motor torque than the envelope")
-    n = run.get("qss_over_speed_steps", 0)
-    if n:
-        out.append(f"{n} steps above the motor speed limit")
-    n = run.get("qss_over_battery_current_steps", 0)
-    if n:
-        out.append(f"{n} steps beyond the battery's current limits")
+    for key, message in ENVELOPE_PROBLEMS:
+        n = run.get(key, 0)
+        if n:
+            out.append(message.format(n=n))
     bal = run.get("energy_balance_relative")
     if bal is not None and not (bal <= BALANCE_TOL):
         out.append(f"the energy balance does not close (relative residual {bal:.2g})")
