@@ -1,9 +1,8 @@
 """Energy evaluation of closed-loop runs: the QSS evaluator on every trajectory, savings.
 
 :func:`evaluate` (pure) gives an :class:`Evaluation` of a set of
-trajectories; :func:`evaluate_run` records one in a run result: it fills ``result.energy`` (one
-:class:`~ecocacc.qss.EnergyResult` per controller), ``result.frames['energy']``
-(written as ``energy.parquet``) and the energy keys of every summary
+trajectories: one :class:`~ecocacc.qss.EnergyResult` per controller, the per-step
+table written as ``energy.parquet``, and the energy keys of every summary
 (DESIGN §6): ``energy_kWh`` (battery electrochemical energy drawn,
 Σ Voc·I·Ts), ``wh_per_km``, and for every controller but the baseline
 ``savings_pct`` and ``savings_corrected_pct``.
@@ -191,17 +190,3 @@ def evaluate(trajectories: Mapping[str, Trajectory], baseline: str | None,
     frame = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["controller", *ENERGY_COLUMNS])
     return Evaluation(MappingProxyType(energies), MappingProxyType({k: MappingProxyType(v) for k, v in summaries.items()}),
                       frame, MappingProxyType({n: tuple(r.messages) for n, r in energies.items()}))
-
-
-def evaluate_run(result, qss_params: QSSParams | None = None) -> dict[str, EnergyResult]:
-    """:func:`evaluate` on a run's trajectories, its results recorded in ``result`` (summaries, frames, energy)."""
-    if qss_params is None:
-        qss_params = getattr(result.scenario, "qss_params", None)
-    ev = evaluate(result.trajectories, result.scenario.baseline, qss_params)
-    for name, summary in ev.summaries.items():
-        result.summaries.setdefault(name, {}).update(summary)
-        result.trajectories[name].messages.extend(f"evaluator: {m}" for m in ev.messages[name])
-    result.frames["energy"] = ev.frame
-    if hasattr(result, "energy"):
-        result.energy.update(ev.energies)
-    return dict(ev.energies)

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 
 from . import interrupt
 from .errors import InputError
 from .closedloop import Trajectory, simulate
-from .evaluation import evaluate_run
+from .evaluation import evaluate as evaluate_trajectories
 from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
 from .plausibility import result_problems
@@ -20,13 +21,15 @@ from .scenario import Scenario
 
 @dataclass(frozen=True)
 class RunResult:
+    """One scenario's run, built once by :func:`run_scenario` and read-only after that."""
+
     scenario: Scenario
-    trajectories: dict[str, Trajectory]
-    summaries: dict[str, dict] = field(default_factory=dict)
-    frames: dict[str, pd.DataFrame] = field(default_factory=dict)
+    trajectories: Mapping[str, Trajectory]
+    summaries: Mapping[str, Mapping[str, Any]] = field(default_factory=lambda: MappingProxyType({}))
+    frames: Mapping[str, pd.DataFrame] = field(default_factory=lambda: MappingProxyType({}))
     """Further per-step tables written as NAME.parquet (the evaluator's `energy`)."""
-    energy: dict = field(default_factory=dict)
-    """The evaluator's EnergyResult per controller (filled by ecocacc.evaluation.evaluate_run)."""
+    energy: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    """The evaluator's EnergyResult per controller (:class:`ecocacc.evaluation.Evaluation`)."""
 
     def summary(self) -> dict:
         return {
@@ -43,7 +46,7 @@ class RunResult:
             "forecast_spec": self.scenario.spec.forecast.model_dump(),
             **({"evaluator_params": self.scenario.qss_params.model_dump()}
                if getattr(self.scenario, "qss_params", None) is not None else {}),
-            "runs": self.summaries,
+            "runs": {name: dict(s) for name, s in self.summaries.items()},
         }
 
 
@@ -79,9 +82,10 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     """Simulate the controllers of ``scenario``; kinematic summaries filled.
 
     ``only`` restricts the run to those controllers (and the baseline). With
-    ``evaluate`` (default) the backward evaluator then fills the energy keys
-    of the summaries and ``frames['energy']`` (:mod:`ecocacc.evaluation`)
-    and every summary gets ``problems`` and ``plausible``
+    ``evaluate`` (default) the backward evaluator's verdict
+    (:func:`ecocacc.evaluation.evaluate`, pure) adds the energy keys to the
+    summaries, ``frames['energy']`` and ``energy``, and every summary gets
+    ``problems`` and ``plausible``
     (:mod:`ecocacc.plausibility`). ``on_controller(name)`` is called before
     each controller's run (for per-controller progress).
     """
@@ -115,11 +119,21 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
 
             summaries[name]["model_power_model"] = model.power_model_name
             summaries[name]["baseline_model_energy_kWh"] = model_energy_J(base, model) / J_PER_KWH
-    result = RunResult(scenario, trajectories, summaries)
+    frames: dict[str, pd.DataFrame] = {}
+    energies: Mapping[str, Any] = {}
     if evaluate:
-        evaluate_run(result)
-        for summary in result.summaries.values():
+        ev = evaluate_trajectories(trajectories, scenario.baseline, getattr(scenario, "qss_params", None))
+        energies, frames["energy"] = ev.energies, ev.frame
+        for name, energy_keys in ev.summaries.items():
+            summaries[name].update(energy_keys)
+            if ev.messages[name]:
+                traj = trajectories[name]
+                trajectories[name] = replace(traj, messages=[*traj.messages,
+                                                             *(f"evaluator: {m}" for m in ev.messages[name])])
+        for summary in summaries.values():
             problems = result_problems(summary)
             summary["problems"] = problems
             summary["plausible"] = not problems
-    return result
+    return RunResult(scenario, MappingProxyType(trajectories),
+                     MappingProxyType({n: MappingProxyType(s) for n, s in summaries.items()}),
+                     MappingProxyType(frames), MappingProxyType(dict(energies)))
