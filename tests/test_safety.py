@@ -249,6 +249,24 @@ def test_bad_input_is_one_line(tmp_path, monkeypatch, case):
     assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists() and _leftovers(tmp_path) == []
 
 
+BAD_COMMAND_LINES = {
+    "unknown option": (["simulate", "--bogus"], ["simulate", "'--bogus'", "simulate --help"]),
+    "unknown command": (["simulat"], ["'simulat'", "--help"]),
+    "missing argument": (["compare"], ["compare", "RUN_DIRS", "compare --help"]),
+    "bad choice": (["compare", "--format", "xx", "r"], ["'--format'", "'xx'", "'table'"]),
+    "option without its value": (["simulate", "s.yaml", "--only"], ["simulate", "'--only'", "requires an argument"]),
+    "top-level unknown option": (["--bogus"], ["'--bogus'"]),
+    "not a number": (["evaluate", "t.csv", "--ts-s", "abc"], ["evaluate", "'--ts-s'", "'abc'"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_COMMAND_LINES))
+def test_bad_command_line_is_one_line(case):
+    args, fragments = BAD_COMMAND_LINES[case]
+    line = _one_error_line(_run(args), *fragments)
+    assert "Usage:" not in line and len(line) < 300
+
+
 def test_trailing_blank_lines_in_a_trace_are_fine(tmp_path):
     s = _scenario(tmp_path, trace=SHORT_TRACE + "\n\n")
     assert _run(["simulate", s, "-o", tmp_path / "r", "-q", "--no-plots"]).exit_code == 0

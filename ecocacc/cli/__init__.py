@@ -7,6 +7,11 @@ Subcommand modules are imported only when their command runs (``LAZY``), so
 ``ecocacc --version`` and ``ecocacc --help`` do not load pandas, scipy,
 matplotlib or CasADi. ``--help`` lists the commands with the one-line help
 recorded in ``LAZY`` (a test checks it against each command's own help).
+
+A bad command line (unknown option or command, missing argument, a value of
+the wrong kind) is one line too, ``Error: ecocacc simulate: No such option
+'--bogus'. (see 'ecocacc simulate --help')``, exit status 2, instead of
+click's usage block.
 """
 
 from __future__ import annotations
@@ -35,6 +40,21 @@ LAZY: dict[str, tuple[str, str, str]] = {
 }
 
 
+class OneLineUsageError(click.UsageError):
+    """A click usage error shown as one ``Error:`` line naming the command (exit status 2)."""
+
+    def show(self, file=None):
+        where = self.ctx.command_path if self.ctx is not None else "ecocacc"
+        message = " ".join(self.format_message().split())
+        click.echo(f"Error: {where}: {message} (see '{where} --help')", err=True)
+
+
+def _one_line(exc: click.UsageError, where: click.Context | None = None) -> OneLineUsageError:
+    one = OneLineUsageError(exc.format_message(), exc.ctx if exc.ctx is not None else where)
+    one.exit_code = exc.exit_code
+    return one
+
+
 class LazyGroup(click.Group):
     """A click group whose subcommands are imported on first use."""
 
@@ -50,6 +70,28 @@ class LazyGroup(click.Group):
             module, attr, _ = self.lazy[name]
             self.add_command(getattr(importlib.import_module(f"{__name__}.{module}"), attr), name)
         return super().get_command(ctx, name)
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except OneLineUsageError:
+            raise
+        except click.UsageError as exc:
+            raise _one_line(exc) from None
+
+    def invoke(self, ctx):
+        # the subcommand's own command line is parsed in here (its make_context)
+        words = [*getattr(ctx, "_protected_args", ()), *ctx.args]
+        try:
+            return super().invoke(ctx)
+        except OneLineUsageError:
+            raise
+        except click.UsageError as exc:
+            where = None
+            if exc.ctx is None and words and words[0] in self.list_commands(ctx):
+                # an error raised before the subcommand's context exists: name the subcommand anyway
+                where = click.Context(self.get_command(ctx, words[0]), info_name=words[0], parent=ctx)
+            raise _one_line(exc, where) from None
 
     def format_commands(self, ctx, formatter):
         rows = []
