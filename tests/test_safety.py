@@ -570,8 +570,22 @@ def test_progress_off_a_terminal_logs_every_tenth_and_each_controller():
     for name in ("acc", "eco"):
         mine = [ln for ln in lines if ln.startswith(f"sc/{name}:")]
         assert mine[0] == f"sc/{name}: started" and mine[-1].startswith(f"sc/{name}: done, 1000 steps")
-        assert len(mine) == 2 + 9  # 10 %, 20 %, ... 90 %
-    assert "ETA 18s" in lines[1]  # 100 of 1000 steps in 2 s: 18 s to go, from the average rate
+        assert len(mine) == 2 + 8  # 25 %, 35 %, ... 95 %: nothing before LOG_AFTER_S = 5 s, then every 10 %
+    assert "ETA 15s" in lines[1]  # 250 of 1000 steps in 5 s: 15 s to go, from the average rate
+
+
+def test_progress_off_a_terminal_quick_controller_two_lines():
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    out, clock = io.StringIO(), _Clock()
+    with Progress("sc", {"acc": 2200}, stream=out, tty=False, clock=clock) as p:
+        p.start("acc")
+        for _ in range(22):
+            clock.t += 0.05
+            p.update(100)
+    assert out.getvalue().splitlines() == ["sc/acc: started", "sc/acc: done, 2200 steps in 1s"]
 
 
 def test_progress_off_a_terminal_logs_every_30_s_when_slow():

@@ -3,9 +3,10 @@
 On a terminal: one bar per controller, named, with an ETA from the average
 rate since that controller started (steady, not the jumpy last-few-updates
 estimate), finished with a newline so each controller keeps its own line.
-Off a terminal (CI, nohup, ``2> log``): one log line per controller at every
-further ~10 % or 30 s, whichever comes first, and one when it finishes.
-Runs shorter than ``min_steps`` in total show nothing.
+Off a terminal (CI, nohup, ``2> log``): one line when a controller starts
+and one when it finishes, and, once it has run for ``LOG_AFTER_S``, a line at
+every further ~10 % or 30 s, whichever comes first (so a controller done in
+a second writes two lines, not eleven). Runs shorter than ``min_steps`` in total show nothing.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import TextIO
 
 LOG_EVERY_FRACTION = 0.1
 LOG_EVERY_S = 30.0
+LOG_AFTER_S = 5.0
 REDRAW_S = 0.2
 
 
@@ -83,6 +85,8 @@ class Progress:
             frac = self.done / self.total if self.total else 0.0
             if self.total and self.done >= self.total:
                 return  # the 'done' line follows
+            if now - self.t0 < LOG_AFTER_S:
+                return
             if frac - self._last_log_frac >= LOG_EVERY_FRACTION - 1e-12 or now - self._last_log_t >= LOG_EVERY_S:
                 self._log(None)
                 self._last_log_frac = frac
