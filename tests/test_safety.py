@@ -694,3 +694,29 @@ def test_output_files_have_normal_permissions(one_run, tmp_path, cmd):
     finally:
         os.umask(old)
     assert stat.S_IMODE(out.stat().st_mode) == 0o644
+
+
+def test_two_identical_runs_give_identical_results(tmp_path):
+    """Issue 10 acceptance: two runs of one scenario, in two fresh processes, give bit-identical energies
+    and time series (no dependence on hash seeds, thread timing or the state of the code cache)."""
+    import pandas as pd
+
+    t = np.arange(0, 20.1, 1.0)
+    v = 15 + 5 * np.sin(t / 4)
+    trace = "t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v))
+    s = _scenario(tmp_path, text=MPC_SCENARIO.replace("eco: {type: eco-cacc, horizon_s: 10}",
+                                                      "eco: {type: eco-cacc, horizon_s: 5}\n"
+                                                      "  optimal: {type: offline-optimal}"), trace=trace)
+    outs = []
+    for k, seed in enumerate(("1", "2")):
+        out = tmp_path / f"out{k}"
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        subprocess.run([sys.executable, "-m", "ecocacc", "simulate", str(s), "-o", str(out), "-q", "--no-plots"],
+                       cwd=tmp_path, check=True, env=env, capture_output=True)
+        outs.append(out)
+    runs = [json.loads((o / "summary.json").read_text())["runs"] for o in outs]
+    for name in ("acc", "eco", "optimal"):
+        assert runs[0][name]["energy_kWh"] == runs[1][name]["energy_kWh"], name
+    cols = ["ego_pos_m", "ego_speed_mps", "motor_torque_Nm", "brake_force_N"]
+    a, b = (pd.read_parquet(o / "timeseries.parquet")[cols] for o in outs)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
