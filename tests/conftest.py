@@ -43,3 +43,29 @@ def bundled_runs():
         return cache[name]
 
     return get
+
+
+def _scenario_of(item) -> str | None:
+    """The bundled scenario a parametrised test looks at (``udds``, ``hwfet.yaml`` ...), or None."""
+    callspec = getattr(item, "callspec", None)
+    if callspec is None:
+        return None
+    for value in callspec.params.values():
+        if isinstance(value, str) and (CONFIGS / f"{value.removesuffix('.yaml')}.yaml").is_file():
+            return value.removesuffix(".yaml")
+    return None
+
+
+def pytest_collection_modifyitems(config, items):
+    """Slow tests of one bundled scenario share one xdist group.
+
+    ``.ci/run`` runs the slow suite on two processes (``-n 2 --dist loadgroup``);
+    every test of, say, udds then runs in the process that simulated udds once
+    (the ``bundled_runs`` cache is per process), instead of both simulating it.
+    Without xdist the mark does nothing.
+    """
+    for item in items:
+        if item.get_closest_marker("slow") is not None:
+            name = _scenario_of(item)
+            if name is not None:
+                item.add_marker(pytest.mark.xdist_group(name))
