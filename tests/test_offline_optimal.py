@@ -92,6 +92,84 @@ def test_solver_failure_falls_back_without_crashing(stop_and_go):
     assert s["min_gap_m"] > 0
 
 
+def test_nlp_reports_iterations_and_progress_lines(stop_and_go):
+    """Issue 10 item 7: every NLP iteration reaches the reporter (count, infeasibility), and
+    off a terminal the progress reporter prints a first and a last status line."""
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    pr = preset("thesis")
+    seen = []
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.optimum.nlp import solve_full_info
+
+    model = build_controller_model(pr, "evaluator", 0.1, 2.0, 20.0)
+    tr = stop_and_go
+    plan = solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.05, 0.02, 1e6, 1e6,
+                           max_iter=15, on_iteration=lambda it, inf, phase: seen.append((it, inf)))
+    assert [it for it, _ in seen] == list(range(len(seen))) and len(seen) == plan.iterations + 1
+    assert all(np.isfinite(inf) and inf >= 0 for _, inf in seen)
+    assert seen[0][1] > seen[-1][1] or seen[-1][1] < 1e-6  # the guess is not feasible; iterations improve it
+    buf = io.StringIO()
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(max_iter=12), pr, tr, 0.1)
+    with Progress("t", {"optimal": tr.steps}, stream=buf, tty=False, min_steps=0) as bar:
+        bar.start("optimal")
+        simulate(ctrl, tr, pr, PerfectForecast(tr), 12.0, progress=bar.update)
+    lines = buf.getvalue().splitlines()
+    assert "t/optimal: solving the whole-trace NLP (600 intervals, ipopt)" in lines, lines
+    assert any(ln.startswith("t/optimal: NLP ") and "12 iterations" in ln for ln in lines), lines
+
+
+INTERRUPT_SCENARIO = """\
+name: intr
+target:
+  trace: trace.csv
+  initial_gap_m: 12
+baseline: acc
+controllers:
+  acc: {type: fixed-gap, gap_m: 12}
+  optimal: {type: offline-optimal}
+"""
+
+
+def test_sigint_inside_the_optimum_nlp_exits_130_and_writes_nothing(tmp_path):
+    """Issue 10 items 2 and 7: Ctrl-C while IPOPT solves the whole-trace NLP stops the run (exit 130)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    t = np.arange(0, 300.1, 1.0)
+    v = np.clip(12 + 8 * np.sin(t / 20), 0, None)
+    (tmp_path / "trace.csv").write_text("t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v)))
+    (tmp_path / "s.yaml").write_text(INTERRUPT_SCENARIO)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", "s.yaml", "-o", str(out), "--no-plots"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines = []
+    while True:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "solving the whole-trace NLP" in line:
+            break
+    assert any("solving the whole-trace NLP" in ln for ln in lines), "".join(lines)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)  # a hang guard; it stops at the next iteration
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "optimal: NLP Solve" not in err
+    assert not out.exists()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
+
+
 def test_spec_errors(tmp_path):
     text = (CONFIGS / "highway1.yaml").read_text().replace("{type: offline-optimal}",
                                                             "{type: offline-optimal, dv_max_mps: -1}")

@@ -6,6 +6,10 @@ estimate), finished with a newline so each controller keeps its own line.
 Off a terminal (CI, nohup, ``2> log``): one log line per controller at every
 further ~10 % or 30 s, whichever comes first, and one when it finishes.
 Runs shorter than ``min_steps`` in total show nothing.
+
+A long computation inside one step (the optimum's whole-trace NLP) reports
+through :func:`active` and :meth:`Progress.status`: a status line on a
+terminal, off it a log line at most every 30 s (and the first and last).
 """
 
 from __future__ import annotations
@@ -17,6 +21,13 @@ from typing import TextIO
 LOG_EVERY_FRACTION = 0.1
 LOG_EVERY_S = 30.0
 REDRAW_S = 0.2
+
+_ACTIVE: list["Progress"] = []
+
+
+def active() -> "Progress | None":
+    """The innermost enabled :class:`Progress` now open (``with``), or None (quiet, tests, library use)."""
+    return _ACTIVE[-1] if _ACTIVE else None
 
 
 def _fmt_s(seconds: float) -> str:
@@ -49,9 +60,13 @@ class Progress:
         self._last_log_frac = 0.0
 
     def __enter__(self) -> "Progress":
+        if self.enabled:
+            _ACTIVE.append(self)
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if self in _ACTIVE:
+            _ACTIVE.remove(self)
         if self.enabled and self.name is not None and exc_type is None:
             self._finish()
         elif self.enabled and self.tty and self.name is not None:
@@ -96,6 +111,24 @@ class Progress:
             self.total = int(total)
         if self.enabled and self.name is not None:
             self.update(int(done) - self.done)
+
+    def status(self, text: str, force: bool = False) -> None:
+        """A status of the present item (e.g. solver iterations) without changing its count.
+
+        Terminal: the item's line shows ``text`` (redrawn at most every 0.2 s). Off a terminal:
+        one log line at most every 30 s; ``force`` logs it anyway (first and last status)."""
+        if not self.enabled or self.name is None:
+            return
+        now = self.clock()
+        if self.tty:
+            if force or now - self._last_draw >= REDRAW_S:
+                self.stream.write(f"\r{self.label}/{self.name}: {text} ({_fmt_s(now - self.t0)} elapsed)   ")
+                self.stream.flush()
+                self._last_draw = now
+        elif force or now - self._last_log_t >= LOG_EVERY_S:
+            self.stream.write(f"{self.label}/{self.name}: {text}\n")
+            self.stream.flush()
+            self._last_log_t = now
 
     # ------------------------------------------------------------------
     def _eta(self, now: float) -> str:

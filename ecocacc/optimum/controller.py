@@ -84,6 +84,10 @@ class OfflineOptimalSpec(Frozen):
     max_iter: int = Field(1000, ge=10, le=20000, description="IPOPT iteration limit of the one big solve.")
     tolerance: float = Field(1e-8, gt=0, lt=1e-2, description="IPOPT tol (our choice).")
     linear_solver: str = Field("mumps", description="IPOPT linear solver (ma27 needs HSL; mumps always present).")
+    solver: Literal["ipopt", "fatrop"] = Field(
+        "ipopt", description="NLP solver of the whole-trace problem: ipopt (sparse MUMPS factorisation of the "
+        "banded KKT system) or fatrop (structure-exploiting interior point, stage-wise Riccati). Same NLP, same "
+        "stage-ordered variables; benchmarks/bench_optimum.py compares them. Our choice: ipopt, by measurement.")
 
     @model_validator(mode="after")
     def _check(self):
@@ -135,12 +139,27 @@ class OfflineOptimal:
         guess = None
         if self.guess is not None and obs.k == 0:
             guess = self.guess
+        from ..cli.progress import active
+
+        bar = active()
+        n = len(target_pos) - 1 - obs.k
+        on_iteration = None
+        if bar is not None:
+            bar.status(f"solving the whole-trace NLP ({n} intervals, {s.solver})", force=True)
+
+            def on_iteration(it: int, infeasibility: float, phase: str) -> None:
+                bar.status(f"NLP {phase}: iteration {it}, infeasibility {infeasibility:.1e}")
+
         self.plan = solve_full_info(
             self.model, target_pos[obs.k:], self.trace.speed_mps[obs.k:],
             max(obs.ego_speed_mps, 0.0), obs.gap_m, s.dv_max_mps,
             s.tracking_margin_gap_m, s.tracking_margin_dv_mps, s.gap_penalty_J_per_m, s.dv_penalty_J_per_mps,
             s.max_iter, s.tolerance, s.linear_solver, guess=guess,
-            end_state=self.end_state if s.end_state == "baseline" else None)
+            end_state=self.end_state if s.end_state == "baseline" else None, solver=s.solver,
+            on_iteration=on_iteration)
+        if bar is not None:
+            bar.status(f"NLP {self.plan.status}, {self.plan.iterations} iterations, "
+                       f"{self.plan.solve_time_s:.0f} s", force=True)
         self._k0 = obs.k
         self._target_pos = target_pos
         if self.plan.success:
@@ -150,6 +169,24 @@ class OfflineOptimal:
 
             self._fallback = FixedGapACC(f"{self.name}-fallback", FixedGapSpec(gap_m=0.5 * (s.dmin_m + s.dmax_m)),
                                          self.p, self.ts)
+
+    def summary_extra(self) -> dict:
+        """The plan's solver figures and its end-state prices for summary.json.
+
+        ``optimum_end_gap_price_J_per_m`` / ``optimum_end_speed_price_J_per_mps``: the multipliers
+        of the end-state equalities, i.e. d(optimal model energy)/d(final gap) and /d(final speed):
+        the first-order energy of the optimum ending elsewhere (used to compare it with a
+        controller that ends in another state, tests/test_offline_optimal.py)."""
+        if self.plan is None:
+            return {}
+        x = self.plan.extra
+        out = {"optimum_plan_status": self.plan.status, "optimum_plan_iterations": int(self.plan.iterations),
+               "optimum_plan_solve_time_s": float(self.plan.solve_time_s),
+               "optimum_plan_energy_kWh": float(self.plan.cost_J) / 3.6e6}
+        for key in ("end_gap_price_J_per_m", "end_speed_price_J_per_mps"):
+            if key in x and self.plan.success:
+                out[f"optimum_{key}"] = float(x[key])
+        return out
 
     def _split(self, delta_N: float, torque0: float, brake0: float, lim: float) -> tuple[float, float]:
         """Planned (torque0, brake0) with a wheel-force correction delta: brake first while braking."""

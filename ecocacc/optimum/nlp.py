@@ -36,6 +36,11 @@ import numpy as np
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+WINDOW_S = 200.0
+STRIDE_S = 150.0
+# the whole-trace solve from the stitched windows: it starts near the optimum
+WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
+                "fatrop": {"mu_init": 1e-5}}
 
 
 @dataclass
@@ -56,21 +61,180 @@ class FullInfoPlan:
     inputs: np.ndarray | None = None
 
 
+def _guess_arrays(model, VT, v0_mps, gap0_m, guess):
+    """Initial guess (speed N+1, gap N+1, inputs N × nu) from a recorded trajectory or target following."""
+    p = model.vehicle
+    h = float(model.ts_s)
+    N = len(VT) - 1
+    nu = model.nu
+    if guess is None:
+        vg = VT.copy()
+        vg[0] = v0_mps
+        dg = np.full(N + 1, gap0_m)
+        acc = np.diff(vg) / h
+        cruise = model.cruise_input(vg[:-1], np.clip(dg[:-1], model.dmin_m, model.dmax_m)).reshape(N, nu)
+        f_cruise = model.input_force_N(cruise.T) if nu > 1 else cruise[:, 0]
+        f_req = p.mass_kg * acc + np.asarray(f_cruise, float).ravel()
+        k = p.gear_ratio / p.wheel_radius_m
+        tq = np.clip(f_req / k, -p.motor_torque_max_Nm, p.motor_torque_max_Nm)
+        br = np.clip(tq * k - f_req, 0.0, p.brake_force_max_N)
+        ug = model.input_from_command(tq, br).reshape(N, nu)
+    elif "inputs" in guess:
+        vg, dg = (np.asarray(guess[k], dtype=float).copy() for k in ("speed_mps", "gap_m"))
+        ug = np.asarray(guess["inputs"], float).reshape(N, nu).copy()
+    else:
+        vg, dg = (np.asarray(guess[k], dtype=float).copy() for k in ("speed_mps", "gap_m"))
+        ug = model.input_from_command(np.asarray(guess["torque_Nm"], float),
+                                      np.asarray(guess["brake_N"], float)).reshape(N, nu)
+    return vg, dg, ug
+
+
+def _consistent_inputs(model, vg, dg, VT, ug, iterations: int = 4):
+    """Inputs with which the controller model's step reproduces the guess's speeds (Newton, all steps at once).
+
+    A recorded closed-loop trajectory comes from the plant (continuous integration, friction brake
+    that never pushes backwards); its inputs put the model a little off, and at standstill a held
+    brake would drive the model backwards. Re-solving the inputs for the recorded speeds makes the
+    guess satisfy the speed dynamics, so the solver starts close to feasible.
+    """
+    import casadi as ca
+
+    nu = model.nu
+    v, d, vt0, vt1 = (ca.SX.sym(n) for n in ("v", "d", "vt0", "vt1"))
+    u = ca.SX.sym("u", nu)
+    v1 = model.step(ca.vertcat(v, 0.0), u, ca.vertcat(d, vt0, vt1))[0]
+    # the direction in input space along which the force at the wheel changes (motor first)
+    dirn = np.zeros(nu)
+    dirn[0] = 1.0
+    a = ca.SX.sym("a")
+    r = ca.substitute(v1, u, u + a * ca.DM(dirn))
+    fn = ca.Function("v1", [v, d, u, vt0, vt1, a], [r, ca.jacobian(r, a)]).map(len(ug))
+    alpha = np.zeros(len(ug))
+    args = (vg[:-1], np.maximum(dg[:-1], 0.0), ug.T, VT[:-1], VT[1:])
+    for _ in range(iterations):
+        r, j = (np.asarray(o).ravel() for o in fn(*args, alpha))
+        alpha -= (r - vg[1:]) / np.where(np.abs(j) > 1e-12, j, 1e-12)
+    out = ug + alpha[:, None] * dirn[None, :]
+    return np.clip(out, model.lbu, model.ubu)
+
+
+def solver_setup(solver: str, max_iter: int, tol: float, linear_solver: str, layout: dict,
+                 options: dict | None = None) -> tuple[str, dict]:
+    """(CasADi plugin, options) of the whole-trace NLP for ``solver`` ("ipopt" or "fatrop").
+
+    IPOPT: monotone barrier from mu_init = 1e-3 (the baseline guess is feasible and
+    close; the adaptive rule spent most iterations raising and lowering mu again, see
+    benchmarks/bench_optimum.py). fatrop: the stage structure given explicitly.
+    """
+    common = {"print_time": False, "error_on_fail": False}
+    if solver == "ipopt":
+        ip = {"print_level": 0, "sb": "yes", "linear_solver": linear_solver, "max_iter": max_iter, "tol": tol,
+              "acceptable_tol": 1e-6, "mu_strategy": "monotone", "mu_init": 1e-3, **(options or {})}
+        return "ipopt", {**common, "ipopt": ip}
+    if solver == "fatrop":
+        fo = {"print_level": 0, "max_iter": max_iter, "tol": tol, "mu_init": 1e-3, **(options or {})}
+        return "fatrop", {**common, "structure_detection": "manual", "N": layout["N"], "nx": layout["nx"],
+                          "nu": layout["nu"], "ng": layout["ng"], "fatrop": fo}
+    raise ValueError(f"unknown solver {solver!r} (ipopt or fatrop)")
+
+
 def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0_mps: float, gap0_m: float,
                     dv_max_mps: float, margin_gap_m: float, margin_dv_mps: float,
                     gap_penalty: float, dv_penalty: float, max_iter: int = 1000, tol: float = 1e-8,
                     linear_solver: str = "mumps", guess: dict | None = None,
-                    end_state: tuple[float, float] | None = None) -> FullInfoPlan:
+                    end_state: tuple[float, float] | None = None, solver: str = "ipopt",
+                    solver_options: dict | None = None, on_iteration=None,
+                    window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S) -> FullInfoPlan:
+    """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
+
+    Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
+    1.5 windows, the trace is first solved window by window: window i covers ``window_s``
+    from its start, begins in the state the previous window's plan reached at its stride
+    ``stride_s`` and ends in the guess's (baseline's) state at its end (the last window in
+    ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
+    close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
+    and only has to settle the junctions, so its iterations do not grow with the trace.
+    If a window fails, the whole-trace NLP starts from ``guess`` instead.
+    """
+    h = float(model.ts_s)
+    P = np.asarray(target_pos_m, dtype=float)
+    VT = np.asarray(target_speed_mps, dtype=float)
+    N = len(P) - 1
+    W = int(round(window_s / h)) if window_s else 0
+    S = int(round(stride_s / h)) if window_s else 0
+    args = (dv_max_mps, margin_gap_m, margin_dv_mps, gap_penalty, dv_penalty, max_iter, tol, linear_solver)
+    if not W or not 0 < S < W or N <= 1.5 * W:
+        return solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=guess, end_state=end_state, solver=solver,
+                          solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
+    t0 = time.perf_counter()
+    vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)
+    vg, dg, ug = vg.copy(), dg.copy(), ug.copy()
+    starts = list(range(0, N, S))
+    starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
+    win_iters, win_time, ok_all = 0, 0.0, True
+    va, ga = float(v0_mps), float(gap0_m)
+    for i, a in enumerate(starts):
+        last = i == len(starts) - 1
+        b = N if last else min(a + W, N)
+        end = end_state if last else (float(vg[b]), float(dg[b]))
+        sub = {"speed_mps": vg[a:b + 1], "gap_m": dg[a:b + 1], "inputs": ug[a:b]}
+        plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args, guess=sub, end_state=end, solver=solver,
+                          solver_options=solver_options,
+                          on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}"))
+        win_iters += plan.iterations
+        win_time += plan.solve_time_s
+        if not plan.success:
+            ok_all = False
+            break
+        keep = (b - a) if last else S
+        vg[a:a + keep + 1], dg[a:a + keep + 1] = plan.speed_mps[:keep + 1], plan.gap_m[:keep + 1]
+        ug[a:a + keep] = plan.inputs[:keep]
+        va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
+    windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
+               "windows_ok": bool(ok_all)}
+    if ok_all:
+        start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
+        opts = {**WARM_OPTIONS.get(solver, {}), **(solver_options or {})}
+    else:
+        start, opts = guess, solver_options
+    plan = solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=start, end_state=end_state, solver=solver,
+                      solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"))
+    plan.extra.update(windows)
+    plan.solve_time_s = time.perf_counter() - t0
+    plan.message += (f"; started from {len(starts)} windows of {window_s:g} s ({win_iters} iterations, "
+                     f"{win_time:.1f} s)" if ok_all else f"; a window failed ({windows}), started from the guess")
+    return plan
+
+
+def _phase(report, phase: str):
+    if report is None:
+        return None
+    return lambda it, inf: report(it, inf, phase)
+
+
+def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0_mps: float, gap0_m: float,
+               dv_max_mps: float, margin_gap_m: float, margin_dv_mps: float,
+               gap_penalty: float, dv_penalty: float, max_iter: int = 1000, tol: float = 1e-8,
+               linear_solver: str = "mumps", guess: dict | None = None,
+               end_state: tuple[float, float] | None = None, solver: str = "ipopt",
+               solver_options: dict | None = None, on_iteration=None) -> FullInfoPlan:
     """Solve the whole-trace NLP with ``model`` (a ControllerModel); never raises on solver failure.
 
     ``end_state``: (final speed m/s, final gap m) imposed as equalities, or None (free end).
-    ``guess``: {speed_mps, gap_m, torque_Nm, brake_N} arrays (N+1, N+1, N, N).
+    ``guess``: {speed_mps, gap_m, torque_Nm, brake_N} arrays (N+1, N+1, N, N), or the model's
+    inputs directly as ``inputs`` (N × nu) instead of torque and brake.
+    ``solver``: "ipopt" or "fatrop" (same NLP, stage-ordered); ``solver_options`` override
+    the plugin's options. ``on_iteration(iteration, infeasibility)`` (optional; in
+    :func:`solve_full_info` ``(iteration, infeasibility, phase)``) is called
+    after every solver iteration (infeasibility: the largest constraint violation, in the
+    rows' scaled units); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
+    next iteration and is raised here, never returned as a result.
     """
     import casadi as ca
 
+    from .. import interrupt
+
     t0 = time.perf_counter()
-    h = float(model.ts_s)
-    p = model.vehicle
     P = np.asarray(target_pos_m, dtype=float)
     VT = np.asarray(target_speed_mps, dtype=float)
     N = len(P) - 1
@@ -87,109 +251,183 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     e = model.stage_energy(x, u, pk)
     nh = len(model.lbh)
     hrow = model.path(x, u, pk) if nh else ca.SX(0, 1)
-    stage = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow]).map(N, "serial")
+    # cse: the stage energy repeats the step's RK4; merged, the Hessian has half the instructions
+    stage = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow],
+                        {"cse": True}).map(N, "serial")
 
-    Vh = ca.MX.sym("V", N + 1)
-    Dh = ca.MX.sym("D", N + 1)
-    Uh = ca.MX.sym("U", nu, N)
-    SG = ca.MX.sym("SG", N)
-    SV = ca.MX.sym("SV", N)
+    # Stage-ordered variables (fatrop's layout; IPOPT sees the same banded NLP):
+    # stage k < N: [v_k, d_k | u_k, σg_k, σv_k]; stage N: [v_N, d_N | σg_N, σv_N]
+    nw = 2 + nu + 2
+    W = ca.MX.sym("W", nw, N)
+    XN = ca.MX.sym("XN", 4)
+    z = ca.vertcat(ca.vec(W), XN)
+    Vh = ca.horzcat(W[0, :], XN[0])
+    Dh = ca.horzcat(W[1, :], XN[1])
+    Uh = W[2:2 + nu, :]
+    SG = ca.horzcat(W[2 + nu, :], XN[2])
+    SV = ca.horzcat(W[3 + nu, :], XN[3])
     Vv, Dv = Vh * vs_, Dh * D_SCALE
     Uv = Uh * ca.DM(us_)
-    vn, dsn, en, hn = stage(Vv[:-1].T, Dv[:-1].T, Uv, VT[:-1][None, :], VT[1:][None, :])
+    vn, dsn, en, hn = stage(Vv[:, :-1], Dv[:, :-1], Uv, VT[:-1][None, :], VT[1:][None, :])
     dP = np.diff(P)
-    g_dyn_v = (Vv[1:] - vn.T) / vs_
-    g_dyn_d = (Dv[1:] - (Dv[:-1] + dP - dsn.T)) / D_SCALE
-    dvv = VT[1:] - Vv[1:]
-    g_glo = Dv[1:] + SG
-    g_ghi = Dv[1:] - SG
-    g_dlo = dvv + SV
-    g_dhi = dvv - SV
-    energy = ca.sum2(en)
-    obj = energy / COST_SCALE + (gap_penalty * ca.sum1(SG) + dv_penalty * ca.sum1(SV)) / COST_SCALE
-    z = ca.vertcat(Vh, Dh, ca.vec(Uh), SG, SV)
-    rows = [g_dyn_v, g_dyn_d]
-    inf = np.inf
-    lbg_parts, ubg_parts = [np.zeros(N), np.zeros(N)], [np.zeros(N), np.zeros(N)]
-    if nh:
-        hs = np.asarray(model.h_scale, float)
-        rows.append(ca.vec(hn / ca.DM(hs)))
-        lbg_parts.append(np.tile(model.lbh / hs, N))
-        ubg_parts.append(np.tile(model.ubh / hs, N))
-    rows += [g_glo, g_ghi, g_dlo, g_dhi]
+    dyn_v = Vh[:, 1:] - vn / vs_
+    dyn_d = Dh[:, 1:] - (Dv[:, :-1] + ca.DM(dP[None, :]) - dsn) / D_SCALE
+    dvv = ca.DM(VT[None, :]) - Vv
     dlo, dhi = dmin_m + margin_gap_m, dmax_m - margin_gap_m
     dvm = dv_max_mps - margin_dv_mps
-    lbg_parts += [np.full(N, dlo), np.full(N, -inf), np.full(N, -dvm), np.full(N, -inf)]
-    ubg_parts += [np.full(N, inf), np.full(N, dhi), np.full(N, inf), np.full(N, dvm)]
+    inf = np.inf
+    # rows of stage k: dynamics (2), envelope (nh), gap ≥ dlo, gap ≤ dhi, Δv ≥ −δ, Δv ≤ δ (soft by σ)
+    soft = ca.vertcat(Dv + SG, Dv - SG, dvv + SV, dvv - SV)
+    parts = [dyn_v, dyn_d]
+    lb_st, ub_st = [0.0, 0.0], [0.0, 0.0]
+    if nh:
+        hs = np.asarray(model.h_scale, float)
+        parts.append(hn / ca.DM(hs))
+        lb_st += list(model.lbh / hs)
+        ub_st += list(model.ubh / hs)
+    parts.append(soft[:, :-1])
+    lb_st += [dlo, -inf, -dvm, -inf]
+    ub_st += [inf, dhi, inf, dvm]
+    G = ca.vertcat(*parts)
+    nr = G.shape[0]
+    lbG = np.tile(np.array(lb_st)[:, None], (1, N))
+    ubG = np.tile(np.array(ub_st)[:, None], (1, N))
+    # stage 0 also fixes the initial state (as rows: fatrop keeps no zero-width variable bounds)
+    rows = [G[:, 0], Vh[0, 0], Dh[0, 0], ca.vec(G[:, 1:]), soft[:, -1]]
+    lbg = [lbG[:, 0], [v0_mps / vs_, gap0_m / D_SCALE], lbG[:, 1:].ravel(order="F"), [dlo, -inf, -dvm, -inf]]
+    ubg = [ubG[:, 0], [v0_mps / vs_, gap0_m / D_SCALE], ubG[:, 1:].ravel(order="F"), [inf, dhi, inf, dvm]]
+    ng_last = 4
+    v_end = gap_end = None
+    if end_state is not None:
+        v_end = min(max(float(end_state[0]), 0.0), model.ubx[0])
+        gap_end = float(np.clip(end_state[1], dlo, dhi))
+        rows += [Vh[0, N], Dh[0, N]]
+        lbg.append([v_end / vs_, gap_end / D_SCALE])
+        ubg.append([v_end / vs_, gap_end / D_SCALE])
+        ng_last += 2
     g = ca.vertcat(*rows)
-    lbg, ubg = np.concatenate(lbg_parts), np.concatenate(ubg_parts)
-    iv, idd = np.arange(N + 1), N + 1 + np.arange(N + 1)
-    iu = 2 * N + 2 + np.arange(nu * N)
-    lbx = np.full(len(iu) + 2 * N + 2 + 2 * N, -inf)
-    ubx = np.full_like(lbx, inf)
-    lbx[iv], ubx[iv] = model.lbx[0] / vs_, model.ubx[0] / vs_
-    lbx[iu] = np.tile(model.lbu / us_, N)
-    ubx[iu] = np.tile(model.ubu / us_, N)
-    isl = 2 * N + 2 + nu * N + np.arange(2 * N)
-    lbx[isl] = 0.0
-    lbx[0] = ubx[0] = v0_mps / vs_
-    lbx[N + 1] = ubx[N + 1] = gap0_m / D_SCALE
-    if end_state is not None:
-        v_end, gap_end = float(end_state[0]), float(np.clip(end_state[1], dlo, dhi))
-        lbx[N] = ubx[N] = min(max(v_end, 0.0), model.ubx[0]) / vs_
-        lbx[2 * N + 1] = ubx[2 * N + 1] = gap_end / D_SCALE
+    lbg, ubg = np.concatenate([np.ravel(a) for a in lbg]), np.concatenate([np.ravel(a) for a in ubg])
+    energy = ca.sum2(en)
+    obj = (energy + gap_penalty * ca.sum2(SG) + dv_penalty * ca.sum2(SV)) / COST_SCALE
+    layout = {"N": N, "nx": [2] * (N + 1), "nu": [nu + 2] * N + [2],
+              "ng": [nr - 2 + 2] + [nr - 2] * (N - 1) + [ng_last]}
+
+    # variable bounds, stage-ordered
+    lbw = np.concatenate([[model.lbx[0] / vs_, -inf], model.lbu / us_, [0.0, 0.0]])
+    ubw = np.concatenate([[model.ubx[0] / vs_, inf], model.ubu / us_, [inf, inf]])
+    lbx = np.concatenate([np.tile(lbw, N), [lbw[0], -inf, 0.0, 0.0]])
+    ubx = np.concatenate([np.tile(ubw, N), [ubw[0], inf, inf, inf]])
+
     # initial guess
-    if guess is None:
-        vg = VT.copy()
-        vg[0] = v0_mps
-        dg = np.full(N + 1, gap0_m)
-        acc = np.diff(vg) / h
-        cruise = model.cruise_input(vg[:-1], np.clip(dg[:-1], dmin_m, dmax_m)).reshape(N, nu)
-        f_cruise = model.input_force_N(cruise.T) if nu > 1 else cruise[:, 0]
-        f_req = p.mass_kg * acc + np.asarray(f_cruise, float).ravel()
-        k = p.gear_ratio / p.wheel_radius_m
-        tq = np.clip(f_req / k, -p.motor_torque_max_Nm, p.motor_torque_max_Nm)
-        br = np.clip(tq * k - f_req, 0.0, p.brake_force_max_N)
-        ug = model.input_from_command(tq, br).reshape(N, nu)
-    else:
-        vg, dg = (np.asarray(guess[k], dtype=float) for k in ("speed_mps", "gap_m"))
-        ug = model.input_from_command(np.asarray(guess["torque_Nm"], float),
-                                      np.asarray(guess["brake_N"], float)).reshape(N, nu)
+    vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)
+    vg[0], dg[0] = v0_mps, gap0_m
     if end_state is not None:
-        dg = dg.copy()
-        vg = vg.copy()
-        vg[-1], dg[-1] = lbx[N] * vs_, lbx[2 * N + 1] * D_SCALE
-    x0 = np.concatenate([vg / vs_, dg / D_SCALE, (ug / us_).ravel(), np.zeros(2 * N)])
+        vg[-1], dg[-1] = v_end, gap_end
+    vg = np.clip(vg, model.lbx[0], model.ubx[0])
+    ug = _consistent_inputs(model, vg, dg, VT, ug)
+    Wg = np.zeros((nw, N))
+    Wg[0], Wg[1] = vg[:-1] / vs_, dg[:-1] / D_SCALE
+    Wg[2:2 + nu] = (ug / us_).T
+    x0 = np.concatenate([Wg.ravel(order="F"), [vg[-1] / vs_, dg[-1] / D_SCALE, 0.0, 0.0]])
     x0 = np.clip(x0, lbx, ubx)
-    nlp = {"x": z, "f": obj, "g": g}
-    opts = {"print_time": False, "error_on_fail": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "linear_solver": linear_solver, "max_iter": max_iter,
-                      "tol": tol, "acceptable_tol": 1e-6, "mu_strategy": "adaptive"}}
+
+    plugin, opts = solver_setup(solver, max_iter, tol, linear_solver, layout, solver_options)
+    monitor = None
+    if on_iteration is not None or plugin == "ipopt":
+        monitor = _IterationMonitor(len(x0), len(lbg), lbg, ubg, on_iteration)
+        opts = {**opts, "iteration_callback": monitor}
     t_build0 = time.perf_counter()
-    solver = ca.nlpsol("full_info", "ipopt", nlp, opts)
-    t_build = time.perf_counter() - t_build0
+    nlp = {"x": z, "f": obj, "g": g}
+    fail = None
     try:
-        res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    except RuntimeError as exc:  # pragma: no cover - error_on_fail is False
-        nanu = np.full(N, np.nan)
+        solver_fn = ca.nlpsol("full_info", plugin, nlp, opts)
+        t_build = time.perf_counter() - t_build0
+        res = solver_fn(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    except RuntimeError as exc:  # a plugin that raises instead of reporting (error_on_fail is False)
+        fail = str(exc)
+        t_build = time.perf_counter() - t_build0
+    interrupt.check()  # Ctrl-C stopped the solve: never return that as a result
+    nanu = np.full(N, np.nan)
+    if fail is not None:
         return FullInfoPlan(False, "exception", 0, time.perf_counter() - t0, float("nan"), vg, dg, nanu, nanu,
-                            float("nan"), f"IPOPT raised: {exc}")
-    stats = solver.stats()
+                            float("nan"), f"{plugin} raised: {fail[:300]}")
+    stats = solver_fn.stats()
     status = str(stats.get("return_status", "unknown"))
+    if plugin == "fatrop":  # fatrop reports a return flag; CasADi's unified status says what it means
+        status = "Solve_Succeeded" if stats.get("success") else \
+            f"{stats.get('unified_return_status', 'failed')} (fatrop flag {stats.get('return_status')})"
     xs = np.asarray(res["x"]).ravel()
-    vs = xs[iv] * vs_
-    gs = xs[idd] * D_SCALE
-    us = xs[iu].reshape(N, nu) * us_
-    sg = xs[isl[:N]]
-    sv = xs[isl[N:]]
+    Ws = xs[:nw * N].reshape(N, nw).T
+    xN = xs[nw * N:]
+    vs = np.append(Ws[0], xN[0]) * vs_
+    gs = np.append(Ws[1], xN[1]) * D_SCALE
+    us = Ws[2:2 + nu].T * us_
+    sg = np.append(Ws[2 + nu], xN[2])
+    sv = np.append(Ws[3 + nu], xN[3])
     torque, brake = model.commands(vs, us)
     max_slack = float(max(sg.max(initial=0.0), sv.max(initial=0.0)))
     e_fn = ca.Function("energy", [z], [energy])
     cost = float(e_fn(xs))
     ok = status in SUCCESS and np.all(np.isfinite(xs))
+    lam = np.asarray(res["lam_g"]).ravel()
+    extra = {"build_time_s": t_build, "intervals": N, "variables": int(len(xs)), "solver": plugin,
+             **{k: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
+    if end_state is not None:
+        # multipliers of v_N = v_end and gap_N = gap_end: the marginal model energy (J) of the end state
+        extra["end_speed_price_J_per_mps"] = float(-lam[-2] * COST_SCALE / vs_)
+        extra["end_gap_price_J_per_m"] = float(-lam[-1] * COST_SCALE / D_SCALE)
+    iters = int(stats.get("iter_count", monitor.iterations if monitor else -1))
     elapsed = time.perf_counter() - t0
-    return FullInfoPlan(ok, status, int(stats.get("iter_count", -1)), elapsed, cost, vs, gs, torque, brake,
-                        max_slack,
-                        f"IPOPT {status}, {stats.get('iter_count', '?')} iterations, {elapsed:.1f} s "
+    return FullInfoPlan(ok, status, iters, elapsed, cost, vs, gs, torque, brake, max_slack,
+                        f"{plugin} {status}, {iters} iterations, {elapsed:.1f} s "
                         f"(build {t_build:.1f} s), {N} intervals, {len(xs)} variables",
-                        extra={"build_time_s": t_build, "intervals": N, "variables": int(len(xs))}, inputs=us)
+                        extra=extra, inputs=us)
+
+
+class _IterationMonitor:
+    """CasADi iteration callback: counts iterations, reports the infeasibility, stops on an interrupt."""
+
+    def __new__(cls, nx, ng, lbg, ubg, report):
+        import casadi as ca
+
+        class _CB(ca.Callback):
+            def __init__(self):
+                ca.Callback.__init__(self)
+                self.iterations = 0
+                self.infeasibility = float("nan")
+                self.construct("full_info_iterations", {})
+
+            def get_n_in(self):
+                return ca.nlpsol_n_out()
+
+            def get_n_out(self):
+                return 1
+
+            def get_name_in(self, i):
+                return ca.nlpsol_out(i)
+
+            def get_name_out(self, i):
+                return "ret"
+
+            def get_sparsity_in(self, i):
+                n = ca.nlpsol_out(i)
+                if n in ("x", "lam_x"):
+                    return ca.Sparsity.dense(nx)
+                if n in ("g", "lam_g"):
+                    return ca.Sparsity.dense(ng)
+                if n == "f":
+                    return ca.Sparsity.dense(1)
+                return ca.Sparsity(0, 0)
+
+            def eval(self, arg):
+                from .. import interrupt
+
+                gv = np.asarray(arg[2]).ravel()
+                viol = np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0)
+                self.infeasibility = float(viol.max(initial=0.0))
+                if report is not None:
+                    report(self.iterations, self.infeasibility)
+                self.iterations += 1
+                return [1 if interrupt.requested() else 0]
+
+        return _CB()

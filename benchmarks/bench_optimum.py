@@ -1,0 +1,120 @@
+"""Timings of the full-information optimum's NLP on leading pieces of UDDS and HWFET (not a test).
+
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py                  # udds 200/765/1370 s, hwfet 200/765 s
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py --variants default,ipopt-old --lengths 200,765
+
+For every trace piece: the scenario's baseline (``acc``) is simulated on the
+piece first (as the runner does: it is the initial guess and gives the end
+state), then the optimum's NLP is solved with each solver variant. Prints,
+per variant and piece: status, iterations, seconds, seconds per trace second
+and the ratio of the longest to the shortest piece's time per trace second
+(issue 9 asks for ≤ 1.5), plus the load average before and after (a loaded
+machine inflates every figure alike; compare the variants of one run).
+A solver failure is printed, never raised.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# name -> keyword arguments of solve_full_info (solver and its options)
+VARIANTS: dict[str, dict] = {
+    # the default: IPOPT, monotone barrier from mu_init 1e-3, whole trace started from 200 s windows
+    "ipopt": {"solver": "ipopt"},
+    "fatrop": {"solver": "fatrop"},                    # structure-exploiting interior point, same NLP and windows
+    # one solve of the whole trace from the baseline's trajectory (the previous method; slow on long traces)
+    "ipopt-direct": {"solver": "ipopt", "window_s": None},
+    "ipopt-direct-adaptive": {"solver": "ipopt", "window_s": None,
+                              "solver_options": {"mu_strategy": "adaptive", "mu_init": 0.1}},
+}
+
+
+def piece(config: str, seconds: float):
+    """(scenario, optimum controller built on the first ``seconds`` of the trace, baseline trajectory)."""
+    from ecocacc.closedloop import simulate
+    from ecocacc.forecast import PerfectForecast
+    from ecocacc.optimum.controller import OfflineOptimal
+    from ecocacc.registry import CONTROLLER_TYPES
+    from ecocacc.scenario import load_scenario
+    from ecocacc.traces import TargetTrace
+
+    sc = load_scenario(ROOT / "configs" / f"{config}.yaml")
+    tr = sc.trace
+    n = min(int(round(seconds / tr.ts_s)), tr.steps)
+    tr = TargetTrace(tr.t_s[:n + 1], tr.pos_m[:n + 1], tr.speed_mps[:n + 1], tr.ts_s, tr.source)
+    base = sc.baseline
+    bspec = sc.controllers[base]
+    bctrl = CONTROLLER_TYPES[bspec.type][1](base, bspec, sc.preset, tr, sc)
+    btraj = simulate(bctrl, tr, sc.preset, PerfectForecast(tr), sc.spec.target.initial_gap_m,
+                     sc.spec.ego.initial_speed_mps)
+    c = btraj.columns
+    guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"], "torque_Nm": c["motor_torque_Nm"][:-1],
+             "brake_N": c["brake_force_N"][:-1]}
+    name = next(k for k, s in sc.controllers.items() if s.type == "offline-optimal")
+    ctrl = OfflineOptimal(name, sc.controllers[name], sc.preset, tr, sc.ts_s, guess=guess,
+                          end_state=(float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1])),
+                          qss_params=getattr(sc, "qss_params", None))
+    return sc, ctrl, tr
+
+
+def solve(ctrl, tr, gap0_m: float, v0_mps: float, **kw):
+    from ecocacc.optimum.nlp import solve_full_info
+
+    s = ctrl.spec
+    return solve_full_info(ctrl.model, tr.pos_m + gap0_m, tr.speed_mps, v0_mps, gap0_m, s.dv_max_mps,
+                           s.tracking_margin_gap_m, s.tracking_margin_dv_mps, s.gap_penalty_J_per_m,
+                           s.dv_penalty_J_per_mps, s.max_iter, s.tolerance, s.linear_solver, guess=ctrl.guess,
+                           end_state=ctrl.end_state, **kw)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--configs", default="udds,hwfet")
+    ap.add_argument("--lengths", default="200,765,1370", help="trace seconds (cut at the trace's length)")
+    ap.add_argument("--variants", default="ipopt", help=f"any of {', '.join(VARIANTS)}")
+    args = ap.parse_args()
+    lengths = [float(x) for x in args.lengths.split(",")]
+    variants = args.variants.split(",")
+    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} (cores {os.cpu_count()})")
+    for cfg in args.configs.split(","):
+        rows: dict[str, list] = {v: [] for v in variants}
+        seen = set()
+        for L in lengths:
+            sc, ctrl, tr = piece(cfg, L)
+            if tr.steps in seen:
+                continue
+            seen.add(tr.steps)
+            v0 = float(tr.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
+            for var in variants:
+                t0 = time.perf_counter()
+                try:
+                    plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **VARIANTS[var])
+                    status, slack, cost = plan.status, plan.max_slack, plan.cost_J
+                    it = plan.iterations + plan.extra.get("window_iterations", 0)
+                except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
+                    status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
+                dt = time.perf_counter() - t0
+                dur = tr.duration_s
+                rows[var].append((dur, dt))
+                win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, whole {plan.iterations} it)"
+                       if it >= 0 and "windows" in plan.extra else "")
+                print(f"{cfg:6s} {dur:6.0f} s  {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
+                      f"{1e3 * dt / dur:7.2f} ms/trace-s  energy {cost / 3.6e6:.5f} kWh  slack {slack:.1e}  "
+                      f"load {os.getloadavg()[0]:.2f}", flush=True)
+        for var, r in rows.items():
+            per = [dt / dur for dur, dt in r]
+            if len(per) > 1:
+                print(f"{cfg:6s} {var:14s} time per trace second, longest/shortest piece: {per[-1] / per[0]:.2f}")
+    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
