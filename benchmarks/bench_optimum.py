@@ -98,20 +98,25 @@ def main() -> None:
                     plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **VARIANTS[var])
                     status, slack, cost = plan.status, plan.max_slack, plan.cost_J
                     it = plan.iterations + plan.extra.get("window_iterations", 0)
+                    # load-independent work: iterations × intervals of every solve
+                    work = plan.iterations * tr.steps + plan.extra.get("window_interval_iterations", 0)
                 except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
                     status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
+                    work = 0
                 dt = time.perf_counter() - t0
                 dur = tr.duration_s
-                rows[var].append((dur, dt))
+                rows[var].append((dur, dt, work))
                 win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, whole {plan.iterations} it)"
                        if it >= 0 and "windows" in plan.extra else "")
                 print(f"{cfg:6s} {dur:6.0f} s  {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
-                      f"{1e3 * dt / dur:7.2f} ms/trace-s  energy {cost / 3.6e6:.5f} kWh  slack {slack:.1e}  "
+                      f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  slack {slack:.1e}  "
                       f"load {os.getloadavg()[0]:.2f}", flush=True)
         for var, r in rows.items():
-            per = [dt / dur for dur, dt in r]
+            per = [dt / dur for dur, dt, _ in r]
+            work = [w / dur for dur, _, w in r]
             if len(per) > 1:
-                print(f"{cfg:6s} {var:14s} time per trace second, longest/shortest piece: {per[-1] / per[0]:.2f}")
+                print(f"{cfg:6s} {var:14s} longest/shortest piece, per trace second: time {per[-1] / per[0]:.2f}, "
+                      f"iterations × intervals {work[-1] / max(work[0], 1):.2f}")
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
 
 

@@ -61,7 +61,8 @@ def test_tracks_its_plan_and_energy_matches(runs):
     c = opt.columns
     plan_pos = ctrl.plan_pos_m
     err = np.abs(c["ego_pos_m"] - plan_pos)
-    assert err.max() < 0.01, f"largest tracking error {err.max():.4f} m"
+    # well inside the plan's 5 mm tracking margin (measured: 0.06 mm)
+    assert err.max() < 1e-3, f"largest tracking error {err.max():.5f} m"
     e_cl = model_energy_J(opt, ctrl.model)
     assert abs(e_cl - ctrl.plan.cost_J) < 0.005 * abs(ctrl.plan.cost_J) + 2e3, (e_cl, ctrl.plan.cost_J)
 
@@ -216,12 +217,57 @@ def _with_optimum() -> list[str]:
     return out
 
 
+def optimum_at_end_state_kWh(opt: dict, base: dict, other: dict) -> float:
+    """The optimum's evaluator energy moved to ``other``'s end state, to first order.
+
+    The multipliers of the optimum's end-state equalities are d(optimal energy)/d(final gap)
+    and /d(final speed) (by the controller model, which is the evaluator's energy within 2 %):
+    E_opt + p_gap·(gap_other − gap_base) + p_speed·(v_other − v_base). This is the energy the
+    optimum needs to end where ``other`` ends; the evaluation's linear end-state price (the
+    baseline's average energy per metre) instead moves ``other`` to the baseline's end state,
+    and credits a controller ending 10 m further along (2 m behind the target instead of 12 m)
+    with more than ending there costs the optimum (highway1: 0.5 points).
+    """
+    d_gap = other["final_gap_m"] - base["final_gap_m"]
+    d_v = other["final_speed_mps"] - base["final_speed_mps"]
+    shift_J = opt["optimum_end_gap_price_J_per_m"] * d_gap + opt["optimum_end_speed_price_J_per_mps"] * d_v
+    return opt["energy_kWh"] + shift_J / 3.6e6
+
+
+def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float]) -> float:
+    """Evaluator energy of the optimum's plan re-solved to end in ``end_state`` (final speed, gap).
+
+    The plan's own speed and gap profile is evaluated (the closed loop tracks it within mm)."""
+    from ecocacc.optimum.controller import baseline_run
+    from ecocacc.optimum.nlp import solve_full_info
+    from ecocacc.qss import evaluate
+
+    sc = res.scenario
+    spec = sc.controllers[o]
+    ctrl = OfflineOptimal(o, spec, sc.preset, sc.trace, sc.ts_s, qss_params=getattr(sc, "qss_params", None))
+    guess, _ = baseline_run(sc, o)
+    gap0 = sc.spec.target.initial_gap_m
+    v0 = float(sc.trace.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
+    plan = solve_full_info(ctrl.model, sc.trace.pos_m + gap0, sc.trace.speed_mps, v0, gap0, spec.dv_max_mps,
+                           spec.tracking_margin_gap_m, spec.tracking_margin_dv_mps, spec.gap_penalty_J_per_m,
+                           spec.dv_penalty_J_per_mps, spec.max_iter, spec.tolerance, guess=guess,
+                           end_state=end_state, solver=spec.solver)
+    assert plan.success, plan.message
+    e = evaluate(plan.speed_mps, plan.gap_m, sc.ts_s, sc.preset, getattr(sc, "qss_params", None))
+    return e.totals["battery_chem_J"] / 3.6e6
+
+
+# the first-order end-state shift neglects the curvature of the optimal energy in the end state; measured
+# margins are in the README (issue 8 section); 0.1 % of the compared energy covers the model-vs-evaluator
+# difference of the shift (the model is within 2 % of the evaluator, the shift is a few Wh)
+BOUND_TOLERANCE = 1e-3
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("config", [pytest.param(c, marks=OPEN_WHOLE_CYCLE_OPTIMUM) if c in ("hwfet.yaml", "udds.yaml")
-                                    else c for c in _with_optimum()])
+@pytest.mark.parametrize("config", _with_optimum())
 def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
-    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings) and its
-    evaluator energy at equal end state is not above any controller's."""
+    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings), and at every other
+    controller's end state its evaluator energy is not above that controller's."""
     res = bundled_runs(config)
     s = res.summaries
     opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
@@ -231,12 +277,15 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
         assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
         assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
         assert s[o]["savings_pct"] == pytest.approx(s[o]["savings_corrected_pct"], abs=0.05)
+        assert s[o]["energy_kWh"] <= s[base]["energy_kWh"]
         for name, r in s.items():
             if name != base and name not in opt:
-                # 0.6 points: the end-state correction of a controller that ends elsewhere (a linear price of
-                # the end-state difference) is that generous on highway1 (README, issue 8 section; DESIGN §8
-                # finds 0.4 points between its fixed-end and free-end ceilings there)
-                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.6, (name, r)
+                e_opt = optimum_at_end_state_kWh(s[o], s[base], r)
+                if e_opt > r["energy_kWh"]:
+                    # the first-order shift is not enough (a large end-gap difference): solve the optimum
+                    # ending exactly where this controller ends
+                    e_opt = optimum_ending_at_kWh(res, o, (r["final_speed_mps"], r["final_gap_m"]))
+                assert e_opt <= r["energy_kWh"] * (1 + BOUND_TOLERANCE), (name, e_opt, r["energy_kWh"], r)
 
 
 @pytest.mark.slow

@@ -77,8 +77,11 @@ class OfflineOptimalSpec(Frozen):
     slack_tol: float = Field(
         1e-3, gt=0, description="Plan slack (m or m/s) above which the plan counts as infeasible (as eco-cacc).")
     tracking_margin_gap_m: float = Field(
-        0.05, ge=0, description="The plan keeps this far inside [dmin, dmax], so closed-loop tracking errors "
-        "(mm) cannot cross the bounds. Our choice.")
+        0.005, ge=0, description="The plan keeps this far inside [dmin, dmax], so closed-loop tracking errors "
+        "cannot cross the bounds. Our choice: 5 mm, above the largest tracking error measured (< 1 mm at the "
+        "bounds, where the plan is steady; a few mm in fast transients, tests/test_offline_optimal.py); the "
+        "earlier 5 cm kept the optimum out of the last 5 cm of slipstream and cost it 0.1 % on highway1, "
+        "enough to lose to the Eco-CACC at the Eco-CACC's end state.")
     tracking_margin_dv_mps: float = Field(
         0.02, ge=0, description="The same for |Δv| ≤ δ. Our choice.")
     max_iter: int = Field(1000, ge=10, le=20000, description="IPOPT iteration limit of the one big solve.")

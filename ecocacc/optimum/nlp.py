@@ -171,7 +171,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     vg, dg, ug = vg.copy(), dg.copy(), ug.copy()
     starts = list(range(0, N, S))
     starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
-    win_iters, win_time, ok_all = 0, 0.0, True
+    win_iters, win_work, win_time, ok_all = 0, 0, 0.0, True
     va, ga = float(v0_mps), float(gap0_m)
     for i, a in enumerate(starts):
         last = i == len(starts) - 1
@@ -182,6 +182,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                           solver_options=solver_options,
                           on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}"))
         win_iters += plan.iterations
+        win_work += plan.iterations * (b - a)
         win_time += plan.solve_time_s
         if not plan.success:
             ok_all = False
@@ -191,6 +192,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         ug[a:a + keep] = plan.inputs[:keep]
         va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
+               "window_interval_iterations": int(win_work),
                "windows_ok": bool(ok_all)}
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
