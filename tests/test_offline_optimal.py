@@ -183,16 +183,8 @@ def test_spec_errors(tmp_path):
         OfflineOptimalSpec(dmin_m=10, dmax_m=5)
 
 
-# Whole-cycle optimum NLPs (7650 and 13690 steps) with the evaluator power model: not yet verified to
-# converge within IPOPT's iteration limit (the udds one ran over 12 min on a loaded machine and was
-# stopped; issue 9 item 4, linear-cost optimum, is open). Recorded, not failing CI.
-OPEN_WHOLE_CYCLE_OPTIMUM = pytest.mark.xfail(strict=False, reason="issues 8/9 open: whole-cycle optimum NLP "
-                                             "convergence with the evaluator model not yet verified")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("hwfet", marks=OPEN_WHOLE_CYCLE_OPTIMUM),
-                                  pytest.param("udds", marks=OPEN_WHOLE_CYCLE_OPTIMUM)])
+@pytest.mark.parametrize("name", ["hwfet", "udds"])
 def test_full_cycles_beat_the_acc(name, bundled_runs):
     res = bundled_runs(name)
     acc, opt = res.summaries["acc"], res.summaries["optimal"]

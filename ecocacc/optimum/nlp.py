@@ -16,14 +16,28 @@ there too.
   model's input bounds and envelope rows; 0 ≤ v ≤ vmax; optionally
   v_N = v_end and gap_N = gap_end.
 
-Decision variables are vectors over the whole trace (speed, gap, the model's
-inputs, two slacks); the model's step, stage energy and envelope rows are
-CasADi functions mapped over all intervals, so the NLP is built in about a
-second and its Jacobian and Hessian are banded; IPOPT factorises them with
-MUMPS. Initial guess: a given trajectory (the runner passes the baseline's
-closed-loop trajectory, which is feasible and close to the optimum's speed
-profile), else the target-following trajectory (ego speed = target speed, gap
-constant).
+Decision variables, stage-ordered (stage k: speed, gap | the model's inputs, two
+slacks), so that the same NLP suits IPOPT (banded KKT system, MUMPS) and fatrop
+(``solver: fatrop``, stage-wise structure given explicitly). The model's step,
+stage energy and envelope rows are one CasADi function (common subexpressions
+merged: the stage energy repeats the step's RK4) mapped over all intervals, so
+the NLP is built in about a second.
+
+Initial guess: a given trajectory (the runner passes the baseline's closed-loop
+trajectory, feasible and close to the optimum's speed profile), else the
+target-following trajectory; its inputs are re-solved so that the model's step
+reproduces its speeds (the plant's inputs put the model off, and at standstill a
+held brake would drive the model backwards).
+
+Long traces (:func:`solve_full_info`): one solve of the whole UDDS from the
+baseline's trajectory took IPOPT hundreds of iterations more the longer the trace
+(udds, measured: 200 s 129 iterations, 765 s 675; the whole cycle hit the 1000
+limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
+IPOPT's inertia correction and line search act on the whole trace at once. So the
+trace is first solved in overlapping windows of 200 s (each starting where the
+previous plan was 150 s in, ending in the baseline's state), and the whole-trace
+NLP then starts from the stitched plan with a small barrier parameter: 24-38
+iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
 """
 
 from __future__ import annotations
@@ -187,9 +201,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         if not plan.success:
             ok_all = False
             break
+        # the plan is kept up to the stride; its rest (ending in the pinned state at b) is the next
+        # window's guess for its overlap with this one
         keep = (b - a) if last else S
-        vg[a:a + keep + 1], dg[a:a + keep + 1] = plan.speed_mps[:keep + 1], plan.gap_m[:keep + 1]
-        ug[a:a + keep] = plan.inputs[:keep]
+        vg[a:b + 1], dg[a:b + 1], ug[a:b] = plan.speed_mps, plan.gap_m, plan.inputs
         va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
                "window_interval_iterations": int(win_work),
