@@ -122,6 +122,49 @@ def test_nlp_reports_iterations_and_progress_lines(stop_and_go):
     assert any(ln.startswith("t/optimal: NLP ") and "12 iterations" in ln for ln in lines), lines
 
 
+def _nlp(tr, **kw):
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.optimum.nlp import solve_full_info
+
+    model = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
+    return solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6,
+                           end_state=(10.0, 12.0), **kw)
+
+
+def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
+    """Long traces are solved in overlapping windows first; the whole-trace NLP from the stitched plan
+    ends where one direct solve ends (here 36 s windows on 60 s), in few iterations. (The NLP is not
+    convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher.)"""
+    direct = _nlp(stop_and_go, window_s=None)
+    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0)
+    assert direct.success and win.success, (direct.message, win.message)
+    assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
+    assert win.iterations < direct.iterations
+    assert win.cost_J == pytest.approx(direct.cost_J, rel=1e-6)
+    assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+
+
+def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkeypatch):
+    from ecocacc.optimum import nlp
+
+    monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
+    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0)
+    assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
+    assert "end_gap_price_J_per_m" not in plan.extra
+    assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+    assert 2.0 <= plan.gap_m.min() and plan.gap_m.max() <= 20.0 and np.isfinite(plan.cost_J)
+    # the stitched pieces join: the model's step from each planned state with the planned input
+    from ecocacc.controller_model import build_controller_model
+
+    m = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
+    P = stop_and_go.pos_m + 12.0
+    for k in (99, 100, 101, 199, 200, 201):
+        x1 = m.step(np.array([plan.speed_mps[k], 0.0]), plan.inputs[k],
+                    np.array([plan.gap_m[k], stop_and_go.speed_mps[k], stop_and_go.speed_mps[k + 1]]))
+        assert x1[0] == pytest.approx(plan.speed_mps[k + 1], abs=1e-6)
+        assert plan.gap_m[k] + (P[k + 1] - P[k]) - x1[1] == pytest.approx(plan.gap_m[k + 1], abs=1e-6)
+
+
 INTERRUPT_SCENARIO = """\
 name: intr
 target:
@@ -277,6 +320,8 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
                     # the first-order shift is not enough (a large end-gap difference): solve the optimum
                     # ending exactly where this controller ends
                     e_opt = optimum_ending_at_kWh(res, o, (r["final_speed_mps"], r["final_gap_m"]))
+                print(f"{config} {name}: optimum at its end state {1e3 * e_opt:.2f} Wh, {name} "
+                      f"{1e3 * r['energy_kWh']:.2f} Wh, margin {100 * (r['energy_kWh'] - e_opt) / r['energy_kWh']:+.3f} %")
                 assert e_opt <= r["energy_kWh"] * (1 + BOUND_TOLERANCE), (name, e_opt, r["energy_kWh"], r)
 
 

@@ -168,7 +168,9 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
     close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
     and only has to settle the junctions, so its iterations do not grow with the trace.
-    If a window fails, the whole-trace NLP starts from ``guess`` instead.
+    If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
+    fails after all windows converged, the stitched plan is returned (status
+    ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
     """
     h = float(model.ts_s)
     P = np.asarray(target_pos_m, dtype=float)
@@ -185,7 +187,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     vg, dg, ug = vg.copy(), dg.copy(), ug.copy()
     starts = list(range(0, N, S))
     starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
-    win_iters, win_work, win_time, ok_all = 0, 0, 0.0, True
+    win_iters, win_work, win_time, ok_all, max_slack_windows = 0, 0, 0.0, True, 0.0
     va, ga = float(v0_mps), float(gap0_m)
     for i, a in enumerate(starts):
         last = i == len(starts) - 1
@@ -201,6 +203,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         if not plan.success:
             ok_all = False
             break
+        max_slack_windows = max(max_slack_windows, plan.max_slack)
         # the plan is kept up to the stride; its rest (ending in the pinned state at b) is the next
         # window's guess for its overlap with this one
         keep = (b - a) if last else S
@@ -216,6 +219,17 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         start, opts = guess, solver_options
     plan = solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=start, end_state=end_state, solver=solver,
                       solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"))
+    if ok_all and not plan.success:
+        # the stitched plan is feasible (each piece a converged window, joined where the next one
+        # started) and near the optimum: better to track it than to drive the fallback law
+        torque, brake = model.commands(vg, ug)
+        cost = float(np.sum(model.trajectory_energy_J({"ego_speed_mps": vg, "gap_m": dg,
+                                                        "motor_torque_Nm": np.append(torque, np.nan)})))
+        failed = plan
+        plan = FullInfoPlan(True, f"Stitched_Windows (whole trace: {failed.status})", failed.iterations,
+                            failed.solve_time_s, cost, vg, dg, torque, brake, max_slack_windows,
+                            failed.message, inputs=ug,
+                            extra={k: v for k, v in failed.extra.items() if not k.startswith("end_")})
     plan.extra.update(windows)
     plan.solve_time_s = time.perf_counter() - t0
     plan.message += (f"; started from {len(starts)} windows of {window_s:g} s ({win_iters} iterations, "
