@@ -90,7 +90,9 @@ class OfflineOptimalSpec(Frozen):
     solver: Literal["ipopt", "fatrop"] = Field(
         "ipopt", description="NLP solver of the whole-trace problem: ipopt (sparse MUMPS factorisation of the "
         "banded KKT system) or fatrop (structure-exploiting interior point, stage-wise Riccati). Same NLP, same "
-        "stage-ordered variables; benchmarks/bench_optimum.py compares them. Our choice: ipopt, by measurement.")
+        "stage-ordered variables; benchmarks/bench_optimum.py compares them. Our choice: ipopt, by measurement "
+        "(fatrop: as many iterations, a build that grows with the trace, and CasADi's fatrop interface does not "
+        "call the iteration callback, so no NLP progress lines).")
 
     @model_validator(mode="after")
     def _check(self):
