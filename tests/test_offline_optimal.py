@@ -61,7 +61,8 @@ def test_tracks_its_plan_and_energy_matches(runs):
     c = opt.columns
     plan_pos = ctrl.plan_pos_m
     err = np.abs(c["ego_pos_m"] - plan_pos)
-    assert err.max() < 0.01, f"largest tracking error {err.max():.4f} m"
+    # well inside the plan's 5 mm tracking margin (measured: 0.06 mm)
+    assert err.max() < 1e-3, f"largest tracking error {err.max():.5f} m"
     e_cl = model_energy_J(opt, ctrl.model)
     assert abs(e_cl - ctrl.plan.cost_J) < 0.005 * abs(ctrl.plan.cost_J) + 2e3, (e_cl, ctrl.plan.cost_J)
 
@@ -92,6 +93,127 @@ def test_solver_failure_falls_back_without_crashing(stop_and_go):
     assert s["min_gap_m"] > 0
 
 
+def test_nlp_reports_iterations_and_progress_lines(stop_and_go):
+    """Issue 10 item 7: every NLP iteration reaches the reporter (count, infeasibility), and
+    off a terminal the progress reporter prints a first and a last status line."""
+    import io
+
+    from ecocacc.cli.progress import Progress
+
+    pr = preset("thesis")
+    seen = []
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.optimum.nlp import solve_full_info
+
+    model = build_controller_model(pr, "evaluator", 0.1, 2.0, 20.0)
+    tr = stop_and_go
+    plan = solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.05, 0.02, 1e6, 1e6,
+                           max_iter=15, on_iteration=lambda it, inf, phase: seen.append((it, inf)))
+    assert [it for it, _ in seen] == list(range(len(seen))) and len(seen) == plan.iterations + 1
+    assert all(np.isfinite(inf) and inf >= 0 for _, inf in seen)
+    assert seen[0][1] > seen[-1][1] or seen[-1][1] < 1e-6  # the guess is not feasible; iterations improve it
+    buf = io.StringIO()
+    ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(max_iter=12), pr, tr, 0.1)
+    with Progress("t", {"optimal": tr.steps}, stream=buf, tty=False, min_steps=0) as bar:
+        bar.start("optimal")
+        simulate(ctrl, tr, pr, PerfectForecast(tr), 12.0, progress=bar.update)
+    lines = buf.getvalue().splitlines()
+    assert "t/optimal: solving the whole-trace NLP (600 intervals, ipopt)" in lines, lines
+    assert any(ln.startswith("t/optimal: NLP ") and "12 iterations" in ln for ln in lines), lines
+
+
+def _nlp(tr, **kw):
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.optimum.nlp import solve_full_info
+
+    model = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
+    return solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6,
+                           end_state=(10.0, 12.0), **kw)
+
+
+def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
+    """Long traces are solved in overlapping windows first; the whole-trace NLP from the stitched plan
+    ends where one direct solve ends (here 36 s windows on 60 s), in few iterations. (The NLP is not
+    convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher.)"""
+    direct = _nlp(stop_and_go, window_s=None)
+    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0)
+    assert direct.success and win.success, (direct.message, win.message)
+    assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
+    assert win.iterations < direct.iterations
+    assert win.cost_J == pytest.approx(direct.cost_J, rel=1e-6)
+    assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+
+
+def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkeypatch):
+    from ecocacc.optimum import nlp
+
+    monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
+    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0)
+    assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
+    assert "end_gap_price_J_per_m" not in plan.extra
+    assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+    assert 2.0 <= plan.gap_m.min() and plan.gap_m.max() <= 20.0 and np.isfinite(plan.cost_J)
+    # the stitched pieces join: the model's step from each planned state with the planned input
+    from ecocacc.controller_model import build_controller_model
+
+    m = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
+    P = stop_and_go.pos_m + 12.0
+    for k in (99, 100, 101, 199, 200, 201):
+        x1 = m.step(np.array([plan.speed_mps[k], 0.0]), plan.inputs[k],
+                    np.array([plan.gap_m[k], stop_and_go.speed_mps[k], stop_and_go.speed_mps[k + 1]]))
+        assert x1[0] == pytest.approx(plan.speed_mps[k + 1], abs=1e-6)
+        assert plan.gap_m[k] + (P[k + 1] - P[k]) - x1[1] == pytest.approx(plan.gap_m[k + 1], abs=1e-6)
+
+
+INTERRUPT_SCENARIO = """\
+name: intr
+target:
+  trace: trace.csv
+  initial_gap_m: 12
+baseline: acc
+controllers:
+  acc: {type: fixed-gap, gap_m: 12}
+  optimal: {type: offline-optimal}
+"""
+
+
+def test_sigint_inside_the_optimum_nlp_exits_130_and_writes_nothing(tmp_path):
+    """Issue 10 items 2 and 7: Ctrl-C while IPOPT solves the whole-trace NLP stops the run (exit 130)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    t = np.arange(0, 300.1, 1.0)
+    v = np.clip(12 + 8 * np.sin(t / 20), 0, None)
+    (tmp_path / "trace.csv").write_text("t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v)))
+    (tmp_path / "s.yaml").write_text(INTERRUPT_SCENARIO)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", "s.yaml", "-o", str(out), "--no-plots"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines = []
+    while True:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "solving the whole-trace NLP" in line:
+            break
+    assert any("solving the whole-trace NLP" in ln for ln in lines), "".join(lines)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)  # a hang guard; it stops at the next iteration
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "optimal: NLP Solve" not in err
+    assert not out.exists()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
+
+
 def test_spec_errors(tmp_path):
     text = (CONFIGS / "highway1.yaml").read_text().replace("{type: offline-optimal}",
                                                             "{type: offline-optimal, dv_max_mps: -1}")
@@ -104,16 +226,8 @@ def test_spec_errors(tmp_path):
         OfflineOptimalSpec(dmin_m=10, dmax_m=5)
 
 
-# Whole-cycle optimum NLPs (7650 and 13690 steps) with the evaluator power model: not yet verified to
-# converge within IPOPT's iteration limit (the udds one ran over 12 min on a loaded machine and was
-# stopped; issue 9 item 4, linear-cost optimum, is open). Recorded, not failing CI.
-OPEN_WHOLE_CYCLE_OPTIMUM = pytest.mark.xfail(strict=False, reason="issues 8/9 open: whole-cycle optimum NLP "
-                                             "convergence with the evaluator model not yet verified")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("hwfet", marks=OPEN_WHOLE_CYCLE_OPTIMUM),
-                                  pytest.param("udds", marks=OPEN_WHOLE_CYCLE_OPTIMUM)])
+@pytest.mark.parametrize("name", ["hwfet", "udds"])
 def test_full_cycles_beat_the_acc(name, bundled_runs):
     res = bundled_runs(name)
     acc, opt = res.summaries["acc"], res.summaries["optimal"]
@@ -138,12 +252,57 @@ def _with_optimum() -> list[str]:
     return out
 
 
+def optimum_at_end_state_kWh(opt: dict, base: dict, other: dict) -> float:
+    """The optimum's evaluator energy moved to ``other``'s end state, to first order.
+
+    The multipliers of the optimum's end-state equalities are d(optimal energy)/d(final gap)
+    and /d(final speed) (by the controller model, which is the evaluator's energy within 2 %):
+    E_opt + p_gap·(gap_other − gap_base) + p_speed·(v_other − v_base). This is the energy the
+    optimum needs to end where ``other`` ends; the evaluation's linear end-state price (the
+    baseline's average energy per metre) instead moves ``other`` to the baseline's end state,
+    and credits a controller ending 10 m further along (2 m behind the target instead of 12 m)
+    with more than ending there costs the optimum (highway1: 0.5 points).
+    """
+    d_gap = other["final_gap_m"] - base["final_gap_m"]
+    d_v = other["final_speed_mps"] - base["final_speed_mps"]
+    shift_J = opt["optimum_end_gap_price_J_per_m"] * d_gap + opt["optimum_end_speed_price_J_per_mps"] * d_v
+    return opt["energy_kWh"] + shift_J / 3.6e6
+
+
+def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float]) -> float:
+    """Evaluator energy of the optimum's plan re-solved to end in ``end_state`` (final speed, gap).
+
+    The plan's own speed and gap profile is evaluated (the closed loop tracks it within mm)."""
+    from ecocacc.optimum.controller import baseline_run
+    from ecocacc.optimum.nlp import solve_full_info
+    from ecocacc.qss import evaluate
+
+    sc = res.scenario
+    spec = sc.controllers[o]
+    ctrl = OfflineOptimal(o, spec, sc.preset, sc.trace, sc.ts_s, qss_params=getattr(sc, "qss_params", None))
+    guess, _ = baseline_run(sc, o)
+    gap0 = sc.spec.target.initial_gap_m
+    v0 = float(sc.trace.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
+    plan = solve_full_info(ctrl.model, sc.trace.pos_m + gap0, sc.trace.speed_mps, v0, gap0, spec.dv_max_mps,
+                           spec.tracking_margin_gap_m, spec.tracking_margin_dv_mps, spec.gap_penalty_J_per_m,
+                           spec.dv_penalty_J_per_mps, spec.max_iter, spec.tolerance, guess=guess,
+                           end_state=end_state, solver=spec.solver)
+    assert plan.success, plan.message
+    e = evaluate(plan.speed_mps, plan.gap_m, sc.ts_s, sc.preset, getattr(sc, "qss_params", None))
+    return e.totals["battery_chem_J"] / 3.6e6
+
+
+# the first-order end-state shift neglects the curvature of the optimal energy in the end state; measured
+# margins are in the README (issue 8 section); 0.1 % of the compared energy covers the model-vs-evaluator
+# difference of the shift (the model is within 2 % of the evaluator, the shift is a few Wh)
+BOUND_TOLERANCE = 1e-3
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("config", [pytest.param(c, marks=OPEN_WHOLE_CYCLE_OPTIMUM) if c in ("hwfet.yaml", "udds.yaml")
-                                    else c for c in _with_optimum()])
+@pytest.mark.parametrize("config", _with_optimum())
 def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
-    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings) and its
-    evaluator energy at equal end state is not above any controller's."""
+    """Issue 8: the optimum ends in the baseline's final state (raw = corrected savings), and at every other
+    controller's end state its evaluator energy is not above that controller's."""
     res = bundled_runs(config)
     s = res.summaries
     opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
@@ -153,12 +312,17 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
         assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
         assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
         assert s[o]["savings_pct"] == pytest.approx(s[o]["savings_corrected_pct"], abs=0.05)
+        assert s[o]["energy_kWh"] <= s[base]["energy_kWh"]
         for name, r in s.items():
             if name != base and name not in opt:
-                # 0.6 points: the end-state correction of a controller that ends elsewhere (a linear price of
-                # the end-state difference) is that generous on highway1 (README, issue 8 section; DESIGN §8
-                # finds 0.4 points between its fixed-end and free-end ceilings there)
-                assert s[o]["savings_corrected_pct"] >= r["savings_corrected_pct"] - 0.6, (name, r)
+                e_opt = optimum_at_end_state_kWh(s[o], s[base], r)
+                if e_opt > r["energy_kWh"]:
+                    # the first-order shift is not enough (a large end-gap difference): solve the optimum
+                    # ending exactly where this controller ends
+                    e_opt = optimum_ending_at_kWh(res, o, (r["final_speed_mps"], r["final_gap_m"]))
+                print(f"{config} {name}: optimum at its end state {1e3 * e_opt:.2f} Wh, {name} "
+                      f"{1e3 * r['energy_kWh']:.2f} Wh, margin {100 * (r['energy_kWh'] - e_opt) / r['energy_kWh']:+.3f} %")
+                assert e_opt <= r["energy_kWh"] * (1 + BOUND_TOLERANCE), (name, e_opt, r["energy_kWh"], r)
 
 
 @pytest.mark.slow
