@@ -96,6 +96,7 @@ class EcoCACC:
         self.rti_fallback_steps = 0
         self.rti_convex_steps = 0
         self.rti_steps = 0
+        self._rti_failed_from = None
         if self.rti is not None:
             self.rti.initialised = False
         self.safe.reset()
@@ -135,7 +136,9 @@ class EcoCACC:
             cmd = self._rti_step(t, obs, g, vt, v0)
             if cmd is not None:
                 return self._finish(cmd, obs, vt, t0, c0)
-            guess = None   # RTI failed or not started: full IPOPT solve from a cold start
+            # RTI failed: IPOPT warm-started from the RTI's shifted iterate (see _rti_guess); not started
+            # (first step, or no plan left): IPOPT from a cold start
+            guess = self._rti_guess(v0)
         else:
             guess = self.ocp.shifted_guess(self._last, v0, self._age + 1) if self._last is not None else None
         sol = self.ocp.solve(v0, g, vt, guess)
@@ -164,6 +167,7 @@ class EcoCACC:
                 self._last, self._age, self._last_rti = None, 0, None
                 if self.rti is not None:
                     self.rti.initialised = False
+                    self._rti_failed_from = None
                 safe = self.safe.step(t, obs)
                 cmd = Command(safe.torque_Nm, safe.brake_N, status="fallback-safe", iterations=sol.iterations,
                               fallback=True, infeasible=True, extra=extra)
@@ -191,6 +195,7 @@ class EcoCACC:
         except RuntimeError:   # CasADi refused the data (e.g. NaN): a failed step, never a crash
             viol = stat = np.nan
         spec = self.spec
+        self._rti_failed_from = None
         if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
             if rti.step_fun_convex is not None:
@@ -201,7 +206,9 @@ class EcoCACC:
                 self.rti_convex_steps += 1
         if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
             self.rti_fallback_steps += 1
-            rti.initialised = False
+            # the RTI stays initialised on its last accepted iterate: if IPOPT fails too, the next step's
+            # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
+            self._rti_failed_from = rti.shifted_primal()
             return None
         dt = time.perf_counter() - t_solve
         rti.accept()
@@ -213,6 +220,39 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    def _rti_guess(self, v0: float):
+        """IPOPT's start after a failed RTI step: the RTI's shifted iterate (primal, and the dynamics
+        multipliers) in the OCP's layout; None when the RTI has no iterate (cold start).
+
+        Why: the failed steps sit near zero wheel force, at the evaluator model's motoring/generating
+        switch (a kink smoothed over ~±60 N). From the cold guess (cruise input, constant speed) IPOPT
+        needs 250+ iterations there (highway2 at 121.9 s: 255; max_iter is 100, so it failed 31 steps
+        in a row); from the shifted plan, which is a few newtons off, 35.
+        """
+        w = getattr(self, "_rti_failed_from", None)
+        if w is None:
+            return None
+        self._rti_failed_from = None
+        rti, ocp = self.rti, self.ocp
+        ii, xs, us = ocp.idx, ocp.model.x_scale, ocp.model.u_scale
+        z = np.zeros(ocp.nz)
+        z[ii["v"]] = rti.speeds(w) / xs[0]
+        z[ii["v"][0]] = min(max(v0, 0.0), float(ocp.model.ubx[0])) / xs[0]
+        z[ii["s"]] = rti.dists(w) / xs[1]
+        u = rti.inputs(w)
+        for j, key in enumerate(ocp.ukeys):
+            z[ii[key]] = u[:, j] / us[j]
+        sg, sv = rti.slacks(w)
+        z[ii["sg"]], z[ii["sv"]] = sg, sv
+        lam_g = np.zeros(ocp.ng)
+        gi = ocp.gidx
+        if "dyn_v" in gi and "dyn_s" in gi and len(gi["dyn_v"]) == rti.N:
+            lam = rti.shifted_duals()
+            rows = (np.arange(rti.N) * rti.ngs)[:, None] + np.arange(rti.nx)
+            ld = lam[rows]
+            lam_g[gi["dyn_v"]], lam_g[gi["dyn_s"]] = -ld[:, 0], -ld[:, 1]   # opposite sign (see _load_rti)
+        return z, np.zeros(ocp.nz), lam_g
 
     def _load_rti(self, sol: Solution) -> None:
         lam_dyn = None

@@ -378,6 +378,14 @@ class RtiOcp:
         s -= s[0]
         self._shifted = True
 
+    def shifted_primal(self) -> np.ndarray:
+        """A copy of the iterate :meth:`shift` last put into the step's input buffer (scaled layout)."""
+        return self._w_in.copy()
+
+    def shifted_duals(self) -> np.ndarray:
+        """A copy of the multipliers :meth:`shift` last put into the step's input buffer."""
+        return self._lam_in.copy()
+
     # ------------------------------------------------------------------ step
     def step(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
         """One RTI step; returns info = [violation, stationarity, |step|∞, cost/1e4 J] of the new iterate.
