@@ -284,3 +284,36 @@ def test_cli_lazy_help_matches_each_command():
     for name, (_, _, short) in LAZY.items():
         cmd = main.get_command(None, name)
         assert cmd is not None and cmd.get_short_help_str(limit=1000) == short, name
+
+
+def test_rti_failed_step_warm_starts_ipopt_from_the_shifted_plan_and_keeps_the_rti(monkeypatch):
+    """A rejected RTI step is solved by IPOPT started from the RTI's shifted plan (not the cold cruise
+    guess, which needs 250+ iterations at the coasting kink, issue 8); if IPOPT fails too, the previous
+    plan is applied and the next step is an RTI step again, from the last iterate shifted by two."""
+    ctrl = EcoCACC("eco", EcoCACCSpec(horizon_s=5.0), THESIS.vehicle, THESIS.power_model, TS)
+    n = ctrl.horizon_steps
+    ctrl.step(0.0, _obs(0, 0.0, 21.0, *_ramp(n)))
+    plan_v = ctrl.rti.speeds().copy()
+    real_step, real_solve = ctrl.rti.step, ctrl.ocp.solve
+    guesses = []
+
+    def failing_solve(v0, g, vt, guess):
+        guesses.append(guess)
+        sol = real_solve(v0, g, vt, guess)
+        sol.success = False
+        return sol
+
+    monkeypatch.setattr(ctrl.rti, "step", lambda *a: real_step(*a) * np.nan)
+    monkeypatch.setattr(ctrl.rti, "retry_convex", lambda: np.full(4, np.nan))
+    monkeypatch.setattr(ctrl.ocp, "solve", failing_solve)
+    cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
+    assert cmd.status == "fallback-plan" and cmd.fallback
+    z, lam_x, lam_g = guesses[0]
+    assert z[ctrl.ocp.idx["v"][0]] * ctrl.ocp.model.x_scale[0] == pytest.approx(21.0)
+    np.testing.assert_allclose(z[ctrl.ocp.idx["v"][1:-1]] * ctrl.ocp.model.x_scale[0], plan_v[2:], atol=1e-12)
+    assert np.any(lam_g != 0.0)            # the dynamics multipliers come along
+    assert guesses[1] is None              # then the cold retry
+    monkeypatch.setattr(ctrl.rti, "step", real_step)
+    monkeypatch.setattr(ctrl.ocp, "solve", real_solve)
+    cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
+    assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
