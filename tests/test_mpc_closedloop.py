@@ -30,16 +30,13 @@ def test_cycle_acceptance(cycle, bundled_runs):
     assert res.summaries["eco"]["savings_corrected_pct"] > 0
 
 
-# Issue 8's acceptance goal, still open: with the evaluator power model some coasting steps near
-# zero wheel force fail (RTI check, then IPOPT's iteration limit) and replay the previous plan;
-# measured: highway2 31 of 1650 steps, urban 22 of 2900, udds 35 of 13690 (README, issue 8 section).
-# Recorded here (XFAIL/XPASS in the report) rather than failing CI; the safety checks above are hard.
-OPEN_FALLBACK_GOAL = pytest.mark.xfail(strict=False, reason="issue 8 open: fallback < 0.5 % of steps not yet met "
-                                       "on every cycle (coasting near zero wheel force)")
-
-
-@OPEN_FALLBACK_GOAL
-@pytest.mark.parametrize("cycle", ["hwfet", "udds"])
+# Issue 8's acceptance goal: fallback < 0.5 % of steps. The fallbacks were coasting steps near zero
+# wheel force: the RTI check failed, then a cold-started IPOPT hit its iteration limit at the evaluator
+# model's motoring/generating switch and the previous plan was replayed (highway2 31 of 1650, urban 22
+# of 2900, hwfet 70 of 7650, udds 115 of 13690). IPOPT now starts from the RTI's shifted plan and the
+# RTI resumes after a failed IPOPT (mpc/controller.py `_rti_guess`); measured at the commit of this
+# test: highway2 0, urban 2, hwfet 0, udds 1 (mpc/README.md).
+@pytest.mark.parametrize("cycle", ["highway1", "highway2", "urban", "hwfet", "udds"])
 def test_cycle_fallback_goal(cycle, bundled_runs):
     s = kinematic_summary(bundled_runs(cycle).trajectories["eco"])
     assert s["fallback_steps"] < 0.005 * s["steps"], s["fallback_steps"]

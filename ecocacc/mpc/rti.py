@@ -67,7 +67,7 @@ PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled u
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
 STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
-HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0}   # see HPIPM_NOTE
+HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 0}   # see HPIPM_NOTE
 HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # HPIPM_NOTE: HPIPM's "robust" mode, not "speed". With the evaluator power model (one input, the
 # wheel force; the battery power nearly linear in it) the QP is nearly an LP in some directions
@@ -83,6 +83,11 @@ HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # at about 1.3x the CPU of a "speed" step (benchmarks/README.md). 15 iterations: 30 gave the same
 # closed loop within 0.002 % in energy. With the thesis power model (curvature b2·T² in the input)
 # "speed" mode had been accurate enough.
+# itref_corr_max 0 (robust mode's default: up to 4 iterative-refinement solves per IPM iteration):
+# the refinement was 57 % of the QP's CPU (HPIPM alone on highway1's step-150 QP, calls interleaved:
+# 6.6 ms -> 2.8 ms thread CPU; benchmarks/bench_rti_parts.py) and does not buy accuracy worth it here:
+# distance to a tightly solved QP 8.6e-5 with it, the closed-loop energy over the whole of highway1
+# +0.0175 % vs IPOPT without it, +0.0113 % with it (the acceptance is 0.05 %).
 
 
 def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
@@ -283,7 +288,12 @@ class RtiOcp:
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
                      "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False, "inf": HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
-            sol = qpsol(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+            qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+            # diagnostics (benchmarks/bench_rti_parts.py): the QP data of a step and the QP solver
+            self._qp_parts = getattr(self, "_qp_parts", {})
+            self._qp_parts[name] = (ca.Function(name + "_qp_data", [W, LAM, PAR, V0], list(qp_args.values()),
+                                          ["w", "lam", "p", "v0"], list(qp_args)), qpsol, nx_qp)
+            sol = qpsol(**qp_args)
             dW = sol["x"]
             Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
             # KKT residual of the new iterate

@@ -109,9 +109,11 @@ class EcoCACCSpec(Frozen):
         "controller is built: adds seconds of build time, cuts function-evaluation time per iteration.",
     )
     max_iter: int = Field(
-        100, ge=1, le=3000,
-        description="Iteration limit per solve (our choice; converged solves need 3-30). A solve that hits it "
-        "is a failed solve and falls back.",
+        300, ge=1, le=3000,
+        description="Iteration limit per solve (our choice; warm solves need 3-30, but the IPOPT solves that "
+        "replace a rejected RTI step sit at the coasting kink of the evaluator power model and needed up to 96 "
+        "from the shifted RTI plan and 255 from a cold start (highway3 69.3 s, highway2 121.9 s); with 100, 9 "
+        "highway3 steps fell back). A solve that hits it is a failed solve and falls back.",
     )
     rti_tol_pr: float = Field(
         1e-3, gt=0,

@@ -1,0 +1,97 @@
+"""Where the time of one RTI step goes (thread CPU, median over repeated calls on one step's data).
+
+Not a test. Runs the scenario's Eco-CACC (``solver: rti``) closed loop for ``--steps`` steps, then
+times, on the data of the last step: the whole compiled step (one CasADi call), the stage functions
+mapped over the horizon (QP data: Hessian blocks, gradients, Jacobians), the KKT-check functions
+mapped over the horizon, and the HPIPM QP alone (with the step's QP data), for the configured
+HPIPM options and a few alternatives (iterations, mode), each with its distance to a tightly solved
+QP (‖Δx‖∞, scaled units).
+
+    PYTHONPATH=. python benchmarks/bench_rti_parts.py [configs/highway1.yaml] [--steps 150]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import casadi as ca  # noqa: E402
+
+from bench_solvers import _truncate  # noqa: E402
+from ecocacc.closedloop import simulate  # noqa: E402
+from ecocacc.forecast import make_forecast  # noqa: E402
+from ecocacc.mpc import rti as rti_module  # noqa: E402
+from ecocacc.registry import CONTROLLER_TYPES  # noqa: E402
+from ecocacc.scenario import load_scenario  # noqa: E402
+
+
+def cpu_ms(f, n=200) -> float:
+    f()
+    t = []
+    for _ in range(n):
+        t0 = time.thread_time()
+        f()
+        t.append(time.thread_time() - t0)
+    return 1e3 * float(np.median(t))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
+    ap.add_argument("--steps", type=int, default=150)
+    args = ap.parse_args(argv)
+    load0 = os.getloadavg()
+    sc = load_scenario(args.scenario)
+    name = next(n for n, s in sc.controllers.items() if s.type == "eco-cacc")
+    trace = _truncate(sc.trace, args.steps)
+    _, factory = CONTROLLER_TYPES["eco-cacc"]
+    ctrl = factory(name, sc.controllers[name].replace(solver="rti"), sc.preset, trace, sc)
+    simulate(ctrl, trace, sc.preset, make_forecast(sc.spec.forecast.type, trace), sc.spec.target.initial_gap_m,
+             sc.spec.ego.initial_speed_mps)
+    rti = ctrl.rti
+    N, nst, nx, ngs = rti.N, rti.nst, rti.nx, rti.ngs
+    w, lam, p, v0 = rti._w_in.copy(), rti._lam_in.copy(), rti._p.copy(), float(rti._v0[0])
+    Z = w[:N * nst].reshape(N, nst).T
+    X1 = np.hstack([Z[:nx, 1:], w[N * nst:, None]])
+    P = np.vstack([p[:N], p[N + 1:2 * N + 1], p[N + 2:]])
+    sargs = [Z[:nx], Z[nx:], X1, P, p[1:N + 1][None, :], lam.reshape(N, ngs).T]
+    stage_map, kkt_map = rti.stage_fun.map(N, "serial"), rti.stage_kkt_fun.map(N, "serial")
+    qpdata, qpsol, qp_opts = rti._qp_parts["ecocacc_rti_step"]
+    d = qpdata(w=w, lam=lam, p=p, v0=v0)
+    qa = {k: d[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
+    tight = dict(qp_opts, hpipm={"mode": "robust", "iter_max": 100, "warm_start": 0, "res_g_max": 1e-10,
+                                 "res_b_max": 1e-10, "res_d_max": 1e-10, "res_m_max": 1e-10})
+    sp = {"h": d["h"].sparsity(), "a": d["a"].sparsity()}
+    ref = ca.conic("ref", "hpipm", sp, tight)(**qa)["x"]
+    print(f"{sc.name}: N = {N}, data of step {args.steps}; thread-CPU ms per call (median of 200)")
+    rti._w_in[:], rti._lam_in[:] = w, lam
+    print(f"  whole RTI step (one call)       {cpu_ms(rti._eval):7.3f}")
+    print(f"  stage functions, mapped (QP data){cpu_ms(lambda: stage_map(*sargs)):7.3f}")
+    print(f"  KKT-check functions, mapped     {cpu_ms(lambda: kkt_map(*sargs)):7.3f}")
+    print(f"  QP data (stage map + assembly)  {cpu_ms(lambda: qpdata(w=w, lam=lam, p=p, v0=v0)):7.3f}")
+    variants = [("configured", dict(rti_module.HPIPM_OPTIONS))]
+    for mode, it in (("robust", 1), ("robust", 10), ("speed", 15), ("speed_abs", 15)):
+        variants.append((f"{mode}, {it} it", {"mode": mode, "iter_max": it, "warm_start": 0}))
+    for label, hp in variants:
+        q = ca.conic("q", "hpipm", sp, dict(qp_opts, hpipm=hp))
+        dx = float(ca.norm_inf(q(**qa)["x"] - ref))
+        t = cpu_ms(lambda q=q: q(**qa))
+        st = q.stats()
+        print(f"  QP alone, {label:18s}   {t:7.3f}   iterations {st.get('iter_count')}, status "
+              f"{st.get('return_status')}, |dx - tight| {dx:.1e}   ({hp})")
+    load1 = os.getloadavg()
+    print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f} on {os.cpu_count()} CPUs")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
