@@ -79,8 +79,9 @@ def main(argv=None) -> int:
     print(f"  KKT-check functions, mapped     {cpu_ms(lambda: kkt_map(*sargs)):7.3f}")
     print(f"  QP data (stage map + assembly)  {cpu_ms(lambda: qpdata(w=w, lam=lam, p=p, v0=v0)):7.3f}")
     variants = [("configured", dict(rti_module.HPIPM_OPTIONS))]
-    for mode, it in (("robust", 1), ("robust", 10), ("speed", 15), ("speed_abs", 15)):
+    for mode, it in (("robust", 15), ("robust", 1), ("speed", 15), ("speed_abs", 15)):   # HPIPM's mode defaults
         variants.append((f"{mode}, {it} it", {"mode": mode, "iter_max": it, "warm_start": 0}))
+    variants.append(("robust, 15 it, no itref", {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 0}))
     for label, hp in variants:
         q = ca.conic("q", "hpipm", sp, dict(qp_opts, hpipm=hp))
         dx = float(ca.norm_inf(q(**qa)["x"] - ref))
