@@ -67,7 +67,7 @@ PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled u
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
 STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
-HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0}   # see HPIPM_NOTE
+HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 1}   # see HPIPM_NOTE
 HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # HPIPM_NOTE: HPIPM's "robust" mode, not "speed". With the evaluator power model (one input, the
 # wheel force; the battery power nearly linear in it) the QP is nearly an LP in some directions
@@ -83,6 +83,12 @@ HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # at about 1.3x the CPU of a "speed" step (benchmarks/README.md). 15 iterations: 30 gave the same
 # closed loop within 0.002 % in energy. With the thesis power model (curvature b2·T² in the input)
 # "speed" mode had been accurate enough.
+# itref_corr_max 1 (robust mode's default: up to 4 iterative-refinement solves per IPM iteration).
+# The refinement was 57 % of the QP's CPU (HPIPM alone on highway1's step-150 QP, calls interleaved,
+# thread CPU: 4 refinements 6.6 ms, 1: 4.5 ms (0.69x), 0: 3.1 ms (0.48x); benchmarks/bench_rti_parts.py).
+# Closed-loop energy (controller model) vs the default of 4: highway1 whole +0.0026 % with 1, +0.006 %
+# with 0 (vs IPOPT: +0.0113 % / +0.0139 % / +0.0175 %), but urban +0.008 % with 1 and +0.31 % with 0
+# (evaluator +0.36 %): without any refinement the QP steps near stops are too inaccurate.
 
 
 def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
@@ -283,7 +289,12 @@ class RtiOcp:
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
                      "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False, "inf": HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
-            sol = qpsol(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+            qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
+            # diagnostics (benchmarks/bench_rti_parts.py): the QP data of a step and the QP solver
+            self._qp_parts = getattr(self, "_qp_parts", {})
+            self._qp_parts[name] = (ca.Function(name + "_qp_data", [W, LAM, PAR, V0], list(qp_args.values()),
+                                          ["w", "lam", "p", "v0"], list(qp_args)), qpsol, nx_qp)
+            sol = qpsol(**qp_args)
             dW = sol["x"]
             Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
             # KKT residual of the new iterate
@@ -377,6 +388,14 @@ class RtiOcp:
         s += tail * (self.w[self.iv[-1]] * self._v_to_s)
         s -= s[0]
         self._shifted = True
+
+    def shifted_primal(self) -> np.ndarray:
+        """A copy of the iterate :meth:`shift` last put into the step's input buffer (scaled layout)."""
+        return self._w_in.copy()
+
+    def shifted_duals(self) -> np.ndarray:
+        """A copy of the multipliers :meth:`shift` last put into the step's input buffer."""
+        return self._lam_in.copy()
 
     # ------------------------------------------------------------------ step
     def step(self, v0: float, g: np.ndarray, vt: np.ndarray) -> np.ndarray:
