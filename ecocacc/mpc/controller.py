@@ -16,9 +16,9 @@ Failure policy (every solve's status is checked):
   friction brake, up to the limits) when the gap is short.
 
 Emergency braking (:mod:`ecocacc.mpc.safety`): every step, whatever the
-solve did, a monitor checks from the measured target motion whether the ego
-can still stop behind the target; when it cannot with margin, the input is
-full braking ("emergency") until the situation is comfortably safe again.
+solve did, a monitor checks from measurements (never the forecast) whether,
+after this step's input, the ego can still stop dmin − 1 cm behind the target;
+when it cannot with margin, it applies the least braking that can ("emergency").
 This covers a forecast that is wrong (a target braking hard while the
 forecast says it keeps its speed), which no solver status reveals.
 
@@ -59,7 +59,7 @@ from ..acc.fixed_gap import FixedGapACC, FixedGapSpec
 from ..control import Command, Observation
 from ..params import PowerModelParams, VehicleParams
 from .ocp import EcoOcp, Solution
-from .safety import EmergencyMonitor
+from .safety import GAP_TOLERANCE_M, EmergencyMonitor
 from .spec import EcoCACCSpec
 
 
@@ -86,7 +86,7 @@ class EcoCACC:
             self.rti = RtiOcp(self.ocp.model, spec, self.ts, self.ocp.N)
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
                                 vehicle, self.ts)
-        self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=0.5 * spec.dmin_m)
+        self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=spec.dmin_m - GAP_TOLERANCE_M)
         self.reset()
 
     def reset(self) -> None:
@@ -170,7 +170,7 @@ class EcoCACC:
         return self._finish(cmd, obs, vt, t0, c0)
 
     def _finish(self, cmd: Command, obs: Observation, vt: np.ndarray, t0: float, c0: float) -> Command:
-        if self.monitor.update(obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps, vt):
+        if self.monitor.update(obs.gap_m, obs.ego_speed_mps, obs.target_speed_mps, (cmd.torque_Nm, cmd.brake_N)):
             cmd.torque_Nm, cmd.brake_N = self.monitor.command(obs.ego_speed_mps)
             cmd.status, cmd.fallback = "emergency", True
         cmd.extra["emergency_ratio"] = self.monitor.last_ratio

@@ -1,39 +1,75 @@
 """Emergency-braking monitor of the Eco-CACC (numpy only).
 
 The MPC is only as safe as its forecast: told that the target keeps its
-speed, it plans the gentlest braking that keeps dmin behind a target that
-does not slow down, and a target that brakes hard then closes the gap faster
-than each re-plan reacts. The monitor checks, every step and independently
-of the forecast, whether the ego can still stop behind the target as it is
-*measured* to move:
+speed (or, with a noisy V2V link, that a stopped target is creeping on), it
+plans inputs that close the gap below dmin, and no solver status reveals
+that. The monitor therefore checks every step, from **measurements only**
+(the gap and the two speeds the ego's own sensors give; never the
+forecast), whether the command about to be applied keeps the ego able to
+stop behind the target, and overrides it when it does not.
 
-    a_t   = target deceleration, the larger of the measured one (speed change
-            since the last step) and the forecast's first step (≥ 0)
-    room  = gap + d_t − margin,  d_t = v_t²/(2·a_t) the target's stopping
-            distance if it keeps braking at a_t (∞ when a_t ≈ 0)
-    a_req = v_e² / (2·room)            when the target brakes,
-            (v_e − v_t)² / (2·(gap − margin))  when it does not (closing only)
+Target motion assumed: it keeps braking at its measured deceleration
 
-and compares a_req with the ego's braking capacity a_cap(v_e) = (Fb_max +
-T_lim(ω)·gr/rw + cr·m·g)/m (drag ignored: conservative). It enters
-emergency braking when a_req > ``enter``·a_cap and leaves it when a_req <
-``leave``·a_cap (hysteresis). In emergency the command is full braking:
-friction brake at its limit and the motor at its regenerative limit.
+    a_t = max((v_t,prev − v_t)/Ts, 0)        (0 on the first step)
 
-The thresholds leave the MPC alone in normal following: with a perfect
-forecast on HWFET and UDDS a_req stays below 0.45·a_cap (see the tests).
+until it stops (a target measured not to brake keeps its speed). A forecast
+that says otherwise changes nothing here: a noisy forecast made the old
+monitor, which took the larger of the measured and the forecast
+deceleration, switch between formulas and brake *later* (issue 11).
+
+Required deceleration (:func:`required_deceleration_mps2`): the smallest
+constant ego deceleration a_e with which the gap never falls below the
+margin m, both cars braking to rest: the gap is smallest either when the
+speeds become equal while both move, or when both have stopped, so
+
+    a_B = v_e² / (2·(gap + v_t²/(2·a_t) − m))      (both at rest, ≥ m apart)
+    a_A = a_t + (v_e − v_t)² / (2·(gap − m))        (equal speeds, m apart)
+
+a_req = a_B when the gap with a_B stays ≥ m (:func:`min_gap_m`, exact
+piecewise kinematics), else max(a_A, a_B); 0 when the ego stands still
+(it cannot do better), ∞ when even an instant stop is too late. Below the
+margin already (a state the monitor inherited), m is the present gap: the
+gap must not shrink further.
+
+Ratio: a_req over the braking capacity a_cap(v_e) = (Fb_max +
+T_lim(ω)·gr/rw + cr·m·g)/m, drag ignored (conservative; T_lim only grows
+as the car slows, so the capacity at the present speed holds for the whole
+stop).
+
+The check (:meth:`EmergencyMonitor.update` with ``command``): the ego's
+state after one step of the command is predicted with the plant's own model
+(:class:`ecocacc.plant.Plant`: the ego knows its car) and the target's
+with a_t; the command is kept when the predicted ratio is ≤ ``enter``.
+Otherwise the monitor applies the *least* braking that brings it there: the
+blend (1−λ)·command + λ·full braking with the smallest λ in [0, 1]
+(bisection; the predicted ratio falls with λ), full braking (friction brake
+at its limit, motor at its regenerative limit) when even that is not
+enough. The reserve 1 − ``enter`` covers a target that starts braking
+harder than measured (the monitor learns of it one sample later). So the
+gap stays ≥ the margin (the Eco-CACC uses dmin − 1 cm) whenever the
+measured state allows it, also at standstill, where a noisy forecast would
+otherwise make the MPC creep up on a stopped target.
+
+Without ``command`` (a caller that has none) the monitor can only judge
+the present state: emergency braking when its ratio exceeds ``enter``,
+released below ``leave`` (hysteresis) or at rest.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..params import VehicleParams
+from ..plant import Plant, TargetMotion
 from ..vehicle import motor_speed_radps, motor_torque_limit_Nm, rolling_resistance_N
 
-A_T_MIN_MPS2 = 0.1  # below this the target counts as not braking
+GAP_TOLERANCE_M = 0.01
+"""How far below dmin the monitor lets the gap go (the Eco-CACC's margin is dmin − this). Our choice:
+issue 11's acceptance tolerance; it absorbs the MPC's own solver tolerances and the mismatch between
+its model (linear drag fit) and the plant, which would otherwise trigger the monitor at dmin."""
 
 
 def braking_capacity_mps2(speed_mps: float, p: VehicleParams) -> float:
@@ -42,18 +78,60 @@ def braking_capacity_mps2(speed_mps: float, p: VehicleParams) -> float:
     return (p.brake_force_max_N + lim * p.gear_ratio / p.wheel_radius_m + float(rolling_resistance_N(p))) / p.mass_kg
 
 
+def _travel(v0: float, a: float, t: float) -> float:
+    """Distance covered in time t from speed v0 braking at a ≥ 0 until rest."""
+    if a <= 0.0:
+        return v0 * t
+    t = min(t, v0 / a)
+    return v0 * t - 0.5 * a * t * t
+
+
+def min_gap_m(gap_m: float, ego_speed_mps: float, target_speed_mps: float, ego_decel_mps2: float,
+              target_decel_mps2: float) -> float:
+    """Smallest gap over t ≥ 0 when both cars brake at constant decelerations to rest (exact).
+
+    A deceleration of 0 means constant speed. The gap's extremes are at t = 0,
+    at equal speeds while both move, and where one of the cars stops.
+    """
+    ve, vt = max(ego_speed_mps, 0.0), max(target_speed_mps, 0.0)
+    ae, at = max(ego_decel_mps2, 0.0), max(target_decel_mps2, 0.0)
+    te = ve / ae if ae > 0 else math.inf
+    tt = vt / at if at > 0 else math.inf
+    if te == math.inf and (ve > vt or (at > 0 and ve > 0)):
+        return -math.inf              # an ego that never brakes runs into a target that is slower or stops
+    times = [0.0]
+    if ae != at and 0 < (t := (ve - vt) / (ae - at)) < min(te, tt):
+        times.append(t)
+    times += [x for x in (te, tt) if math.isfinite(x)]
+    return min(gap_m + _travel(vt, at, t) - _travel(ve, ae, t) for t in times)
+
+
 def required_deceleration_mps2(gap_m: float, ego_speed_mps: float, target_speed_mps: float,
                                target_decel_mps2: float, margin_m: float) -> float:
-    """Ego deceleration needed to stop ``margin_m`` behind a target braking at ``target_decel_mps2``."""
+    """Smallest constant ego deceleration that keeps the gap ≥ ``margin_m`` behind a target braking at
+    ``target_decel_mps2`` to rest (0: constant speed); see the module docstring."""
     ve, vt = max(ego_speed_mps, 0.0), max(target_speed_mps, 0.0)
-    if target_decel_mps2 > A_T_MIN_MPS2:
-        room = gap_m + vt * vt / (2.0 * target_decel_mps2) - margin_m
-        return np.inf if room <= 0 else ve * ve / (2.0 * room)
-    closing = ve - vt
-    if closing <= 0:
+    at = max(target_decel_mps2, 0.0)
+    if ve <= 0.0:
         return 0.0
-    room = gap_m - margin_m
-    return np.inf if room <= 0 else closing * closing / (2.0 * room)
+    m = min(margin_m, gap_m)
+    if at == 0.0 and ve <= vt:
+        return 0.0
+    tol = 1e-9 * max(1.0, abs(m))
+    room_b = gap_m - m + (vt * vt / (2.0 * at) if at > 0 else math.inf)
+    if room_b <= 0:
+        return math.inf
+    a_b = ve * ve / (2.0 * room_b)
+    if a_b > 0 and min_gap_m(gap_m, ve, vt, a_b, at) >= m - tol:
+        return a_b
+    if ve > vt:
+        room_a = gap_m - m
+        if room_a <= 0:
+            return math.inf
+        a = max(at + (ve - vt) ** 2 / (2.0 * room_a), a_b)
+        if min_gap_m(gap_m, ve, vt, a, at) >= m - tol:
+            return a
+    return math.inf
 
 
 @dataclass
@@ -63,37 +141,95 @@ class EmergencyMonitor:
     margin_m: float
     enter: float = 0.7
     leave: float = 0.4
+    _plant: Plant = field(init=False, repr=False)
 
     def __post_init__(self):
+        self._plant = Plant(self.vehicle, self.ts_s)
         self.reset()
 
     def reset(self) -> None:
         self.active = False
         self._prev_target_speed: float | None = None
         self.last_ratio = 0.0
+        self._command: tuple[float, float] | None = None
 
-    def update(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float,
-               forecast_speed_mps: np.ndarray | None = None) -> bool:
-        """Feed one observation; True while emergency braking is required."""
-        a_meas = 0.0 if self._prev_target_speed is None else (self._prev_target_speed - target_speed_mps) / self.ts_s
-        self._prev_target_speed = target_speed_mps
-        a_fc = 0.0
-        if forecast_speed_mps is not None and len(forecast_speed_mps) > 1:
-            a_fc = (forecast_speed_mps[0] - forecast_speed_mps[1]) / self.ts_s
-        a_t = max(a_meas, a_fc, 0.0)
-        a_req = required_deceleration_mps2(gap_m, ego_speed_mps, target_speed_mps, a_t, self.margin_m)
-        ratio = a_req / braking_capacity_mps2(ego_speed_mps, self.vehicle)
-        self.last_ratio = float(ratio)
-        if ego_speed_mps <= 0.0:
-            self.active = False
-        elif self.active:
-            self.active = ratio > self.leave
-        else:
-            self.active = ratio > self.enter
-        return self.active
-
-    def command(self, ego_speed_mps: float) -> tuple[float, float]:
-        """Full braking: (motor torque, brake force)."""
+    # -------------------------------------------------------------- pieces
+    def full_braking(self, ego_speed_mps: float) -> tuple[float, float]:
+        """(motor torque, brake force) of full braking at this speed."""
         p = self.vehicle
         lim = float(motor_torque_limit_Nm(motor_speed_radps(ego_speed_mps, p), p))
         return -lim, p.brake_force_max_N
+
+    def ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float) -> float:
+        a_req = required_deceleration_mps2(gap_m, ego_speed_mps, target_speed_mps, target_decel_mps2, self.margin_m)
+        return a_req / braking_capacity_mps2(ego_speed_mps, self.vehicle)
+
+    def predicted_ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float,
+                        torque_Nm: float, brake_N: float) -> float:
+        """The ratio one step later, the ego driven by the plant model with this command."""
+        ts, at, vt = self.ts_s, target_decel_mps2, max(target_speed_mps, 0.0)
+        vt1 = max(vt - at * ts, 0.0)
+        st1 = _travel(vt, at, ts)
+        # the plant's drag sees the target moving with a linear speed over the step (its convention)
+        step = self._plant.step(0.0, ego_speed_mps, torque_Nm, brake_N, TargetMotion(gap_m, vt, vt1))
+        gap1 = gap_m + st1 - step.pos_m
+        if gap1 < min(self.margin_m, gap_m) - 1e-12:
+            return math.inf           # the step itself ends below the margin (or below a gap already short)
+        return self.ratio(gap1, step.speed_mps, vt1, at)
+
+    # -------------------------------------------------------------- the check
+    def update(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float,
+               command: tuple[float, float] | None = None) -> bool:
+        """Feed one measurement (and the command about to be applied); True when the monitor overrides it.
+
+        The override is then :meth:`command`.
+        """
+        a_meas = 0.0 if self._prev_target_speed is None else (self._prev_target_speed - target_speed_mps) / self.ts_s
+        self._prev_target_speed = target_speed_mps
+        a_t = max(a_meas, 0.0)
+        self._command = None
+        if command is None:
+            ratio = self.ratio(gap_m, ego_speed_mps, target_speed_mps, a_t)
+            self.last_ratio = float(ratio)
+            if ego_speed_mps <= 0.0:
+                self.active = False
+            elif self.active:
+                self.active = ratio > self.leave
+            else:
+                self.active = ratio > self.enter
+            return self.active
+        torque, brake = float(command[0]), float(command[1])
+        args = (gap_m, ego_speed_mps, target_speed_mps, a_t)
+        r0 = self.predicted_ratio(*args, torque, brake)
+        if r0 <= self.enter:
+            self.last_ratio, self.active = float(r0), False
+            return False
+        ft, fb = self.full_braking(ego_speed_mps)
+
+        def blend(lam: float) -> tuple[float, float]:
+            return (1.0 - lam) * torque + lam * ft, (1.0 - lam) * brake + lam * fb
+
+        r1 = self.predicted_ratio(*args, *blend(1.0))
+        if r1 > self.enter:
+            lam, r = 1.0, r1
+        else:
+            lo, hi, r = 0.0, 1.0, r1
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                rm = self.predicted_ratio(*args, *blend(mid))
+                if rm <= self.enter:
+                    hi, r = mid, rm
+                else:
+                    lo = mid
+                if hi - lo < 1e-6:
+                    break
+            lam = hi
+        self._command = blend(lam)
+        self.last_ratio, self.active = float(r), True
+        return True
+
+    def command(self, ego_speed_mps: float) -> tuple[float, float]:
+        """The override: the least braking found by :meth:`update`, or full braking (motor torque, brake force)."""
+        if self._command is not None:
+            return self._command
+        return self.full_braking(ego_speed_mps)
