@@ -59,10 +59,11 @@ Impairments, applied on top of any type and composable:
 baseline, which gets the same type unimpaired (:func:`unimpaired`): the
 reference of every saving does not move with the impairment studied.
 
-The emergency monitor of the Eco-CACC (``ecocacc/mpc/safety.py``) takes the
-target's measured speed and gap (the plant's true values) and the larger of
-the measured and the forecast first-step deceleration, so a wrong forecast
-can make it brake earlier, never later.
+The emergency monitor of the Eco-CACC (``ecocacc/mpc/safety.py``) uses
+measurements only (the gap and both speeds, the plant's true values; the
+target's deceleration from its measured speeds), never the forecast, and
+checks the command about to be applied: whatever the forecast says, the gap
+stays ≥ dmin − 1 cm whenever the measured state allows it.
 """
 
 from __future__ import annotations

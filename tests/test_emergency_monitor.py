@@ -17,6 +17,7 @@ from ecocacc.mpc.safety import (
     GAP_TOLERANCE_M,
     EmergencyMonitor,
     braking_capacity_mps2,
+    first_impossible_sample,
     min_gap_m,
     required_deceleration_mps2,
 )
@@ -108,12 +109,7 @@ def full_throttle(k, gap, ve, vt):
 
 
 def first_impossible_step(gaps, ego, target, margin=MARGIN):
-    """First sample whose measured state leaves no way to keep ``margin`` (even full braking), or None."""
-    for k in range(len(gaps)):
-        a_t = max((target[k - 1] - target[k]) / TS, 0.0) if k else 0.0
-        if required_deceleration_mps2(gaps[k], ego[k], target[k], a_t, margin) > braking_capacity_mps2(ego[k], P):
-            return k
-    return None
+    return first_impossible_sample(gaps, ego, target, TS, margin, P)
 
 
 def assert_margin_kept_where_possible(gaps, ego, target, margin=MARGIN):

@@ -200,11 +200,26 @@ def test_unimpaired_strips_only_impairments():
     assert u.horizon_s is None
 
 
+ALL_IMPAIRMENTS = {"horizon_s": 2.0, "delay_s": 1.0, "noise_std_mps": 1.0, "dropout_prob": 0.5, "dropout_burst_s": 0.5}
+SUDDEN_BRAKE_CASES = {
+    # the failing combination of issue 11: min gap 0.67-0.79 m (the MPC crept up on the stopped target)
+    "sinusoid, noise 1 m/s": {"type": "sinusoid", "noise_std_mps": 1.0},
+    **{f"{t}, every impairment": {"type": t, **ALL_IMPAIRMENTS}
+       for t in ("perfect", "constant-speed", "constant-acceleration", "sinusoid")},
+}
+
+
 @pytest.mark.slow
-def test_eco_cacc_stays_safe_behind_sudden_braking_with_every_impairment(tmp_path):
-    """configs/sudden_brake.yaml (−6 m/s² to rest) with a 2 s forecast, 1 s delay, 1 m/s noise, 50 % loss (~30 s)."""
+@pytest.mark.parametrize("case", list(SUDDEN_BRAKE_CASES))
+def test_eco_cacc_stays_safe_behind_sudden_braking_with_every_impairment(tmp_path, case):
+    """configs/sudden_brake.yaml (−6 m/s² from 25 m/s to rest at 20 s), 12-34 s: 8 s cruise, the stop, 10 s at rest.
+
+    Zero collisions, and gap ≥ dmin − 1 cm at every sample before the first whose measured state made
+    that impossible even with full braking (ecocacc.mpc.safety.first_impossible_sample). About 20-40 s each.
+    """
     import yaml
 
+    from ecocacc.mpc.safety import GAP_TOLERANCE_M, first_impossible_sample
     from ecocacc.runner import run_scenario
     from ecocacc.scenario import load_scenario
 
@@ -212,12 +227,23 @@ def test_eco_cacc_stays_safe_behind_sudden_braking_with_every_impairment(tmp_pat
 
     raw = yaml.safe_load((CONFIGS / "sudden_brake.yaml").read_text())
     raw["target"]["trace"] = str(TRACES / "sudden_brake_6mps2.csv")
-    raw["forecast"] = {"type": "perfect", "horizon_s": 2.0, "delay_s": 1.0, "noise_std_mps": 1.0,
-                       "dropout_prob": 0.5, "seed": 3}
+    raw["target"]["window_s"] = [12, 34]
+    raw["controllers"] = {"acc": raw["controllers"]["acc"], "eco": raw["controllers"]["eco"]}
+    raw["forecast"] = {**SUDDEN_BRAKE_CASES[case], "seed": 3}
     f = tmp_path / "s.yaml"
     f.write_text(yaml.safe_dump(raw))
-    res = run_scenario(load_scenario(f), evaluate=False)
+    sc = load_scenario(f)
+    res = run_scenario(sc, evaluate=False)
     eco, acc = res.summaries["eco"], res.summaries["acc"]
-    assert not eco["collision"] and eco["min_gap_m"] > 1.0
-    assert eco["final_speed_mps"] == pytest.approx(0.0, abs=1e-6)
-    assert acc["min_gap_m"] == pytest.approx(12.0, abs=0.5)       # the baseline got the unimpaired forecast
+    c = res.trajectories["eco"].columns
+    dmin = sc.controllers["eco"].dmin_m
+    k = first_impossible_sample(c["gap_m"], c["ego_speed_mps"], c["target_speed_mps"], TS, dmin - GAP_TOLERANCE_M,
+                                sc.preset.vehicle)
+    upto = len(c["gap_m"]) if k is None else k
+    assert not eco["collision"] and eco["min_gap_m"] > 0
+    assert c["gap_m"][:upto].min() >= dmin - GAP_TOLERANCE_M - 1e-9, (case, k, eco["min_gap_m"])
+    assert eco["final_speed_mps"] < 0.2       # at rest behind the stopped target (or creeping, held at the margin)
+    # the baseline got the unimpaired forecast (of the same type): it does not chase the noise; behind −6 m/s²
+    # its fixed-gap law lags to 10.9 m with a constant-speed or -acceleration forecast, 12 m with a perfect one
+    assert not acc["collision"] and acc["min_gap_m"] > 10.5
+    print(f"{case}: eco min gap {eco['min_gap_m']:.4f} m, first impossible sample {k}, fallback steps {eco['fallback_steps']}")

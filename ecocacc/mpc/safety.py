@@ -233,3 +233,21 @@ class EmergencyMonitor:
         if self._command is not None:
             return self._command
         return self.full_braking(ego_speed_mps)
+
+
+def first_impossible_sample(gap_m, ego_speed_mps, target_speed_mps, ts_s: float, margin_m: float,
+                            vehicle: VehicleParams) -> int | None:
+    """First sample of a run whose measured state leaves no way to keep ``margin_m`` (even full braking).
+
+    The target's deceleration is measured as the monitor measures it (speed
+    change since the previous sample). The acceptance rule of issue 11 reads:
+    gap ≥ margin at every sample before this one (None: at every sample).
+    """
+    gap = np.asarray(gap_m, dtype=float)
+    ve = np.asarray(ego_speed_mps, dtype=float)
+    vt = np.asarray(target_speed_mps, dtype=float)
+    for k in range(len(gap)):
+        a_t = max((vt[k - 1] - vt[k]) / ts_s, 0.0) if k else 0.0
+        if required_deceleration_mps2(gap[k], ve[k], vt[k], a_t, margin_m) > braking_capacity_mps2(ve[k], vehicle):
+            return k
+    return None
