@@ -91,6 +91,7 @@ class StudyRun:
     seed: int
     grid_index: int
     controllers: list[str] = field(default_factory=list)
+    cost: float = 0.0      # relative CPU cost estimate (:func:`cost_estimate`), to schedule the largest first
 
 
 @dataclass
@@ -174,6 +175,24 @@ def run_id_of(resolved: dict[str, Any], trace_file: Path) -> str:
     data.pop("description", None)
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cost_estimate(scenario) -> float:
+    """Relative CPU cost of a run: steps × Σ per controller (an MPC's horizon in samples, an optimum 200, others 1).
+
+    Only the order matters (largest tasks first, so that no worker is left with a long run at the end);
+    a closed-loop MPC step costs roughly in proportion to its horizon.
+    """
+    weight = 0.0
+    for spec in scenario.controllers.values():
+        kind = getattr(spec, "type", "")
+        if kind == "eco-cacc":
+            weight += float(spec.horizon_s) / scenario.spec.ts_s
+        elif kind == "offline-optimal":
+            weight += 200.0
+        else:
+            weight += 1.0
+    return float(scenario.trace.steps) * weight
 
 
 def _random_forecast(resolved: dict[str, Any]) -> bool:
@@ -282,7 +301,7 @@ def load_study(path: str | Path) -> Study:
                                     values[k] = None
                         runs.append(StudyRun(run_id_of(resolved, trace_file), rsc.name, scen_path, r, values,
                                              int(seed if seed is not None else resolved["forecast"]["seed"]), gi,
-                                             list(rsc.controllers)))
+                                             list(rsc.controllers), cost_estimate(rsc)))
     return Study(spec, path, runs, keys)
 
 
@@ -390,8 +409,9 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
     for k in ("fallback_steps", "infeasible_steps"):
         df[k] = pd.to_numeric(df[k], errors="coerce").astype("Int64")
     df["collision"] = df["collision"].astype("boolean")
-    for k in study.keys:  # mixed types (e.g. null and numbers) would not go into Parquet
-        if df[k].map(type).nunique() > 1 and not pd.api.types.is_numeric_dtype(df[k]):
+    for k in study.keys:  # mixed types (e.g. null and numbers) would not go into Parquet; lists do not group
+        if (df[k].map(type).nunique() > 1 and not pd.api.types.is_numeric_dtype(df[k])) \
+                or df[k].map(lambda x: isinstance(x, (list, dict))).any():
             df[k] = df[k].map(lambda x: x if x is None or isinstance(x, str) else json.dumps(x))
     return df
 

@@ -129,15 +129,18 @@ def test_ci_study_end_to_end_on_two_workers(tmp_path):
     assert r2.exit_code == 0 and "6 reused, 0 to run" in r2.output
     assert stamp == {p.name: (p / "summary.json").stat().st_mtime_ns for p in (out / "runs").iterdir()}
     pd.testing.assert_frame_equal(pd.read_parquet(out / "study.parquet"), df)
-    # a noisy run computed again elsewhere, in this process: identical energies (same seed)
+    # every run computed again elsewhere, in this process: a study.parquet with identical energies (same seeds)
     from ecocacc.study import execute_run
 
-    rid = near.loc[(6.0, 0.3, 2), "run_id"]
     out2 = tmp_path / "again"
-    assert execute_run(rid, str(out / "scenarios" / f"{rid}.yaml"), str(out2), False)["status"] == "ok"
-    again = json.loads((out2 / "runs" / rid / "summary.json").read_text())["runs"]
-    assert again["near"]["energy_kWh"] == near.loc[(6.0, 0.3, 2), "energy_kWh"]
-    assert again["acc"]["energy_kWh"] == df[(df["run_id"] == rid) & df["baseline"]]["energy_kWh"].iloc[0]
+    for rid in df["run_id"].unique():
+        assert execute_run(rid, str(out / "scenarios" / f"{rid}.yaml"), str(out2), False)["status"] == "ok"
+    again = study_table(load_study(f), out2)
+    assert again["energy_kWh"].tolist() == df["energy_kWh"].tolist()
+    pd.testing.assert_series_equal(again["savings_corrected_pct"], df["savings_corrected_pct"], rtol=0, atol=0)
+    rid = near.loc[(6.0, 0.3, 2), "run_id"]
+    assert json.loads((out2 / "runs" / rid / "summary.json").read_text())["runs"]["near"]["energy_kWh"] \
+        == near.loc[(6.0, 0.3, 2), "energy_kWh"]
 
 
 def test_failed_run_is_recorded_and_does_not_stop_the_study(tmp_path):
@@ -256,11 +259,17 @@ def test_report_of_a_study_and_of_a_run(tmp_path):
     assert bad.exit_code == 2 and "neither summary.json nor study.parquet" in bad.output
 
 
-def test_sweep_on_an_existing_scheduler(tmp_path):
-    """--scheduler ADDRESS: the study runs on a cluster that was already there (here one in-process worker)."""
+def test_sweep_on_an_existing_scheduler_runs_the_largest_first(tmp_path):
+    """--scheduler ADDRESS: the study runs on a cluster that was already there (here one in-process worker).
+
+    With one worker the log lines are the execution order: the longest window first, whatever the file's order.
+    """
     from dask.distributed import LocalCluster
 
-    f = write_study(tmp_path, grid={"controllers.near.gap_m": [6, 10]}, seeds=None)
+    windows = [[300, 305], [300, 340], [300, 320]]
+    f = write_study(tmp_path, grid={"target.window_s": windows}, seeds=None)
+    st = load_study(f)
+    assert [r.cost for r in st.runs] == [2 * 50.0, 2 * 400.0, 2 * 200.0]   # steps x (near + the baseline)
     out = tmp_path / "out"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0") as cluster:
         r = CliRunner().invoke(main, ["sweep", str(f), "-o", str(out), "--scheduler", cluster.scheduler_address,
@@ -268,4 +277,33 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
         assert r.exit_code == 0, r.output
         assert len(cluster.scheduler.workers) == 1           # the cluster is still up: not ours to close
     df = pd.read_parquet(out / "study.parquet")
-    assert len(df) == 4 and (df["status"] == "ok").all()
+    assert len(df) == 6 and (df["status"] == "ok").all()
+    done = [ln.split()[1] for ln in r.output.splitlines() if ln.startswith("[")]
+    assert done == [st.runs[1].run_id, st.runs[2].run_id, st.runs[0].run_id]
+
+
+def test_cost_estimate_grows_with_the_mpc_horizon(tmp_path):
+    f = write_study(tmp_path, grid={"controllers.near.gap_m": [6]}, seeds=None)
+    data = yaml.safe_load((tmp_path / "scen.yaml").read_text())
+    data["controllers"]["eco"] = {"type": "eco-cacc", "horizon_s": 10}
+    (tmp_path / "scen.yaml").write_text(yaml.safe_dump(data))
+    study = yaml.safe_load(f.read_text())
+    study["controllers"] = ["eco"]
+    study["grid"] = {"controllers.eco.horizon_s": [2, 10]}
+    f.write_text(yaml.safe_dump(study))
+    short, long_ = load_study(f).runs
+    assert short.cost == 200 * (20 + 1) and long_.cost == 200 * (100 + 1)   # 200 steps x (N + the baseline)
+
+
+def test_local_workers_do_single_threaded_math():
+    """Two workers must not each start a pool of BLAS/OpenMP threads on the same cores."""
+    from ecocacc.cli.sweep import THREAD_ENV, _client
+
+    client, cluster = _client(1, None)
+    try:
+        seen = client.run(lambda: {k: os.environ.get(k) for k in THREAD_ENV})
+    finally:
+        client.close()
+        cluster.close()
+    assert list(seen.values()) == [THREAD_ENV]
+    assert {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"} <= set(THREAD_ENV)

@@ -14,6 +14,13 @@ import click
 from .common import UserError, handle_errors, progress_wanted, quiet_option
 
 
+THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                 "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")}
+"""Each worker process does single-threaded math: one run is one core's work, so N workers use N cores
+and do not fight over them (BLAS/OpenMP pools read these when they load, so they are set before the
+worker process starts). Workers of an existing cluster (--scheduler) are configured by whoever started them."""
+
+
 class Interrupted(BaseException):
     """SIGTERM, raised like KeyboardInterrupt (not an Exception: no handler of task errors may swallow it)."""
 
@@ -34,7 +41,7 @@ def _client(workers: int, scheduler: str | None):
             raise UserError(f"--scheduler: {scheduler!r} is not accepted; the address of a running Dask "
                             f"scheduler, e.g. tcp://host:8786 ({type(exc).__name__}: {exc})") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.ERROR, env=dict(THREAD_ENV))
     return Client(cluster), cluster
 
 
@@ -78,9 +85,12 @@ def sweep(study_file: Path, out: Path, workers: int | None, scheduler: str | Non
         client = cluster = None
         try:
             client, cluster = _client(workers or min(os.cpu_count() or 1, len(todo)), scheduler)
+            # largest runs first (submission order and priority), so no worker is left alone with a long one
+            order = sorted(todo, key=lambda rid: -todo[rid].cost)
             futures = {client.submit(execute_run, rid, str(out / "scenarios" / f"{rid}.yaml"), str(out),
-                                     not no_run_plots, key=f"ecocacc-run-{rid}", pure=False): rid
-                       for rid in todo}
+                                     not no_run_plots, key=f"ecocacc-run-{rid}", pure=False,
+                                     priority=len(order) - i): rid
+                       for i, rid in enumerate(order)}
             from dask.distributed import as_completed
 
             t0 = time.perf_counter()
