@@ -213,19 +213,24 @@ def test_resume_after_real_interrupts(tmp_path):
     assert not list((out / "runs").glob(".*"))     # no scratch folders left behind
 
 
-def test_bundled_study_loads():
+def test_bundled_studies_load():
     st = load_study(CONFIGS / "studies" / "forecast_robustness.yaml")
     scen = {r.scenario for r in st.runs}
     assert scen == {"highway1", "urban"}
-    assert {"controllers.eco.horizon_s", "forecast.delay_s", "forecast.dropout_prob", "forecast.noise_std_mps"} \
-        <= set(st.keys)
+    assert {"controllers.eco.horizon_s", "forecast.delay_s", "forecast.dropout_prob", "forecast.type"} <= set(st.keys)
     for r in st.runs:
         assert set(r.controllers) == {"acc", "eco"}
     vals = {k: sorted({r.values[k] for r in st.runs}) for k in st.keys if k != "forecast.type"}
     assert vals["controllers.eco.horizon_s"][0] == 2 and vals["controllers.eco.horizon_s"][-1] == 12
-    assert vals["forecast.delay_s"][-1] == 1.0 and vals["forecast.dropout_prob"][-1] == 0.5
-    assert vals["forecast.noise_std_mps"][-1] == 1.0
-    assert {r.seed for r in st.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
+    assert vals["forecast.delay_s"] == [0.0, 0.5, 1.0] and vals["forecast.dropout_prob"] == [0.0, 0.5]
+    # delay and loss with a forecast they can spoil (a perfect plan, however old, still tells the future)
+    assert {r.values["forecast.type"] for r in st.runs if r.values["forecast.delay_s"] > 0
+            or r.values["forecast.dropout_prob"] > 0} == {"constant-acceleration"}
+    assert {r.seed for r in st.runs if r.values["forecast.dropout_prob"] > 0} == {1, 2, 3}
+    assert len(st.unique_runs()) == 24
+    noise = load_study(CONFIGS / "studies" / "forecast_noise.yaml")
+    assert sorted({r.values["forecast.noise_std_mps"] for r in noise.runs}) == [0.0, 0.5, 1.0]
+    assert {r.seed for r in noise.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
 
 
 def test_report_of_a_study_and_of_a_run(tmp_path):
