@@ -233,7 +233,10 @@ def test_full_cycles_beat_the_acc(name, bundled_runs):
     acc, opt = res.summaries["acc"], res.summaries["optimal"]
     assert opt["fallback_steps"] == 0
     assert 2.0 <= opt["min_gap_m"] and opt["max_gap_m"] <= 20.0 and opt["max_abs_dv_mps"] <= 4.0
-    assert opt["model_energy_kWh"] < acc["model_energy_kWh"]
+    # priced by the optimum's own model, the baseline's trajectory costs more (model_energy_kWh of the
+    # ACC is priced by the preset's model, another model); and by the evaluator too
+    assert opt["model_energy_kWh"] < opt["baseline_model_energy_kWh"]
+    assert opt["energy_kWh"] < acc["energy_kWh"]
     for run in res.summaries.values():
         if run["type"] == "eco-cacc":  # the optimum is the lower bound of what the MPC can reach
             assert opt["model_energy_kWh"] <= run["model_energy_kWh"] * (1 + 1e-3)
