@@ -39,9 +39,10 @@ shifted previous iterate. A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
 ``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians when the
 RTI uses exact ones (``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
-OCP (cold start; then the policy above),
-and the RTI restarts from IPOPT's solution; those steps are counted in
-``rti_fallback_steps`` (summary). The first step is always an IPOPT solve.
+OCP, started from the RTI's shifted iterate (then one cold retry; then the policy above),
+and the RTI restarts from IPOPT's solution, or, when IPOPT failed too, from its own last
+iterate at the next step; those steps are counted in
+``rti_fallback_steps`` (summary). The first step is always an IPOPT solve (cold start).
 
 ``status`` is ``ok``, ``slack`` (converged, slack active), ``fallback-plan``,
 ``fallback-safe`` or ``emergency``; ``extra["solver_status"]`` is the solver's own return
