@@ -67,7 +67,7 @@ PIVOT_MIN = 1e-6    # smallest pivot of the regularised stage Hessians (scaled u
 SLACK_REG = 1e-8    # curvature given to the (linear-cost) slacks
 STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstring); "ldl": modified LDL
 
-HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 1}   # see HPIPM_NOTE
+HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 2}   # see HPIPM_NOTE
 HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # HPIPM_NOTE: HPIPM's "robust" mode, not "speed". With the evaluator power model (one input, the
 # wheel force; the battery power nearly linear in it) the QP is nearly an LP in some directions
@@ -83,12 +83,12 @@ HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # at about 1.3x the CPU of a "speed" step (benchmarks/README.md). 15 iterations: 30 gave the same
 # closed loop within 0.002 % in energy. With the thesis power model (curvature b2·T² in the input)
 # "speed" mode had been accurate enough.
-# itref_corr_max 1 (robust mode's default: up to 4 iterative-refinement solves per IPM iteration).
-# The refinement was 57 % of the QP's CPU (HPIPM alone on highway1's step-150 QP, calls interleaved,
-# thread CPU: 4 refinements 6.6 ms, 1: 4.5 ms (0.69x), 0: 3.1 ms (0.48x); benchmarks/bench_rti_parts.py).
-# Closed-loop energy (controller model) vs the default of 4: highway1 whole +0.0026 % with 1, +0.006 %
-# with 0 (vs IPOPT: +0.0113 % / +0.0139 % / +0.0175 %), but urban +0.008 % with 1 and +0.31 % with 0
-# (evaluator +0.36 %): without any refinement the QP steps near stops are too inaccurate.
+# itref_corr_max 2 (robust mode's default: up to 4 iterative-refinement solves per IPM iteration).
+# HPIPM alone on highway1's step-150 QP, calls interleaved, thread CPU relative to 4 refinements:
+# 2: 0.85x, 1: 0.72x, 0: 0.48x (benchmarks/bench_rti_parts.py). Closed-loop energy (controller model)
+# vs IPOPT: whole highway1 4: +0.0113 %, 2: +0.0125 %, 1: +0.0139 %, 0: +0.0175 %; first 3000 UDDS
+# steps 4: -0.049 %, 2: -0.013 %, 1: +0.050 % (evaluator +0.056 %); urban vs 4: 2: -0.04 %, 1: +0.008 %,
+# 0: +0.31 %. One refinement is at the 0.05 % acceptance edge on UDDS, none is off on urban: 2.
 
 
 def _modified_ldl(H: ca.SX, n_first: int | None = None) -> ca.SX:
