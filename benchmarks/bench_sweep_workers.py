@@ -1,6 +1,6 @@
 """Speed of ``ecocacc sweep --workers 2`` against ``--workers 1`` on the same study.
 
-    PYTHONPATH=. python benchmarks/bench_sweep_workers.py                 # a small Eco-CACC study (8 runs)
+    PYTHONPATH=. python benchmarks/bench_sweep_workers.py                 # a small Eco-CACC study (6 runs)
     PYTHONPATH=. python benchmarks/bench_sweep_workers.py STUDY.yaml --workers 1,2,4
 
 Runs the study from scratch once per worker count, one after the other,
@@ -8,8 +8,8 @@ each into its own temporary folder, and prints the wall time, the speed-up
 against the first count, the load average before and after (on a shared
 machine the ratio is only as good as the CPU the others leave), and checks
 that every count produced the same energies. The default study: highway1
-cut to its first 60 s, the Eco-CACC with a 6 s horizon, eight forecast
-noise levels (one seed): eight closed-loop Eco-CACC runs of similar size,
+cut to its first 40 s, the Eco-CACC with a 6 s horizon, six forecast
+noise levels (one seed): six closed-loop Eco-CACC runs of similar size,
 each about 10 s of CPU (an even number of equal tasks, so two workers can
 split them evenly; each task long against the cluster's start, which is
 included in the wall times). Each worker does single-threaded math
@@ -35,12 +35,12 @@ ROOT = Path(__file__).resolve().parent.parent
 def default_study(folder: Path) -> Path:
     scen = yaml.safe_load((ROOT / "configs" / "highway1.yaml").read_text())
     scen["target"]["trace"] = str((ROOT / "configs" / scen["target"]["trace"]).resolve())
-    scen["target"]["window_s"] = [300, 360]
+    scen["target"]["window_s"] = [300, 340]
     scen["controllers"] = {"acc": scen["controllers"]["acc"],
                            "eco": {**scen["controllers"]["eco"], "horizon_s": 6}}
     (folder / "scen.yaml").write_text(yaml.safe_dump(scen))
     study = {"name": "bench-workers", "scenarios": ["scen.yaml"],
-             "grid": {"forecast.noise_std_mps": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]}, "seeds": [1]}
+             "grid": {"forecast.noise_std_mps": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]}, "seeds": [1]}
     f = folder / "study.yaml"
     f.write_text(yaml.safe_dump(study))
     return f
