@@ -66,10 +66,10 @@ def check_speeds(vehicle, max_target_mps: float, initial_speed_mps: float | None
 
 ENVELOPE_PROBLEMS = (
     ("qss_over_battery_power_steps",
-     "the battery could not deliver the power needed on {n} steps (energy figures are not physical)"),
-    ("qss_over_torque_steps", "{n} steps need more motor torque than the envelope"),
-    ("qss_over_speed_steps", "{n} steps above the motor speed limit"),
-    ("qss_over_battery_current_steps", "{n} steps beyond the battery's current limits"),
+     "the battery could not deliver the power needed on {steps} (energy figures are not physical)"),
+    ("qss_over_torque_steps", "{steps} need more motor torque than the envelope"),
+    ("qss_over_speed_steps", "{steps} above the motor speed limit"),
+    ("qss_over_battery_current_steps", "{steps} beyond the battery's current limits"),
 )
 """The evaluator's envelope counters of a summary and the warning each non-zero count gives."""
 
@@ -82,7 +82,7 @@ def result_problems(run: dict[str, Any]) -> list[str]:
     for key, message in ENVELOPE_PROBLEMS:
         n = run.get(key, 0)
         if n:
-            out.append(message.format(n=n))
+            out.append(message.format(steps=f"{n} step" if n == 1 else f"{n} steps"))
     bal = run.get("energy_balance_relative")
     if bal is not None and not (bal <= BALANCE_TOL):
         out.append(f"the energy balance does not close (relative residual {bal:.2g})")

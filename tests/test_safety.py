@@ -328,7 +328,7 @@ def test_parameter_error_is_an_input_error():
     ({"collision": False, "energy_balance_relative": 1e-13}, []),
     ({"collision": True, "min_gap_m": -3.0}, ["collision"]),
     ({"qss_over_battery_power_steps": 4}, ["could not deliver"]),
-    ({"qss_over_torque_steps": 2, "qss_over_speed_steps": 1}, ["torque", "speed limit"]),
+    ({"qss_over_torque_steps": 2, "qss_over_speed_steps": 1}, ["2 steps need more motor torque", "1 step above"]),
     ({"qss_over_battery_current_steps": 7}, ["current limits"]),
     ({"energy_balance_relative": 1e-3}, ["balance does not close"]),
     ({"energy_balance_relative": float("nan")}, ["balance does not close"]),
