@@ -80,6 +80,18 @@ def test_beats_the_acc(runs):
     assert e["opt"] < 0.95 * e["acc"]
 
 
+def test_plan_speeds_are_never_negative_and_evaluate(runs):
+    """IPOPT may end a hair outside its bounds (−3e-38 m/s at stopgo's standstill start, where the evaluator
+    refused the plan): the plan's speeds are clipped at 0, so the plan itself can be evaluated."""
+    from ecocacc.qss import evaluate
+
+    _, _, ctrl = runs
+    plan = ctrl.plan
+    assert plan.speed_mps.min() >= 0.0 and plan.speed_mps[0] == 0.0
+    e = evaluate(plan.speed_mps, plan.gap_m, 0.1, preset("thesis"))
+    assert e.totals["battery_chem_J"] > 0
+
+
 def test_solver_failure_falls_back_without_crashing(stop_and_go):
     pr = preset("thesis")
     ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(max_iter=10), pr, stop_and_go, 0.1)

@@ -390,7 +390,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     xs = np.asarray(res["x"]).ravel()
     Ws = xs[:nw * N].reshape(N, nw).T
     xN = xs[nw * N:]
-    vs = np.append(Ws[0], xN[0]) * vs_
+    # speeds ≥ 0: IPOPT may end a hair outside its bounds (−3e-38 m/s seen at a standstill start)
+    vs = np.maximum(np.append(Ws[0], xN[0]) * vs_, 0.0)
     gs = np.append(Ws[1], xN[1]) * D_SCALE
     us = Ws[2:2 + nu].T * us_
     sg = np.append(Ws[2 + nu], xN[2])
