@@ -92,6 +92,32 @@ def test_plan_speeds_are_never_negative_and_evaluate(runs):
     assert e.totals["battery_chem_J"] > 0
 
 
+def test_iteration_callback_stops_quietly_when_ctrl_c_lands_inside_it(monkeypatch):
+    """A SIGINT whose KeyboardInterrupt is raised inside the IPOPT callback (CI: while CasADi converted an
+    argument) stops the solve (returns 1) instead of escaping into CasADi, which printed a traceback."""
+    import casadi as ca
+
+    from ecocacc import interrupt
+    from ecocacc.optimum.nlp import _IterationMonitor
+
+    def report(it, infeasibility):
+        interrupt.request()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(interrupt, "_requested", False)
+    cb = _IterationMonitor(2, 1, np.zeros(1), np.ones(1), report)
+    args = {n: ca.DM.zeros(cb.sparsity_in(i)) for i, n in enumerate(ca.nlpsol_out())}
+    assert float(cb(**args)["ret"]) == 1.0
+    monkeypatch.setattr(interrupt, "_requested", False)
+
+    def broken(it, infeasibility):
+        raise ValueError("a real bug is not swallowed")
+
+    cb2 = _IterationMonitor(2, 1, np.zeros(1), np.ones(1), broken)
+    with pytest.raises(RuntimeError, match="a real bug"):
+        cb2(**args)
+
+
 def test_solver_failure_falls_back_without_crashing(stop_and_go):
     pr = preset("thesis")
     ctrl = OfflineOptimal("optimal", OfflineOptimalSpec(max_iter=10), pr, stop_and_go, 0.1)

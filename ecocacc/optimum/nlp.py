@@ -454,12 +454,20 @@ class _IterationMonitor:
             def eval(self, arg):
                 from .. import interrupt
 
-                gv = np.asarray(arg[2]).ravel()
-                viol = np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0)
-                self.infeasibility = float(viol.max(initial=0.0))
-                if report is not None:
-                    report(self.iterations, self.infeasibility)
-                self.iterations += 1
-                return [1 if interrupt.requested() else 0]
+                try:
+                    gv = np.asarray(arg[2]).ravel()
+                    viol = np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0)
+                    self.infeasibility = float(viol.max(initial=0.0))
+                    if report is not None:
+                        report(self.iterations, self.infeasibility)
+                    self.iterations += 1
+                    return [1 if interrupt.requested() else 0]
+                except BaseException:
+                    # a Ctrl-C whose KeyboardInterrupt was raised in here (say while CasADi converts an
+                    # argument): stop IPOPT quietly, the caller re-raises it (interrupt.check()); letting
+                    # it out makes CasADi print a traceback as a warning
+                    if interrupt.requested():
+                        return [1]
+                    raise
 
         return _CB()
