@@ -217,7 +217,6 @@ class RtiOcp:
             hs[i] = max(fin) if fin else 1.0
         # the model's own row scale when it has one (then the multipliers match the IPOPT OCP's)
         self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
-        other = "ldl" if STAGE_HESSIAN == "exact" else "exact"
         stage, stage_kkt, term = self._stage_functions(STAGE_HESSIAN)
         stage_c, _, term_c = self._stage_functions("ldl", "_ldl")
         if compile_code:
@@ -225,7 +224,6 @@ class RtiOcp:
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
             stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
         self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
-        del other
 
         # ---- global sparsity of H and A, and where each stage nonzero goes
         hr, hc = (np.array(a) for a in self._hsp_stage.get_triplet())

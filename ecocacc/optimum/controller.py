@@ -47,6 +47,7 @@ from pydantic import Field, model_validator
 from scipy.optimize import brentq
 
 from ..control import Command, Observation
+from ..metrics import J_PER_KWH
 from ..params import Frozen, VehiclePreset
 from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
 from ..plant import Plant, TargetMotion
@@ -187,7 +188,7 @@ class OfflineOptimal:
         x = self.plan.extra
         out = {"optimum_plan_status": self.plan.status, "optimum_plan_iterations": int(self.plan.iterations),
                "optimum_plan_solve_time_s": float(self.plan.solve_time_s),
-               "optimum_plan_energy_kWh": float(self.plan.cost_J) / 3.6e6}
+               "optimum_plan_energy_kWh": float(self.plan.cost_J) / J_PER_KWH}
         for key in ("windows", "window_iterations"):
             if key in x:
                 out[f"optimum_plan_{key}"] = int(x[key])

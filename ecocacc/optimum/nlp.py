@@ -183,8 +183,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         return solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=guess, end_state=end_state, solver=solver,
                           solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
     t0 = time.perf_counter()
-    vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)
-    vg, dg, ug = vg.copy(), dg.copy(), ug.copy()
+    vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)   # fresh arrays: the windows write into them
     starts = list(range(0, N, S))
     starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
     win_iters, win_work, win_time, ok_all, max_slack_windows = 0, 0, 0.0, True, 0.0
