@@ -13,3 +13,8 @@ def closed_loop_scenarios() -> list[str]:
     import yaml
 
     return sorted(p.name for p in CONFIGS.glob("*.yaml") if "controllers" in (yaml.safe_load(p.read_text()) or {}))
+
+
+def trace_csv(t_s, speed_mps) -> str:
+    """The text of a target-trace CSV file (t_s, speed_mps) for the given samples."""
+    return "t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t_s, speed_mps))

@@ -15,7 +15,7 @@ from ecocacc.params import preset
 from ecocacc.scenario import load_scenario
 from ecocacc.traces import trace_from_arrays
 
-from .paths import CONFIGS
+from .paths import CONFIGS, trace_csv
 
 
 @pytest.fixture(scope="module")
@@ -225,7 +225,7 @@ def test_sigint_inside_the_optimum_nlp_exits_130_and_writes_nothing(tmp_path):
 
     t = np.arange(0, 300.1, 1.0)
     v = np.clip(12 + 8 * np.sin(t / 20), 0, None)
-    (tmp_path / "trace.csv").write_text("t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v)))
+    (tmp_path / "trace.csv").write_text(trace_csv(t, v))
     (tmp_path / "s.yaml").write_text(INTERRUPT_SCENARIO)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", "s.yaml", "-o", str(out), "--no-plots"],

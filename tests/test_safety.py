@@ -24,7 +24,7 @@ from ecocacc.errors import InputError, Problem, short
 from ecocacc.outputs import MARKER, run_kind, safe_component
 from ecocacc.plausibility import result_problems
 
-from .paths import CONFIGS, ROOT, TRACES
+from .paths import CONFIGS, ROOT, TRACES, trace_csv
 
 SCENARIO = """\
 name: {name}
@@ -407,7 +407,7 @@ controllers:
 def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
     t = np.arange(0, 120.1, 1.0)
     v = 15 + 5 * np.sin(t / 15)
-    trace = "t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v))
+    trace = trace_csv(t, v)
     s = _scenario(tmp_path, text=MPC_SCENARIO, trace=trace)
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -703,7 +703,7 @@ def test_two_identical_runs_give_identical_results(tmp_path):
 
     t = np.arange(0, 20.1, 1.0)
     v = 15 + 5 * np.sin(t / 4)
-    trace = "t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v))
+    trace = trace_csv(t, v)
     s = _scenario(tmp_path, text=MPC_SCENARIO.replace("eco: {type: eco-cacc, horizon_s: 10}",
                                                       "eco: {type: eco-cacc, horizon_s: 5}\n"
                                                       "  optimal: {type: offline-optimal}"), trace=trace)

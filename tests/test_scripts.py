@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from ecocacc.cli import main
 
-from .paths import ROOT
+from .paths import ROOT, trace_csv
 
 SCENARIO = """\
 name: tiny
@@ -38,7 +38,7 @@ def tiny_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("tiny")
     t = np.arange(0, 30.1, 1.0)
     v = 14 + 4 * np.sin(t / 5)
-    (d / "trace.csv").write_text("t_s,speed_mps\n" + "".join(f"{a:g},{b:.4f}\n" for a, b in zip(t, v)))
+    (d / "trace.csv").write_text(trace_csv(t, v))
     (d / "s.yaml").write_text(SCENARIO)
     res = CliRunner().invoke(main, ["simulate", str(d / "s.yaml"), "-o", str(d / "run"), "-q", "--no-plots"])
     assert res.exit_code == 0, res.output
