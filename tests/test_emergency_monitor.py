@@ -192,3 +192,43 @@ def test_monitor_keeps_the_margin_against_random_commands_and_a_stop_and_go_targ
     gaps, ego, overrides = _closed_loop(vt, lambda k, *_: tuple(cmds[k]), gap0=4.0)
     assert overrides > 0
     assert_margin_kept_where_possible(gaps, ego, vt)
+
+
+def _decel_jumps(jump_at_s=5.0, a0=0.4, a1=1.48):
+    """15 m/s, braking at a0 from 2 s, at a1 from ``jump_at_s`` (a 1-Hz cycle's piecewise-constant acceleration)."""
+    t = np.arange(0, 12.0 + TS / 2, TS)
+    a = np.where(t >= jump_at_s, a1, np.where(t >= 2.0, a0, 0.0))
+    vt = np.empty_like(t)
+    vt[0] = 15.0
+    for k in range(1, len(t)):
+        vt[k] = max(vt[k - 1] - a[k] * TS, 0.0)
+    return vt
+
+
+def test_step_reserve_keeps_the_margin_when_the_target_brakes_harder_within_the_step():
+    """The study run of issue 11: an MPC that, misled by a delayed forecast, keeps pushing towards the
+    target is held at the margin; the target's deceleration then rises from 0.40 to 1.48 m/s² inside a
+    step the monitor approved. With the step reserve the gap stays ≥ the margin; without it (the old
+    monitor) it ends that step 5 mm below."""
+    vt = _decel_jumps()
+
+    def push(k, gap, ve, vt_):
+        return 300.0, 0.0
+
+    gaps, ego, overrides = _closed_loop(vt, push, gap0=2.5)
+    assert overrides > 0 and first_impossible_step(gaps, ego, vt) is None
+    assert gaps.min() >= MARGIN - 1e-9
+    assert gaps[-1] < MARGIN + 0.05                  # still the least braking: it rides close to the margin
+
+    plant = Plant(P, TS)
+    mon = EmergencyMonitor(P, TS, margin_m=MARGIN, decel_rise_mps2=0.0)
+    st, se, ve, worst = 2.5, 0.0, vt[0], np.inf
+    for k in range(len(vt) - 1):
+        cmd = push(k, st - se, ve, vt[k])
+        if mon.update(st - se, ve, vt[k], cmd):
+            cmd = mon.command(ve)
+        r = plant.step(se, ve, *cmd, TargetMotion(st, vt[k], vt[k + 1]))
+        se, ve = r.pos_m, r.speed_mps
+        st += 0.5 * (vt[k] + vt[k + 1]) * TS
+        worst = min(worst, st - se)
+    assert MARGIN - 0.01 < worst < MARGIN - 0.003

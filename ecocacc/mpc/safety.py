@@ -45,10 +45,23 @@ blend (1−λ)·command + λ·full braking with the smallest λ in [0, 1]
 (bisection; the predicted ratio falls with λ), full braking (friction brake
 at its limit, motor at its regenerative limit) when even that is not
 enough. The reserve 1 − ``enter`` covers a target that starts braking
-harder than measured (the monitor learns of it one sample later). So the
-gap stays ≥ the margin (the Eco-CACC uses dmin − 1 cm) whenever the
-measured state allows it, also at standstill, where a noisy forecast would
-otherwise make the MPC creep up on a stopped target.
+harder than measured in the steps after this one (the monitor learns of it
+one sample later). Within the step of an override, the same surprise is
+covered by ``decel_rise_mps2``: the blend must end the step at least
+½·decel_rise·Ts² above the margin (what the target braking that much harder
+than measured during the step takes off the gap). The Eco-CACC's margin is
+dmin − 1 cm and its decel_rise 2 m/s², so an override ends its step ≥ dmin by
+the prediction and ≥ dmin − 1 cm for a target braking up to 2 m/s² harder
+than measured. Issue 11: without the reserve, a study run held at the margin
+behind a 1 s-delayed forecast ended a step 5.3 mm below it when the target's
+deceleration rose from 0.40 to 1.48 m/s². The MPC's own command needs no
+reserve (it passes when it ends the step ≥ the margin): with a perfect
+forecast the MPC knows the target's motion better than the measured
+deceleration does, and a reserve on its commands overrode plans that ride at
+dmin (urban, perfect forecast: 10 overrides instead of 2, 0.2 % more energy).
+So the gap stays ≥ the margin whenever the measured state allows it, also at
+standstill, where a noisy forecast would otherwise make the MPC creep up on
+a stopped target.
 
 Without ``command`` (a caller that has none) the monitor can only judge
 the present state: emergency braking when its ratio exceeds ``enter``,
@@ -70,6 +83,13 @@ GAP_TOLERANCE_M = 0.01
 """How far below dmin the monitor lets the gap go (the Eco-CACC's margin is dmin − this). Our choice:
 issue 11's acceptance tolerance; it absorbs the MPC's own solver tolerances and the mismatch between
 its model (linear drag fit) and the plant, which would otherwise trigger the monitor at dmin."""
+
+DECEL_RISE_MPS2 = 2.0
+"""How much harder than measured the target may brake within the step of an override without the gap ending
+below the margin (the override's step reserve ½·this·Ts²: 1 cm at Ts = 0.1 s, the whole GAP_TOLERANCE_M). Our
+choice: more than the largest deceleration of the standard cycles' targets (UDDS 1.48 m/s², HWFET
+1.48 m/s²) rising from zero within one sample; a harder surprise is caught one sample later by the
+1 − enter reserve."""
 
 
 def braking_capacity_mps2(speed_mps: float, p: VehicleParams) -> float:
@@ -141,6 +161,7 @@ class EmergencyMonitor:
     margin_m: float
     enter: float = 0.7
     leave: float = 0.4
+    decel_rise_mps2: float = DECEL_RISE_MPS2
     _plant: Plant = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -165,16 +186,18 @@ class EmergencyMonitor:
         return a_req / braking_capacity_mps2(ego_speed_mps, self.vehicle)
 
     def predicted_ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float,
-                        torque_Nm: float, brake_N: float) -> float:
-        """The ratio one step later, the ego driven by the plant model with this command."""
+                        torque_Nm: float, brake_N: float, reserve: bool = False) -> float:
+        """The ratio one step later, the ego driven by the plant model with this command (∞ when the step
+        ends below the margin, plus the step reserve if ``reserve``)."""
         ts, at, vt = self.ts_s, target_decel_mps2, max(target_speed_mps, 0.0)
         vt1 = max(vt - at * ts, 0.0)
         st1 = _travel(vt, at, ts)
         # the plant's drag sees the target moving with a linear speed over the step (its convention)
         step = self._plant.step(0.0, ego_speed_mps, torque_Nm, brake_N, TargetMotion(gap_m, vt, vt1))
         gap1 = gap_m + st1 - step.pos_m
-        if gap1 < min(self.margin_m, gap_m) - 1e-12:
-            return math.inf           # the step itself ends below the margin (or below a gap already short)
+        extra = min(0.5 * self.decel_rise_mps2 * ts * ts, st1) if reserve else 0.0   # at most the target's travel
+        if gap1 < min(self.margin_m + extra, gap_m) - 1e-12:
+            return math.inf           # the step itself ends below the margin and reserve (or below a gap already short)
         return self.ratio(gap1, step.speed_mps, vt1, at)
 
     # -------------------------------------------------------------- the check
@@ -209,14 +232,14 @@ class EmergencyMonitor:
         def blend(lam: float) -> tuple[float, float]:
             return (1.0 - lam) * torque + lam * ft, (1.0 - lam) * brake + lam * fb
 
-        r1 = self.predicted_ratio(*args, *blend(1.0))
+        r1 = self.predicted_ratio(*args, *blend(1.0), reserve=True)
         if r1 > self.enter:
             lam, r = 1.0, r1
         else:
             lo, hi, r = 0.0, 1.0, r1
             for _ in range(30):
                 mid = 0.5 * (lo + hi)
-                rm = self.predicted_ratio(*args, *blend(mid))
+                rm = self.predicted_ratio(*args, *blend(mid), reserve=True)
                 if rm <= self.enter:
                     hi, r = mid, rm
                 else:
