@@ -52,6 +52,11 @@ from .errors import InputError, Problem
 
 RESULT_COLUMNS = ("energy_kWh", "savings_pct", "savings_corrected_pct", "collision", "min_gap_m",
                   "fallback_steps", "infeasible_steps", "solve_ms_median")
+SAFETY_COLUMNS = ("emergency_steps", "gap_rule_shortfall_m")
+"""Read from each run's time series (controllers with an emergency monitor, i.e. a ``dmin_m``; None for
+the others): the monitor's ``emergency`` steps (part of ``fallback_steps``), and how far the gap went
+below dmin − 1 cm at a sample before the first whose measured state made that margin impossible
+(``ecocacc.mpc.safety.first_impossible_sample``; 0 when the rule of issue 11 held)."""
 
 
 class StudySpec(BaseModel):
@@ -387,6 +392,8 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
                 err = json.loads(f.read_text())["error"] if f.exists() else "not run"
                 cache[r.run_id] = err
         got = cache[r.run_id]
+        if isinstance(got, dict) and "_safety" not in got:
+            got["_safety"] = safety_figures(run_dir(out, r.run_id))
         for c in r.controllers:
             row: dict[str, Any] = {"run_id": r.run_id, "scenario": r.scenario, "controller": c, "seed": r.seed}
             row.update(r.values)
@@ -394,19 +401,21 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
                 s = got["runs"].get(c, {})
                 for k in RESULT_COLUMNS:
                     row[k] = s.get(k)
+                row.update(got["_safety"].get(c, dict.fromkeys(SAFETY_COLUMNS)))
                 row["baseline"] = c == got.get("baseline")
                 row["status"], row["error"] = "ok", ""
             else:
-                for k in RESULT_COLUMNS:
+                for k in RESULT_COLUMNS + SAFETY_COLUMNS:
                     row[k] = None
                 row["baseline"] = None
                 row["status"], row["error"] = ("failed" if got != "not run" else "missing"), got
             row["grid"] = r.grid_index
             rows.append(row)
     df = pd.DataFrame(rows)
-    for k in ("energy_kWh", "savings_pct", "savings_corrected_pct", "min_gap_m", "solve_ms_median"):
+    for k in ("energy_kWh", "savings_pct", "savings_corrected_pct", "min_gap_m", "solve_ms_median",
+              "gap_rule_shortfall_m"):
         df[k] = pd.to_numeric(df[k], errors="coerce").astype(float)
-    for k in ("fallback_steps", "infeasible_steps"):
+    for k in ("fallback_steps", "infeasible_steps", "emergency_steps"):
         df[k] = pd.to_numeric(df[k], errors="coerce").astype("Int64")
     df["collision"] = df["collision"].astype("boolean")
     for k in study.keys:  # mixed types (e.g. null and numbers) would not go into Parquet; lists do not group
@@ -414,6 +423,37 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
                 or df[k].map(lambda x: isinstance(x, (list, dict))).any():
             df[k] = df[k].map(lambda x: x if x is None or isinstance(x, str) else json.dumps(x))
     return df
+
+
+def safety_figures(folder: Path) -> dict[str, dict[str, Any]]:
+    """SAFETY_COLUMNS of every controller of one run folder that has a ``dmin_m`` (its emergency monitor)."""
+    from .mpc.safety import GAP_TOLERANCE_M, first_impossible_sample
+    from .params import VehicleParams
+
+    folder = Path(folder)
+    summary = json.loads((folder / "summary.json").read_text())
+    raw = yaml.safe_load((folder / "scenario.yaml").read_text()) or {}
+    vehicle = VehicleParams(**summary["vehicle_params"])
+    ts = pd.read_parquet(folder / "timeseries.parquet",
+                         columns=["controller", "gap_m", "ego_speed_mps", "target_speed_mps", "command_source"])
+    figures: dict[str, dict[str, Any]] = {}
+    for name, spec in (raw.get("controllers") or {}).items():
+        if not isinstance(spec, dict) or spec.get("type") != "eco-cacc":
+            continue
+        from .mpc.spec import EcoCACCSpec
+
+        dmin = EcoCACCSpec.model_fields["dmin_m"].default if spec.get("dmin_m") is None else float(spec["dmin_m"])
+        c = ts[ts["controller"] == name]
+        if c.empty:
+            continue
+        margin = dmin - GAP_TOLERANCE_M
+        gap = c["gap_m"].to_numpy(float)
+        k = first_impossible_sample(gap, c["ego_speed_mps"].to_numpy(float), c["target_speed_mps"].to_numpy(float),
+                                    float(summary["ts_s"]), margin, vehicle)
+        upto = len(gap) if k is None else k
+        figures[name] = {"emergency_steps": int((c["command_source"] == "emergency").sum()),
+                         "gap_rule_shortfall_m": float(max(0.0, margin - gap[:upto].min())) if upto else 0.0}
+    return figures
 
 
 def eta_text(seconds: float) -> str:

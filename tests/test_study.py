@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -217,20 +218,20 @@ def test_bundled_studies_load():
     st = load_study(CONFIGS / "studies" / "forecast_robustness.yaml")
     scen = {r.scenario for r in st.runs}
     assert scen == {"highway1", "urban"}
-    assert {"controllers.eco.horizon_s", "forecast.delay_s", "forecast.dropout_prob", "forecast.type"} <= set(st.keys)
+    assert {"controllers.eco.horizon_s", "forecast.delay_s", "forecast.dropout_prob", "forecast.type",
+            "forecast.noise_std_mps"} <= set(st.keys)
     for r in st.runs:
         assert set(r.controllers) == {"acc", "eco"}
     vals = {k: sorted({r.values[k] for r in st.runs}) for k in st.keys if k != "forecast.type"}
     assert vals["controllers.eco.horizon_s"][0] == 2 and vals["controllers.eco.horizon_s"][-1] == 12
-    assert vals["forecast.delay_s"] == [0.0, 0.5, 1.0] and vals["forecast.dropout_prob"] == [0.0, 0.5]
+    assert vals["forecast.delay_s"] == [0.0, 0.5, 1.0] and vals["forecast.dropout_prob"] == [0.0, 0.25, 0.5]
+    assert vals["forecast.noise_std_mps"] == [0.0, 0.5, 1.0]
     # delay and loss with a forecast they can spoil (a perfect plan, however old, still tells the future)
     assert {r.values["forecast.type"] for r in st.runs if r.values["forecast.delay_s"] > 0
             or r.values["forecast.dropout_prob"] > 0} == {"constant-acceleration"}
     assert {r.seed for r in st.runs if r.values["forecast.dropout_prob"] > 0} == {1, 2, 3}
-    assert len(st.unique_runs()) == 24
-    noise = load_study(CONFIGS / "studies" / "forecast_noise.yaml")
-    assert sorted({r.values["forecast.noise_std_mps"] for r in noise.runs}) == [0.0, 0.5, 1.0]
-    assert {r.seed for r in noise.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
+    assert {r.seed for r in st.runs if r.values["forecast.noise_std_mps"] > 0} == {1, 2, 3}
+    assert len(st.unique_runs()) == 42
 
 
 def test_report_of_a_study_and_of_a_run(tmp_path):
@@ -312,3 +313,32 @@ def test_local_workers_do_single_threaded_math():
         cluster.close()
     assert list(seen.values()) == [THREAD_ENV]
     assert {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"} <= set(THREAD_ENV)
+
+
+def test_safety_columns_read_the_margin_rule_from_the_time_series(tmp_path):
+    """emergency_steps and gap_rule_shortfall_m of a run folder, on a hand-made time series (exact values)."""
+    from ecocacc.params import VehicleParams
+    from ecocacc.study import safety_figures
+
+    n = 50
+    gap = np.full(n, 2.5)
+    gap[20] = 1.985                                   # 5 mm below dmin − 1 cm, the state allowing the margin
+    ts = pd.DataFrame({"controller": ["eco"] * n + ["acc"] * n, "gap_m": np.r_[gap, np.full(n, 1.0)],
+                       "ego_speed_mps": 10.0, "target_speed_mps": 10.0,
+                       "command_source": (["ok"] * 10 + ["emergency"] * 3 + ["ok"] * 37) + ["ok"] * n})
+    ts.to_parquet(tmp_path / "timeseries.parquet")
+    (tmp_path / "summary.json").write_text(json.dumps({"ts_s": 0.1, "vehicle_params": VehicleParams().model_dump()}))
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump({"controllers": {
+        "acc": {"type": "fixed-gap", "gap_m": 12}, "eco": {"type": "eco-cacc"}}}))
+    got = safety_figures(tmp_path)
+    assert set(got) == {"eco"}                        # the fixed-gap ACC has no monitor and no dmin
+    assert got["eco"]["emergency_steps"] == 3
+    assert got["eco"]["gap_rule_shortfall_m"] == pytest.approx(0.005, abs=1e-12)
+    # the same dip right after a sample from which even full braking could not keep the margin: not counted
+    ts.loc[19, ["gap_m", "ego_speed_mps", "target_speed_mps"]] = [2.0, 30.0, 0.0]
+    ts.to_parquet(tmp_path / "timeseries.parquet")
+    assert safety_figures(tmp_path)["eco"]["gap_rule_shortfall_m"] == 0.0
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump({"controllers": {"eco": {"type": "eco-cacc", "dmin_m": 1.5}}}))
+    ts.loc[19, ["gap_m", "ego_speed_mps", "target_speed_mps"]] = [2.5, 10.0, 10.0]
+    ts.to_parquet(tmp_path / "timeseries.parquet")
+    assert safety_figures(tmp_path)["eco"]["gap_rule_shortfall_m"] == 0.0        # dmin 1.5 m: 1.985 m is fine

@@ -8,17 +8,18 @@
 # so an older message (delay, loss) still tells the exact future and neither
 # changes anything. Behind highway1 (HWFET 300-520 s) and urban
 # (UDDS 340-630 s).
-# 2 scenarios x (4 + 2 + 3 + 3) = 24 distinct closed-loop runs (packet
-# loss with three seeds; deterministic points once): about 40 min on one
-# core of a loaded 2-core machine. Shrunk from 60 runs to fit that machine
-# in one session: horizons 4 and 8, delay 0.2 s and loss 10 %/25 % were
-# dropped, and speed noise is a study of its own (forecast_noise.yaml: a
-# noisy forecast costs 5-10x the CPU, the real-time iteration fails and
-# IPOPT takes over). Add values freely: completed runs are reused.
+# Speed noise is applied to the perfect forecast (the target's plan offset by
+# each message's speed error). 2 scenarios x (4 horizons + 3 delays + 2 loss
+# levels x 3 seeds + 2 noise levels x 3 seeds + 2 more forecast types) = 42
+# distinct closed-loop runs (the zero points and the perfect and
+# constant-acceleration types are shared between grids): about 1.5 h with
+# --workers 2 on a loaded 2-core machine (a noisy forecast makes the
+# real-time iteration fail and IPOPT take over, several times the CPU of a
+# clean run). Add values freely: completed runs are reused.
 #
 #   ecocacc sweep configs/studies/forecast_robustness.yaml -o studies/forecast_robustness --workers 2
 name: forecast-robustness
-description: Savings of the Eco-CACC against MPC horizon, V2V delay, packet loss and forecast model.
+description: Savings of the Eco-CACC against MPC horizon, V2V delay, packet loss, speed noise and forecast model.
 scenarios: [../highway1.yaml, ../urban.yaml]
 controllers: [eco]          # and the baseline acc; the offline optimum is not needed here
 grids:
@@ -26,6 +27,8 @@ grids:
   - forecast.type: [constant-acceleration]
     forecast.delay_s: [0, 0.5, 1.0]                      # V2V latency
   - forecast.type: [constant-acceleration]
-    forecast.dropout_prob: [0, 0.5]                      # independent packet loss
+    forecast.dropout_prob: [0, 0.25, 0.5]                # independent packet loss
+  - forecast.noise_std_mps: [0, 0.5, 1.0]                # speed error of each message (perfect forecast:
+                                                         # the target's plan offset by that error)
   - forecast.type: [perfect, constant-speed, constant-acceleration, sinusoid]
 seeds: [1, 2, 3]
