@@ -8,11 +8,14 @@ each into its own temporary folder, and prints the wall time, the speed-up
 against the first count, the load average before and after (on a shared
 machine the ratio is only as good as the CPU the others leave), and checks
 that every count produced the same energies. The default study: highway1
-cut to its first 40 s, the Eco-CACC with a 6 s horizon, six forecast
+cut to its first 100 s, the Eco-CACC with a 6 s horizon, six forecast
 noise levels (one seed): six closed-loop Eco-CACC runs of similar size,
-each about 10 s of CPU (an even number of equal tasks, so two workers can
-split them evenly; each task long against the cluster's start, which is
-included in the wall times). Each worker does single-threaded math
+each about 12 s of CPU on an idle core (an even number of equal tasks, so
+two workers can split them evenly). The wall times include what does not
+parallelise: the cluster's start, each worker's imports and the study's
+table and figures, about 5 s in all; with the previous default (40 s of
+trace, about 5 s a task) that held the ratio to 1.51x on a quiet machine
+(load average 0.8). Each worker does single-threaded math
 (``ecocacc.cli.sweep.THREAD_ENV``), so the ideal ratio is the worker count.
 """
 
@@ -35,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def default_study(folder: Path) -> Path:
     scen = yaml.safe_load((ROOT / "configs" / "highway1.yaml").read_text())
     scen["target"]["trace"] = str((ROOT / "configs" / scen["target"]["trace"]).resolve())
-    scen["target"]["window_s"] = [300, 340]
+    scen["target"]["window_s"] = [300, 400]
     scen["controllers"] = {"acc": scen["controllers"]["acc"],
                            "eco": {**scen["controllers"]["eco"], "horizon_s": 6}}
     (folder / "scen.yaml").write_text(yaml.safe_dump(scen))
