@@ -53,3 +53,26 @@ def jsonable(x: Any) -> Any:
 
 def to_json(data: Any) -> str:
     return json.dumps(jsonable(data), indent=2, allow_nan=False)
+
+
+def run_table_script(description: str, table, footer: str, argv=None) -> int:
+    """``main`` of the README-table scripts under scripts/: RUN_DIR... in, ``table(run_dirs)`` and the commit out.
+
+    ``footer`` is printed after the table with ``{commit}`` replaced by the checkout's short commit (nothing
+    when the scripts are not in a git checkout).
+    """
+    import argparse
+    import subprocess
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("run_dirs", nargs="+", type=Path)
+    args = ap.parse_args(argv)
+    print(table(args.run_dirs))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent, check=True).stdout.strip()
+        print("\n" + footer.format(commit=commit))
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return 0

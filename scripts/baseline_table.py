@@ -13,13 +13,12 @@ savings at equal end state, with the raw savings in brackets, computed by
 
 from __future__ import annotations
 
-import argparse
-import subprocess
 import sys
 from pathlib import Path
 
 from ecocacc.analysis import savings_rows
 from ecocacc.rundir import load_run
+from ecocacc.tables import run_table_script
 
 BASELINE_TYPES = ("fixed-gap", "time-gap", "idm", "cacc", "sumo")
 SUBJECT_TYPES = ("eco-cacc", "offline-optimal")
@@ -53,17 +52,7 @@ def table(run_dirs: list[Path], subjects: tuple[str, ...] = SUBJECT_TYPES) -> st
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run_dirs", nargs="+", type=Path)
-    args = ap.parse_args(argv)
-    print(table(args.run_dirs))
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, check=True).stdout.strip()
-        print(f"\n(code at commit {commit})")
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return 0
+    return run_table_script(__doc__.splitlines()[0], table, "(code at commit {commit})", argv)
 
 
 if __name__ == "__main__":

@@ -15,13 +15,12 @@ function behind `ecocacc compare`.
 
 from __future__ import annotations
 
-import argparse
-import subprocess
 import sys
 from pathlib import Path
 
 from ecocacc.analysis import savings_rows
 from ecocacc.rundir import load_run
+from ecocacc.tables import run_table_script
 
 FALLBACK_GOAL = 0.5
 """Issue 8: fallback steps below 0.5 % of the steps."""
@@ -94,17 +93,7 @@ def table(run_dirs: list[Path]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run_dirs", nargs="+", type=Path)
-    args = ap.parse_args(argv)
-    print(table(args.run_dirs))
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, check=True).stdout.strip()
-        print(f"\n(table printed at commit {commit}; simulate the runs at the same commit)")
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return 0
+    return run_table_script(__doc__.splitlines()[0], table, "(table printed at commit {commit}; simulate the runs at the same commit)", argv)
 
 
 if __name__ == "__main__":
