@@ -7,9 +7,6 @@ from pathlib import Path
 import click
 
 from ..params import PRESETS, preset as get_preset
-from ..qss.measured import DRIVE_PHASES, calibrate as fit, read_argonne, validate
-from ..qss.params import qss_params_for
-from ..qss.presets import write_preset_file
 from ..tables import to_json
 from .common import format_option, handle_errors
 
@@ -55,6 +52,10 @@ def calibrate(files: tuple[Path, ...], vehicle: str, out: Path, phases: str, fmt
       ecocacc calibrate ../shared/data/argonne-bmw-i3/615050{19,24,39}.txt --vehicle bmw-i3 -o i3.yaml
       ecocacc validate-measured other_test.txt --vehicle bmw-i3 --preset i3.yaml
     """
+    from ..qss.measured import DRIVE_PHASES, calibrate as fit, read_argonne, validate
+    from ..qss.params import qss_params_for
+    from ..qss.presets import write_preset_file
+
     if out.exists() and out.is_dir():
         from ..errors import InputError, Problem
         raise InputError(str(out), None, Problem("a directory"), "the path of a YAML file to write")

@@ -5,13 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import pandas as pd
 
-from ..analysis import savings_rows
-from ..report import atomic_file
 from ..errors import short
 from ..outputs import check_output_file
-from ..rundir import load_runs
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
 
@@ -49,6 +45,11 @@ def compare(run_dirs: tuple[Path, ...], fmt: str, out: Path | None, baseline: st
       ecocacc compare runs/hwfet --baseline tgap
       ecocacc compare runs/hwfet runs/udds --format csv -o savings.parquet
     """
+    import pandas as pd
+    from ..analysis import savings_rows
+    from ..report import atomic_file
+    from ..rundir import load_runs
+
     if out is not None:
         check_output_file(out)  # before reading anything
     notes: list[str] = []

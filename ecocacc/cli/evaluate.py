@@ -6,15 +6,14 @@ from pathlib import Path
 
 import click
 
-from ..plausibility import check_speeds
 from ..params import PRESETS, preset as get_preset
-from ..qss import ENERGY_TERMS, J_PER_KWH, evaluate as qss_evaluate, qss_params_for
-from ..qss.io import check_output_path, load_speed_trace, write_table_atomic
 from ..tables import to_json
 from .common import format_option, handle_errors
 
 
 def energy_report(r) -> dict:
+    from ..qss import ENERGY_TERMS, J_PER_KWH
+
     t = r.totals
     return {
         "energy_kWh": t["battery_chem_J"] / J_PER_KWH,
@@ -79,6 +78,10 @@ def evaluate(trace: Path, vehicle: str, ts_s: float, initial_soc, nominal_drag: 
       ecocacc evaluate runs/x/trace.parquet --format json -o energy.parquet
       ecocacc evaluate traces/udds.csv --vehicle bmw-i3 --ambient-C -7 --cold-start
     """
+    from ..plausibility import check_speeds
+    from ..qss import ENERGY_TERMS, J_PER_KWH, evaluate as qss_evaluate, qss_params_for
+    from ..qss.io import check_output_path, load_speed_trace, write_table_atomic
+
     if out is not None:
         check_output_path(out)
     tr = load_speed_trace(trace, ts_s)

@@ -8,8 +8,6 @@ import click
 
 from ..errors import InputError, Problem
 from ..params import PRESETS, preset as get_preset
-from ..qss.fit import fit_power_models
-from ..qss.params import qss_params_for
 from ..tables import to_json
 from .common import format_option, handle_errors
 
@@ -48,6 +46,9 @@ def fit_powertrain(vehicle: str, map_file: Path | None, fmt: str):
       ecocacc fit-powertrain --vehicle thesis
       ecocacc fit-powertrain --vehicle bmw-i3 --format json
     """
+    from ..qss.fit import fit_power_models
+    from ..qss.params import qss_params_for
+
     pr = get_preset(vehicle)
     q = qss_params_for(pr)
     if map_file is not None:

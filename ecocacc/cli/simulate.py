@@ -9,9 +9,6 @@ import click
 
 from ..errors import InputError, Problem
 from ..outputs import check_output_dir, safe_component
-from ..report import write_run
-from ..runner import run_scenario, selected_controllers
-from ..scenario import load_scenario
 from .common import handle_errors, overwrite_option, quiet_option
 from .progress import Progress
 
@@ -56,6 +53,10 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
       ecocacc simulate configs/hwfet.yaml -o runs/hwfet
       ecocacc simulate configs/udds.yaml --only eco
     """
+    from ..report import write_run
+    from ..runner import run_scenario, selected_controllers
+    from ..scenario import load_scenario
+
     sc = load_scenario(scenario)
     out = out or Path("runs") / safe_component(sc.name)
     names = selected_controllers(sc, parse_only(only))

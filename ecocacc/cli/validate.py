@@ -6,8 +6,6 @@ from pathlib import Path
 
 import click
 
-from ..analysis import torque_validation
-from ..rundir import load_run
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
 
@@ -37,6 +35,9 @@ def validate(run_dir: Path, fmt: str, no_plot: bool):
       ecocacc validate runs/highway1
       ecocacc validate runs/highway1 --format json
     """
+    from ..analysis import torque_validation
+    from ..rundir import load_run
+
     run = load_run(run_dir)
     res = torque_validation(run)
     if not no_plot:

@@ -7,9 +7,6 @@ from pathlib import Path
 import click
 
 from ..params import PRESETS, preset as get_preset
-from ..qss.measured import read_argonne, validate
-from ..qss.params import qss_params_for
-from ..qss.presets import apply_preset_file
 from ..tables import format_table, to_json
 from .common import format_option, handle_errors
 
@@ -36,6 +33,10 @@ def validate_measured(file: Path, vehicle: str, preset_file: Path | None, ambien
       ecocacc validate-measured ../shared/data/argonne-bmw-i3/61505019.txt --vehicle bmw-i3
       ecocacc validate-measured test.txt --vehicle bmw-i3 --preset i3.yaml --format json
     """
+    from ..qss.measured import read_argonne, validate
+    from ..qss.params import qss_params_for
+    from ..qss.presets import apply_preset_file
+
     pr = get_preset(vehicle)
     q = qss_params_for(pr)
     if preset_file is not None:
