@@ -75,3 +75,29 @@ def test_savings_table_names_each_missed_goal(field, value, verdict):
     assert mod._goals(ok) == "met"
     assert mod._goals({**ok, field: value}) == f"missed: {verdict}"
     assert mod._goals({**ok, "scenario": "urban", "captured": 80.0}) == "met"  # 75 % is the urban/udds goal
+
+
+def test_study_table_prints_the_study_tables_figures(tmp_path):
+    """scripts/study_table.py on a 2-run study (the ACC and an Eco-CACC at two horizons, computed in this process)."""
+    import yaml
+
+    from ecocacc.study import execute_run, load_study, prepare, study_table
+
+    t = np.arange(0, 20.1, 1.0)
+    (tmp_path / "trace.csv").write_text(trace_csv(t, 14 + 4 * np.sin(t / 5)))
+    (tmp_path / "s.yaml").write_text(SCENARIO.replace("  optimal: {type: offline-optimal}\n", ""))
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump({
+        "name": "t", "scenarios": ["s.yaml"], "grid": {"controllers.eco.horizon_s": [3, 5]}}))
+    st = load_study(tmp_path / "study.yaml")
+    todo, _ = prepare(st, tmp_path / "out")
+    for rid in todo:
+        assert execute_run(rid, str(tmp_path / "out" / "scenarios" / f"{rid}.yaml"), str(tmp_path / "out"),
+                           plots=False)["status"] == "ok"
+    df = study_table(st, tmp_path / "out").set_index(["controller", "controllers.eco.horizon_s"])
+    text = _script("study_table").table(tmp_path / "study.yaml", tmp_path / "out")
+    eco3, eco5 = df.loc[("eco", 3.0)], df.loc[("eco", 5.0)]
+    assert f"| `controllers.eco.horizon_s` | 3.0 | {eco3['savings_corrected_pct']:.2f} | 0 | " in text
+    assert f"| | 5.0 | {eco5['savings_corrected_pct']:.2f} | 0 | " in text.replace("|  |", "| |")
+    assert eco3["emergency_steps"] is not None and eco3["gap_rule_shortfall_m"] == 0.0
+    assert f"{int(eco3['fallback_steps'])} ({int(eco3['emergency_steps'])})" in text and "| held |" in text
+    assert "(2 of 2 distinct runs read from" in text
