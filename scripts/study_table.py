@@ -69,7 +69,7 @@ def table(study_file: Path, folder: Path) -> str:
                              + " | ".join(_saving(by_s[s]["savings_corrected_pct"]) for s in scenarios)
                              + f" | {int(rows['collision'].fillna(False).sum())} | "
                              + " / ".join(_fallbacks(by_s[s]) for s in scenarios)
-                             + f" | {rows['min_gap_m'].min():.3f} | {rule} |")
+                             + f" | {rows['min_gap_m'].min():.4f} | {rule} |")
     n_ok = df.loc[df["status"] == "ok", "run_id"].nunique()
     lines.append("")
     lines.append(f"({n_ok} of {df['run_id'].nunique()} distinct runs read from {folder})")
