@@ -86,9 +86,16 @@ def main(argv=None) -> int:
     print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
+        solver, _, variant = solver.partition(":")   # rti:noshift = the RTI without its curvature shift
         spec = base_spec.replace(solver=solver, jit=jit, horizon_s=horizon)
         t_build = time.perf_counter()
-        ctrl = factory(f"{name}-{solver}", spec, sc.preset, trace, sc)
+        from ecocacc.mpc import rti as rti_module
+        shift = rti_module.CURVATURE_SHIFT
+        rti_module.CURVATURE_SHIFT = shift and variant != "noshift"
+        try:
+            ctrl = factory(f"{name}-{label}", spec, sc.preset, trace, sc)
+        finally:
+            rti_module.CURVATURE_SHIFT = shift
         t_build = time.perf_counter() - t_build
         cpu = []
         step = ctrl.step
@@ -125,6 +132,8 @@ def main(argv=None) -> int:
               f"{r['median'] / ref['median']:6.3f} {r['it_med']:6.1f} {r['fallback']:6d} {r['infeasible']:6d} {fb:>7s} "
               f"{r['energy_kWh']:10.5f} {de:+8.4f} {de_ev:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
               + ("  COLLISION" if r["collision"] else ""), flush=True)
+        if any(k.startswith("rti_") for k in extra):
+            print("     " + ", ".join(f"{k} {v}" for k, v in extra.items()), flush=True)
     load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
           f"{load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs (wall times include waiting for a CPU; cpu = thread "

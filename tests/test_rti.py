@@ -62,7 +62,9 @@ def test_rti_stays_at_ipopt_optimum_with_the_evaluator_model():
     nearly an LP in some directions; HPIPM in "speed" mode then returned inaccurate steps (stationarity
     0.15-7.8 here, first input 280 N off) and the closed loop lagged IPOPT (issue 9); "robust" mode keeps
     the iterate at the optimum (stationarity 1.5e-6 with its default 4 iterative-refinement solves,
-    1.0e-4 with the 1 the RTI uses; first input within 0.07 N of IPOPT's either way)."""
+    1.0e-4 with 1; first input within 0.07 N of IPOPT's either way). The RTI's step now has its stage
+    blocks made positive definite by the curvature shift (rti.py SHIFT_NOTE) and "speed" mode is accurate
+    on it: it has to stay at the optimum too."""
     from ecocacc.controller_model import build_controller_model
 
     spec = EcoCACCSpec(horizon_s=10.0)
@@ -102,7 +104,8 @@ def test_rti_closed_loop_agrees_with_ipopt_on_a_few_steps():
         runs[solver] = (np.array(torques), statuses, ctrl)
     rti_torque, rti_status, rti_ctrl = runs["rti"]
     assert rti_status[0] == "Solve_Succeeded" and set(rti_status[1:]) == {"rti"}
-    assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0, "rti_convex_steps": 0}
+    assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0, "rti_convex_steps": 0,
+                                           "rti_unshifted_steps": 0}
     np.testing.assert_allclose(rti_torque, runs["ipopt"][0], atol=0.5)   # N·m, of ~200
     plan = rti_ctrl.step(0.6, _obs(6, 0.0, 21.0, *_ramp(rti_ctrl.horizon_steps, k0=6))).plan
     assert len(plan["t_s"]) == rti_ctrl.horizon_steps + 1 and np.isnan(plan["motor_torque_Nm"][-1])
@@ -128,7 +131,8 @@ def test_rti_failed_step_falls_back_to_ipopt_and_is_counted(monkeypatch):
     monkeypatch.setattr(ctrl.rti, "step", real_step)
     cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
     assert cmd.extra["solver_status"] == "rti"
-    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1}
+    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1,
+                                     "rti_unshifted_steps": 0}
 
 
 def test_rti_failed_exact_step_retries_convex(monkeypatch):
@@ -142,7 +146,8 @@ def test_rti_failed_exact_step_retries_convex(monkeypatch):
     monkeypatch.setattr(ctrl.rti, "step", lambda *a: real_step(*a) * np.nan)
     cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
     assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
-    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 0, "rti_convex_steps": 1}
+    assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 0, "rti_convex_steps": 1,
+                                     "rti_unshifted_steps": 0}
 
 
 def test_rti_and_ipopt_both_failing_uses_the_policy(monkeypatch):
@@ -319,3 +324,44 @@ def test_rti_failed_step_warm_starts_ipopt_from_the_shifted_plan_and_keeps_the_r
     monkeypatch.setattr(ctrl.ocp, "solve", real_solve)
     cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
     assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
+
+
+def test_curvature_shift_keeps_the_step_and_the_multipliers(monkeypatch):
+    """The curvature shift (rti.py SHIFT_NOTE) changes the QP's stage blocks, not its solution: with both
+    QPs solved tightly, one RTI step from a perturbed optimum gives the same new iterate and the same
+    multipliers (after the shift's correction) as the unshifted step; the exact stage blocks all have a
+    negative eigenvalue, the shifted ones (after stage 0, whose states are fixed) none."""
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.mpc import rti as rti_module
+
+    tight = {"mode": "robust", "iter_max": 100, "warm_start": 0, "res_g_max": 1e-11, "res_b_max": 1e-11,
+             "res_d_max": 1e-11, "res_m_max": 1e-11}
+    monkeypatch.setattr(rti_module, "HPIPM_OPTIONS", tight)
+    monkeypatch.setattr(rti_module, "HPIPM_OPTIONS_SHIFTED", tight)
+    spec = EcoCACCSpec(horizon_s=10.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    assert rti.shifted and rti.step_fun_plain is not None
+    g, vt = _ramp(n, v0=25.0, a=-0.2, gap=3.0)   # a decelerating target, 1 m beyond dmin
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    rti.w[rti.iu[:, 0]] *= 1.02
+    rti.step(25.0, g, vt)
+    w_shift, lam_shift = rti.w_out.copy(), rti.lam_out.copy()
+    rti.retry_plain()
+    assert np.abs(rti.w_out - rti.w).max() > 1e-3          # a real step
+    np.testing.assert_allclose(w_shift, rti.w_out, atol=1e-7)
+    scale = np.abs(rti.lam_out).max()
+    assert scale > 1.0
+    np.testing.assert_allclose(lam_shift, rti.lam_out, atol=1e-6 * scale)
+    p = np.concatenate([g, vt])
+    nst, nr = rti.nst, rti.nx + rti.nu
+    mins = {}
+    for name in ("ecocacc_rti_step", "ecocacc_rti_step_plain"):
+        data = rti._qp_parts[name][0](w=rti._w_in, lam=rti._lam_in, p=p, v0=25.0)
+        H = np.array(ca.densify(data["h"]))
+        mins[name] = [np.linalg.eigvalsh(H[k * nst:k * nst + nr, k * nst:k * nst + nr]).min() for k in range(n)]
+    assert max(mins["ecocacc_rti_step_plain"]) < 0.0
+    assert min(mins["ecocacc_rti_step"][1:]) > 0.0    # stage 0's states are fixed by bounds

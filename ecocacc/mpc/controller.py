@@ -96,6 +96,7 @@ class EcoCACC:
         self._last_rti: np.ndarray | None = None   # iterate of the last accepted RTI step (if newer)
         self.rti_fallback_steps = 0
         self.rti_convex_steps = 0
+        self.rti_plain_steps = 0
         self.rti_steps = 0
         self._rti_failed_from = None
         if self.rti is not None:
@@ -197,7 +198,14 @@ class EcoCACC:
             viol = stat = np.nan
         spec = self.spec
         self._rti_failed_from = None
-        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+        if not self._rti_ok(viol, stat) and rti.step_fun_plain is not None:
+            # the shifted QP (rti.py SHIFT_NOTE) was not solved accurately: the same step unshifted, robust mode
+            try:
+                viol, stat, dstep, _ = rti.retry_plain()
+            except RuntimeError:
+                viol = stat = np.nan
+            self.rti_plain_steps += 1
+        if not self._rti_ok(viol, stat):
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
             if rti.step_fun_convex is not None:
                 try:
@@ -205,7 +213,7 @@ class EcoCACC:
                 except RuntimeError:
                     viol = stat = np.nan
                 self.rti_convex_steps += 1
-        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+        if not self._rti_ok(viol, stat):
             self.rti_fallback_steps += 1
             # the RTI stays initialised on its last accepted iterate: if IPOPT fails too, the next step's
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
@@ -221,6 +229,12 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    def _rti_ok(self, viol: float, stat: float) -> bool:
+        """The KKT check of the RTI's new iterate (every entry finite: CasADi's max ignores NaN)."""
+        rti = self.rti
+        return (viol <= self.spec.rti_tol_pr and stat <= self.spec.rti_tol_du
+                and bool(np.isfinite(rti.w_out.sum() + rti.lam_out.sum())))
 
     def _rti_guess(self, v0: float):
         """IPOPT's start after a failed RTI step: the RTI's shifted iterate (primal, and the dynamics
@@ -278,7 +292,7 @@ class EcoCACC:
         if self.rti is None:
             return {}
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
-                "rti_convex_steps": int(self.rti_convex_steps)}
+                "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps)}
 
 
 class _RtiPlan(Mapping):

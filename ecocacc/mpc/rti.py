@@ -69,6 +69,31 @@ STAGE_HESSIAN = "exact"   # "exact": stage blocks as they are (see module docstr
 
 HPIPM_OPTIONS = {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 2}   # see HPIPM_NOTE
 HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
+# The curvature shift (SHIFT_NOTE): with it the QP goes to HPIPM's cheaper "speed" mode with these options;
+# the unshifted QP in "robust" mode (HPIPM_OPTIONS) is the retry of a shifted step that fails the KKT check.
+CURVATURE_SHIFT = True   # only for one-input models (see _build)
+HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
+HPIPM_INF_SHIFTED = 1e8
+SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
+SHIFT_UU_MIN = 1e-3      # the input block of M is clipped from below before it is inverted (scaled units)
+SHIFT_E_MAX = 1e4        # |entries| of E clipped to this (any E is exact; see SHIFT_NOTE)
+# SHIFT_NOTE: every stage block of the exact Hessian is indefinite (smallest eigenvalue about −16 in
+# scaled units on highway1: the battery power is nearly bilinear in speed and force, and the Lagrangian
+# is concave in the distance through the slipstream drag), which HPIPM's "speed" mode (Cholesky-based
+# Riccati recursion) does not solve accurately. The QP's solution is kept and its blocks made positive
+# definite by moving curvature along the linearised dynamics Δx_{k+1} = A_kΔx_k + B_kΔu_k + c_k (an
+# equality of the QP): stage k gets +½(A_kΔx_k + B_kΔu_k + c_k)ᵀE_{k+1}(...) and stage k+1 gets
+# −½Δx_{k+1}ᵀE_{k+1}Δx_{k+1}, the same function on the feasible set for any symmetric E. E comes from a
+# backward recursion inside the compiled step (the Riccati recursion of the equality-constrained QP, each
+# E_k lowered by SHIFT_MU·I): E_N = Q_N − μI, E_k = Schur complement on the input of
+# M_k = H_k + [A B]ᵀE_{k+1}[A B], minus μI; block k becomes M_k − diag(E_k, 0), positive definite with
+# Schur complement μI whenever M_k's input block is positive definite (the reduced Hessian of the
+# equality-constrained QP positive definite). The QP's multipliers are those of the shifted problem:
+# the dynamics rows of stage k get + E_{k+1}Δx_{k+1} and the bounds of x_0 − E_0Δx_0 (the shift's gradient
+# at the solution), and the KKT check below is computed on the unshifted problem. Where the reduced
+# Hessian is not positive definite (the QP is convex only through its active inequality rows) the
+# recursion grows without bound: |E| is clipped, the blocks there stay indefinite, and if the step then
+# fails the check it is taken again unshifted in robust mode (``rti_unshifted_steps``).
 # HPIPM_NOTE: HPIPM's "robust" mode, not "speed". With the evaluator power model (one input, the
 # wheel force; the battery power nearly linear in it) the QP is nearly an LP in some directions
 # (where in [dmin, dmax] the plan ends). In "speed" mode HPIPM's iterate after its 15 (or even 100)
@@ -205,6 +230,35 @@ class RtiOcp:
                            ["h", "grad", "cost"])
         return qp, ev, term
 
+    def _shift_function(self) -> ca.Function:
+        """One backward step of the curvature shift (SHIFT_NOTE), stage k from E_{k+1}.
+
+        In: E_{k+1} (vec), the stage's Hessian nonzeros, Jacobian nonzeros and lower row bounds (whose
+        dynamics part is −c_k, c_k the dynamics residual: Δx_{k+1} = A Δx_k + B Δu_k + c_k in the QP).
+        Out: E_k = the Schur complement of M = H_k + [A B]ᵀE_{k+1}[A B] on its inputs, minus SHIFT_MU·I;
+        the shifted block M − diag(E_k, 0) (whose Schur complement is then SHIFT_MU·I: positive definite
+        whenever M's input block is); the gradient added to stage k, [A B]ᵀE_{k+1}c_k.
+        """
+        nx, nu, nst = self.nx, self.nu, self.nst
+        SX = ca.SX
+        e1 = SX.sym("E1", nx * nx)
+        h = SX.sym("h", self._hsp_stage.nnz())
+        jac = SX.sym("jac", self._jsp_stage.nnz())
+        lba = SX.sym("lba", self.ngs)
+        E1 = ca.reshape(e1, nx, nx)
+        E1 = 0.5 * (E1 + E1.T)
+        Jd = SX(self._jsp_stage, jac)[:nx, :]
+        M = SX(self._hsp_stage, h) + ca.mtimes([Jd.T, E1, Jd])
+        r = nx + nu
+        Mr = ca.densify(M[:r, :r])
+        Mxu, Muu = Mr[:nx, nx:], Mr[nx:, nx:]
+        E0 = Mr[:nx, :nx] - ca.mtimes(Mxu, Mxu.T) / ca.fmax(Muu, SHIFT_UU_MIN) - SHIFT_MU * SX.eye(nx)   # nu = 1
+        E0 = ca.fmin(ca.fmax(0.5 * (E0 + E0.T), -SHIFT_E_MAX), SHIFT_E_MAX)   # any E is exact; bounded: no overflow
+        Mn = ca.project(M - ca.diagcat(E0, SX(nst - nx, nst - nx)), self._hsp_stage)
+        dg = ca.mtimes(Jd.T, ca.mtimes(E1, -lba[:nx]))
+        return ca.Function("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
+                           ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"])
+
     def _build(self, compile_code: bool) -> None:
         m, N, nx, nst, ngs = self.model, self.N, self.nx, self.nst, self.ngs
         self.xs = np.asarray(m.x_scale, dtype=float)
@@ -219,10 +273,16 @@ class RtiOcp:
         self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
         stage, stage_kkt, term = self._stage_functions(STAGE_HESSIAN)
         stage_c, _, term_c = self._stage_functions("ldl", "_ldl")
+        # the shift needs the input block of M positive definite; with one input (the evaluator power
+        # model's wheel force, curvature from the battery power) it is; the two-input models have a
+        # friction brake with no curvature at all, and HPIPM's robust mode on the exact blocks serves them
+        self.shifted = CURVATURE_SHIFT and self.nu == 1 and STAGE_HESSIAN == "exact"
+        shift = self._shift_function() if self.shifted else None
         if compile_code:
             label = "the Eco-CACC RTI stage functions"
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
             stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
+            shift = compiled(shift, label) if shift is not None else None
         self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
 
         # ---- global sparsity of H and A, and where each stage nonzero goes
@@ -266,12 +326,21 @@ class RtiOcp:
             P = ca.vertcat(G[:N].T, VT[:N].T, VT[1:].T)
             return Xk, Uk, X1, P, G[1:].T, ca.reshape(lam, ngs, N)
 
-        def make_step(stage, term, kkt_map, name):
+        def make_step(stage, term, kkt_map, name, shift=None):
             stage_map = stage.map(N, "serial")
             wN_of = lambda w: w[N * nst:]  # noqa: E731
             pN = ca.vertcat(G[N], VT[N], VT[N])
             Hk, gk, Jk, lbak, ubak = stage_map(*stage_args(W, LAM))
             HN, gN, _ = term(wN_of(W), pN)
+            if shift is not None:   # curvature shift (SHIFT_NOTE): backward over the stages, E_N first
+                rev = list(range(N - 1, -1, -1))
+                mu_eye = DMfix(SHIFT_MU * np.eye(nx).ravel())
+                EN = HN - mu_eye
+                Erev, Hrev, dgrev = shift.mapaccum("ecocacc_rti_shift_acc", N)(EN, Hk[:, rev], Jk[:, rev],
+                                                                               lbak[:, rev])
+                Efwd = Erev[:, rev]                        # E_0 .. E_{N-1}
+                E_next = ca.horzcat(Efwd[:, 1:], EN)       # E_1 .. E_N
+                Hk, gk, HN = Hrev[:, rev], gk + dgrev[:, rev], MX(mu_eye)
             h_nz = ca.vertcat(ca.vec(Hk), ca.vec(HN))[h_perm.tolist()]
             a_nz = ca.vertcat(ca.vec(Jk), -MX.ones(N * nx))[a_perm.tolist()]
             H = MX(Hsp, h_nz)
@@ -285,7 +354,8 @@ class RtiOcp:
             lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
             ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
-                     "hpipm": dict(HPIPM_OPTIONS), "error_on_fail": False, "inf": HPIPM_INF}
+                     "hpipm": dict(HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS),
+                     "error_on_fail": False, "inf": HPIPM_INF_SHIFTED if shift is not None else HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
             qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
             # diagnostics (benchmarks/bench_rti_parts.py): the QP data of a step and the QP solver
@@ -295,6 +365,15 @@ class RtiOcp:
             sol = qpsol(**qp_args)
             dW = sol["x"]
             Wn, LAMn, LXn = W + dW, sol["lam_a"], sol["lam_x"]
+            if shift is not None:
+                # multipliers of the unshifted QP: dynamics rows of stage k + E_{k+1}·Δx_{k+1}, the bounds
+                # of x_0 − E_0·Δx_0 (the shift's gradient at the QP's solution, SHIFT_NOTE)
+                Zd = ca.reshape(dW[:N * nst], nst, N)
+                Dx1 = ca.horzcat(Zd[:nx, 1:], dW[N * nst:])
+                corr = ca.vertcat(*[sum(E_next[i + j * nx, :] * Dx1[j, :] for j in range(nx)) for i in range(nx)])
+                LAMn = ca.vec(ca.reshape(LAMn, ngs, N) + ca.vertcat(corr, MX(ngs - nx, N)))
+                E0 = ca.reshape(Efwd[:, 0], nx, nx)
+                LXn = LXn - ca.vertcat(ca.mtimes(E0, dW[:nx]), MX(self.nz - nx, 1))
             # KKT residual of the new iterate
             viol_k, gl_k, cost_k = kkt_map(*stage_args(Wn, LAMn))
             _, gNn, cNn = term(wN_of(Wn), pN)
@@ -308,8 +387,11 @@ class RtiOcp:
                                ["w", "lam", "p", "v0"], ["w_next", "lam_next", "info", "gradL"])
 
         kkt_map = stage_kkt.map(N, "serial")
-        self.step_fun = make_step(stage, term, kkt_map, "ecocacc_rti_step")
+        self.step_fun = make_step(stage, term, kkt_map, "ecocacc_rti_step", shift)
         self.step_fun_convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl")
+        # with the shift, the same step unshifted in HPIPM's robust mode is the first retry
+        self.step_fun_plain = make_step(stage, term, kkt_map, "ecocacc_rti_step_plain") if shift is not None else None
+        self._buf_p, self._eval_p = self.step_fun_plain.buffer() if shift is not None else (None, None)
         # zero-copy evaluation: preallocated arguments and results
         self._buf, self._eval = self.step_fun.buffer()
         self._buf_c, self._eval_c = self.step_fun_convex.buffer()
@@ -321,7 +403,7 @@ class RtiOcp:
         self.lam_out = np.zeros(self.ng)
         self.info = np.zeros(4)
         self.grad_lagrangian = np.zeros(self.nz)   # stationarity residual per variable (diagnostics)
-        for buf in (self._buf, self._buf_c):
+        for buf in (b for b in (self._buf, self._buf_c, self._buf_p) if b is not None):
             for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
                 buf.set_arg(i, memoryview(a))
             for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
@@ -413,6 +495,12 @@ class RtiOcp:
         self._eval()
         return self.info
 
+    def retry_plain(self) -> np.ndarray:
+        """The same step again (same starting point and data) without the curvature shift, HPIPM in its
+        robust mode on the exact stage blocks (the RTI's step before the shift)."""
+        self._eval_p()
+        return self.info
+
     def retry_convex(self) -> np.ndarray:
         """The same step again (same starting point and data) with every stage Hessian made positive
         definite (modified LDL): a convex QP whatever the exact Hessian was, a shorter step."""
@@ -425,6 +513,8 @@ class RtiOcp:
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
         self._buf_c.set_res(1, memoryview(self.lam_out))
+        if self._buf_p is not None:
+            self._buf_p.set_res(1, memoryview(self.lam_out))
 
     # ------------------------------------------------------------------ views (physical units)
     def _stages(self, w):
