@@ -5,7 +5,9 @@ times, on the data of the last step: the whole compiled step (one CasADi call), 
 mapped over the horizon (QP data: Hessian blocks, gradients, Jacobians), the KKT-check functions
 mapped over the horizon, and the HPIPM QP alone (with the step's QP data), for the configured
 HPIPM options and a few alternatives (iterations, mode), each with its distance to a tightly solved
-QP (‖Δx‖∞, scaled units).
+QP (‖Δx‖∞, scaled units); with the curvature shift (rti.py SHIFT_NOTE) the unshifted retry step and
+the shifted QP as well (same solution, so the same reference). Last, the controller step's thread-CPU
+median over the run's RTI steps, whose difference to the compiled call is the Python around it.
 
     PYTHONPATH=. python benchmarks/bench_rti_parts.py [configs/highway1.yaml] [--steps 150]
 """
@@ -55,6 +57,16 @@ def main(argv=None) -> int:
     trace = _truncate(sc.trace, args.steps)
     _, factory = CONTROLLER_TYPES["eco-cacc"]
     ctrl = factory(name, sc.controllers[name].replace(solver="rti"), sc.preset, trace, sc)
+    cpu_steps = []
+    step = ctrl.step
+
+    def timed_step(t, obs):
+        cmd = step(t, obs)
+        if cmd.extra.get("solver_status") == "rti":
+            cpu_steps.append(cmd.extra["cpu_time_s"])
+        return cmd
+
+    ctrl.step = timed_step
     simulate(ctrl, trace, sc.preset, make_forecast(sc.spec.forecast.type, trace), sc.spec.target.initial_gap_m,
              sc.spec.ego.initial_speed_mps)
     rti = ctrl.rti
@@ -65,30 +77,45 @@ def main(argv=None) -> int:
     P = np.vstack([p[:N], p[N + 1:2 * N + 1], p[N + 2:]])
     sargs = [Z[:nx], Z[nx:], X1, P, p[1:N + 1][None, :], lam.reshape(N, ngs).T]
     stage_map, kkt_map = rti.stage_fun.map(N, "serial"), rti.stage_kkt_fun.map(N, "serial")
-    qpdata, qpsol, qp_opts = rti._qp_parts["ecocacc_rti_step"]
+    parts = rti._qp_parts
+    plain = "ecocacc_rti_step_plain" if "ecocacc_rti_step_plain" in parts else "ecocacc_rti_step"
+    qpdata, qpsol, qp_opts = parts[plain]                 # the unshifted QP
     d = qpdata(w=w, lam=lam, p=p, v0=v0)
     qa = {k: d[k] for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
     tight = dict(qp_opts, hpipm={"mode": "robust", "iter_max": 100, "warm_start": 0, "res_g_max": 1e-10,
                                  "res_b_max": 1e-10, "res_d_max": 1e-10, "res_m_max": 1e-10})
     sp = {"h": d["h"].sparsity(), "a": d["a"].sparsity()}
     ref = ca.conic("ref", "hpipm", sp, tight)(**qa)["x"]
-    print(f"{sc.name}: N = {N}, data of step {args.steps}; thread-CPU ms per call (median of 200)")
+    print(f"{sc.name}: N = {N}, data of step {args.steps}; thread-CPU ms per call (median of 200); "
+          f"curvature shift {'on' if rti.shifted else 'off'}")
     rti._w_in[:], rti._lam_in[:] = w, lam
-    print(f"  whole RTI step (one call)       {cpu_ms(rti._eval):7.3f}")
+    t_step = cpu_ms(rti._eval)
+    print(f"  whole RTI step (one call)       {t_step:7.3f}")
+    if rti.shifted:
+        print(f"  whole step unshifted (retry)    {cpu_ms(rti._eval_p):7.3f}")
     print(f"  stage functions, mapped (QP data){cpu_ms(lambda: stage_map(*sargs)):7.3f}")
     print(f"  KKT-check functions, mapped     {cpu_ms(lambda: kkt_map(*sargs)):7.3f}")
     print(f"  QP data (stage map + assembly)  {cpu_ms(lambda: qpdata(w=w, lam=lam, p=p, v0=v0)):7.3f}")
-    variants = [("configured", dict(rti_module.HPIPM_OPTIONS))]
-    for mode, it in (("robust", 15), ("robust", 1), ("speed", 15), ("speed_abs", 15)):   # HPIPM's mode defaults
-        variants.append((f"{mode}, {it} it", {"mode": mode, "iter_max": it, "warm_start": 0}))
-    variants.append(("robust, 15 it, no itref", {"mode": "robust", "iter_max": 15, "warm_start": 0, "itref_corr_max": 0}))
-    for label, hp in variants:
-        q = ca.conic("q", "hpipm", sp, dict(qp_opts, hpipm=hp))
-        dx = float(ca.norm_inf(q(**qa)["x"] - ref))
-        t = cpu_ms(lambda q=q: q(**qa))
-        st = q.stats()
-        print(f"  QP alone, {label:18s}   {t:7.3f}   iterations {st.get('iter_count')}, status "
-              f"{st.get('return_status')}, |dx - tight| {dx:.1e}   ({hp})")
+    qps = [("unshifted", qa, [("configured", dict(rti_module.HPIPM_OPTIONS))] + [
+        (f"{mode}, {it} it", {"mode": mode, "iter_max": it, "warm_start": 0})     # HPIPM's mode defaults
+        for mode, it in (("robust", 15), ("speed", 15), ("speed_abs", 15))])]
+    if rti.shifted:
+        ds = parts["ecocacc_rti_step"][0](w=w, lam=lam, p=p, v0=v0)
+        qs = {k: ds[k] for k in qa}
+        qps.append(("shifted", qs, [("configured", dict(rti_module.HPIPM_OPTIONS_SHIFTED))] + [
+            (f"{mode}, {it} it", {"mode": mode, "iter_max": it, "warm_start": 0})
+            for mode, it in (("speed", 8), ("speed", 10), ("speed", 15), ("speed_abs", 15), ("robust", 15))]))
+    for qlabel, data, variants in qps:
+        for label, hp in variants:
+            q = ca.conic("q", "hpipm", sp, dict(qp_opts, hpipm=hp))
+            dx = float(ca.norm_inf(q(**data)["x"] - ref))
+            t = cpu_ms(lambda q=q, data=data: q(**data))
+            st = q.stats()
+            print(f"  QP alone, {qlabel:9s} {label:14s} {t:7.3f}   iterations {st.get('iter_count')}, status "
+                  f"{st.get('return_status')}, |dx - tight| {dx:.1e}   ({hp})")
+    c = 1e3 * np.asarray(cpu_steps)
+    print(f"  controller step in the closed loop (RTI steps): thread-CPU median {np.median(c):.3f}, so Python "
+          f"and the safety monitor around the call ~{np.median(c) - t_step:.3f}")
     load1 = os.getloadavg()
     print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f} on {os.cpu_count()} CPUs")
     return 0

@@ -105,7 +105,7 @@ def test_rti_closed_loop_agrees_with_ipopt_on_a_few_steps():
     rti_torque, rti_status, rti_ctrl = runs["rti"]
     assert rti_status[0] == "Solve_Succeeded" and set(rti_status[1:]) == {"rti"}
     assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0, "rti_convex_steps": 0,
-                                           "rti_unshifted_steps": 0}
+                                           "rti_unshifted_steps": 0, "rti_second_iterations": 0}
     np.testing.assert_allclose(rti_torque, runs["ipopt"][0], atol=0.5)   # N·m, of ~200
     plan = rti_ctrl.step(0.6, _obs(6, 0.0, 21.0, *_ramp(rti_ctrl.horizon_steps, k0=6))).plan
     assert len(plan["t_s"]) == rti_ctrl.horizon_steps + 1 and np.isnan(plan["motor_torque_Nm"][-1])
@@ -132,7 +132,7 @@ def test_rti_failed_step_falls_back_to_ipopt_and_is_counted(monkeypatch):
     cmd = ctrl.step(0.2, _obs(2, 4.2, 21.0, *_ramp(n, k0=2)))
     assert cmd.extra["solver_status"] == "rti"
     assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1,
-                                     "rti_unshifted_steps": 0}
+                                     "rti_unshifted_steps": 0, "rti_second_iterations": 0}
 
 
 def test_rti_failed_exact_step_retries_convex(monkeypatch):
@@ -147,7 +147,7 @@ def test_rti_failed_exact_step_retries_convex(monkeypatch):
     cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
     assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
     assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 0, "rti_convex_steps": 1,
-                                     "rti_unshifted_steps": 0}
+                                     "rti_unshifted_steps": 0, "rti_second_iterations": 0}
 
 
 def test_rti_and_ipopt_both_failing_uses_the_policy(monkeypatch):
@@ -365,3 +365,24 @@ def test_curvature_shift_keeps_the_step_and_the_multipliers(monkeypatch):
         mins[name] = [np.linalg.eigvalsh(H[k * nst:k * nst + nr, k * nst:k * nst + nr]).min() for k in range(n)]
     assert max(mins["ecocacc_rti_step_plain"]) < 0.0
     assert min(mins["ecocacc_rti_step"][1:]) > 0.0    # stage 0's states are fixed by bounds
+
+
+def test_rti_failed_step_gets_a_second_iteration(monkeypatch):
+    """A step whose check fails with finite residuals is followed by a second SQP iteration on the same
+    data from its new iterate; accepted, it is an RTI step (no convex retry, no IPOPT)."""
+    ctrl = EcoCACC("eco", EcoCACCSpec(horizon_s=5.0), THESIS.vehicle, THESIS.power_model, TS)
+    n = ctrl.horizon_steps
+    ctrl.step(0.0, _obs(0, 0.0, 21.0, *_ramp(n)))
+    real_step = ctrl.rti.step
+
+    def too_far(*a):
+        info = real_step(*a).copy()
+        info[1] = 10.0 * ctrl.spec.rti_tol_du   # finite, above the tolerance: as after a jump in the forecast
+        return info
+
+    monkeypatch.setattr(ctrl.rti, "step", too_far)
+    cmd = ctrl.step(0.1, _obs(1, 2.1, 21.0, *_ramp(n, k0=1)))
+    assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
+    extra = ctrl.summary_extra()
+    assert extra["rti_second_iterations"] == 1 and extra["rti_steps"] == 1
+    assert extra["rti_convex_steps"] == 0 and extra["rti_fallback_steps"] == 0

@@ -64,6 +64,9 @@ from .safety import GAP_TOLERANCE_M, EmergencyMonitor
 from .spec import EcoCACCSpec
 
 
+RTI_SECOND_ITERATION = True   # a failed RTI step gets a second SQP iteration before the convex retry / IPOPT
+
+
 class EcoCACC:
     """Nonlinear MPC follower (``type: eco-cacc``)."""
 
@@ -97,6 +100,7 @@ class EcoCACC:
         self.rti_fallback_steps = 0
         self.rti_convex_steps = 0
         self.rti_plain_steps = 0
+        self.rti_second_iterations = 0
         self.rti_steps = 0
         self._rti_failed_from = None
         if self.rti is not None:
@@ -205,6 +209,20 @@ class EcoCACC:
             except RuntimeError:
                 viol = stat = np.nan
             self.rti_plain_steps += 1
+        failed_from = None
+        if not self._rti_ok(viol, stat) and RTI_SECOND_ITERATION and np.isfinite(viol) and np.isfinite(stat):
+            # a second SQP iteration on the same data from the step's new iterate (e.g. a noisy forecast moved
+            # the optimum further than one full step reaches), shifted QP first, then unshifted
+            failed_from, failed_lam = rti.shifted_primal(), rti.shifted_duals()
+            try:
+                viol, stat, dstep, _ = rti.iterate_again()
+                if not self._rti_ok(viol, stat) and rti.step_fun_plain is not None:
+                    viol, stat, dstep, _ = rti.retry_plain()
+            except RuntimeError:
+                viol = stat = np.nan
+            self.rti_second_iterations += 1
+            if not self._rti_ok(viol, stat):   # the convex retry below is of the first step again
+                rti._w_in[:], rti._lam_in[:] = failed_from, failed_lam
         if not self._rti_ok(viol, stat):
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
             if rti.step_fun_convex is not None:
@@ -217,7 +235,7 @@ class EcoCACC:
             self.rti_fallback_steps += 1
             # the RTI stays initialised on its last accepted iterate: if IPOPT fails too, the next step's
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
-            self._rti_failed_from = rti.shifted_primal()
+            self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
         dt = time.perf_counter() - t_solve
         rti.accept()
@@ -292,7 +310,8 @@ class EcoCACC:
         if self.rti is None:
             return {}
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
-                "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps)}
+                "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
+                "rti_second_iterations": int(self.rti_second_iterations)}
 
 
 class _RtiPlan(Mapping):

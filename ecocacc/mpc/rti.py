@@ -495,6 +495,15 @@ class RtiOcp:
         self._eval()
         return self.info
 
+    def iterate_again(self) -> np.ndarray:
+        """A second SQP iteration: the last step's new iterate (``w_out``/``lam_out``, any of the step
+        functions) becomes the starting point of another step on the same data (the shifted step first
+        when there is one; the caller retries it unshifted with :meth:`retry_plain`)."""
+        self._w_in[:] = self.w_out
+        self._lam_in[:] = self.lam_out
+        self._eval()
+        return self.info
+
     def retry_plain(self) -> np.ndarray:
         """The same step again (same starting point and data) without the curvature shift, HPIPM in its
         robust mode on the exact stage blocks (the RTI's step before the shift)."""
