@@ -338,6 +338,7 @@ def test_curvature_shift_keeps_the_step_and_the_multipliers(monkeypatch):
              "res_d_max": 1e-11, "res_m_max": 1e-11}
     monkeypatch.setattr(rti_module, "HPIPM_OPTIONS", tight)
     monkeypatch.setattr(rti_module, "HPIPM_OPTIONS_SHIFTED", tight)
+    monkeypatch.setattr(rti_module, "SHIFT_E_MAX", 1e5)   # the clip (a safeguard, exact anyway) out of the way
     spec = EcoCACCSpec(horizon_s=10.0)
     model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
     ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)

@@ -202,36 +202,31 @@ class EcoCACC:
             viol = stat = np.nan
         spec = self.spec
         self._rti_failed_from = None
-        if not self._rti_ok(viol, stat) and rti.step_fun_plain is not None:
+        ok = self._rti_ok(viol, stat)
+        if rti.step_fun_plain is not None and not (ok and stat <= rti.shift_tol_du):
             # the shifted QP (rti.py SHIFT_NOTE) was not solved accurately: the same step unshifted, robust mode
-            try:
-                viol, stat, dstep, _ = rti.retry_plain()
-            except RuntimeError:
-                viol = stat = np.nan
+            viol, stat = self._rti_try(rti.retry_plain)
+            ok = self._rti_ok(viol, stat)
             self.rti_plain_steps += 1
         failed_from = None
-        if not self._rti_ok(viol, stat) and RTI_SECOND_ITERATION and np.isfinite(viol) and np.isfinite(stat):
+        if not ok and RTI_SECOND_ITERATION and np.isfinite(viol) and np.isfinite(stat):
             # a second SQP iteration on the same data from the step's new iterate (e.g. a noisy forecast moved
             # the optimum further than one full step reaches), shifted QP first, then unshifted
             failed_from, failed_lam = rti.shifted_primal(), rti.shifted_duals()
-            try:
-                viol, stat, dstep, _ = rti.iterate_again()
-                if not self._rti_ok(viol, stat) and rti.step_fun_plain is not None:
-                    viol, stat, dstep, _ = rti.retry_plain()
-            except RuntimeError:
-                viol = stat = np.nan
+            viol, stat = self._rti_try(rti.iterate_again)
+            ok = self._rti_ok(viol, stat)
+            if not ok and rti.step_fun_plain is not None:
+                viol, stat = self._rti_try(rti.retry_plain)
+                ok = self._rti_ok(viol, stat)
             self.rti_second_iterations += 1
-            if not self._rti_ok(viol, stat):   # the convex retry below is of the first step again
+            if not ok:   # the convex retry below is of the first step again
                 rti._w_in[:], rti._lam_in[:] = failed_from, failed_lam
-        if not self._rti_ok(viol, stat):
+        if not ok and rti.step_fun_convex is not None:
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
-            if rti.step_fun_convex is not None:
-                try:
-                    viol, stat, dstep, _ = rti.retry_convex()
-                except RuntimeError:
-                    viol = stat = np.nan
-                self.rti_convex_steps += 1
-        if not self._rti_ok(viol, stat):
+            viol, stat = self._rti_try(rti.retry_convex)
+            ok = self._rti_ok(viol, stat)
+            self.rti_convex_steps += 1
+        if not ok:
             self.rti_fallback_steps += 1
             # the RTI stays initialised on its last accepted iterate: if IPOPT fails too, the next step's
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
@@ -247,6 +242,15 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    @staticmethod
+    def _rti_try(attempt) -> tuple[float, float]:
+        """(violation, stationarity) of one of the RTI's step functions; NaN when CasADi refused the data."""
+        try:
+            info = attempt()
+            return info[0], info[1]
+        except RuntimeError:
+            return np.nan, np.nan
 
     def _rti_ok(self, viol: float, stat: float) -> bool:
         """The KKT check of the RTI's new iterate (every entry finite: CasADi's max ignores NaN)."""

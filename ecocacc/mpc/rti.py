@@ -76,7 +76,8 @@ HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
 SHIFT_UU_MIN = 1e-3      # the input block of M is clipped from below before it is inverted (scaled units)
-SHIFT_E_MAX = 1e4        # |entries| of E clipped to this (any E is exact; see SHIFT_NOTE)
+SHIFT_E_MAX = 1e3        # |entries| of E clipped to this (any E is exact; see SHIFT_NOTE)
+SHIFT_TOL_DU = np.inf    # a shifted step above this stationarity residual is retried unshifted (scaled)
 # SHIFT_NOTE: every stage block of the exact Hessian is indefinite (smallest eigenvalue about −16 in
 # scaled units on highway1: the battery power is nearly bilinear in speed and force, and the Lagrangian
 # is concave in the distance through the slipstream drag), which HPIPM's "speed" mode (Cholesky-based
@@ -278,6 +279,7 @@ class RtiOcp:
         # friction brake with no curvature at all, and HPIPM's robust mode on the exact blocks serves them
         self.shifted = CURVATURE_SHIFT and self.nu == 1 and STAGE_HESSIAN == "exact"
         shift = self._shift_function() if self.shifted else None
+        self.shift_tol_du = SHIFT_TOL_DU
         if compile_code:
             label = "the Eco-CACC RTI stage functions"
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
