@@ -37,7 +37,10 @@ Counters recorded per step in the Command (and summed by metrics.py):
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
 shifted previous iterate. A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
-``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians when the
+``rti_tol_pr``/``rti_tol_du``) is taken again unshifted when its QP had the curvature
+shift (rti.py ``SHIFT_NOTE``; ``rti_unshifted_steps``), then, with finite residuals, gets a
+second SQP iteration from its new iterate (``rti_second_iterations``), then is taken again
+with convexified stage Hessians when the
 RTI uses exact ones (``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
 OCP, started from the RTI's shifted iterate (then one cold retry; then the policy above),
 and the RTI restarts from IPOPT's solution, or, when IPOPT failed too, from its own last

@@ -21,7 +21,9 @@ its stage structure:
 - the initial state by equal bounds on ``x0`` (HPIPM takes them as they are).
 
 One RTI step linearises at the shifted previous solution, solves the QP for the full
-primal step and the new multipliers, and takes the full step. Hessian (``STAGE_HESSIAN``):
+primal step and the new multipliers, and takes the full step. For one-input models the QP's
+stage blocks are first made positive definite by the curvature shift (``SHIFT_NOTE``: the same
+solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry. Hessian (``STAGE_HESSIAN``):
 
 - ``"exact"`` (default): the exact Hessian of the Lagrangian, stage by stage, terminal
   stage included (the concave kinetic price −½·bk·m·v_N²). HPIPM's Riccati recursion
