@@ -37,7 +37,10 @@ Counters recorded per step in the Command (and summed by metrics.py):
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
 shifted previous iterate. A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
-``rti_tol_pr``/``rti_tol_du``) is taken again with convexified stage Hessians when the
+``rti_tol_pr``/``rti_tol_du``) is taken again unshifted when its QP had the curvature
+shift (rti.py ``SHIFT_NOTE``; ``rti_unshifted_steps``), then, with finite residuals, gets a
+second SQP iteration from its new iterate (``rti_second_iterations``), then is taken again
+with convexified stage Hessians when the
 RTI uses exact ones (``rti_convex_steps``); if that fails too it is replaced by the full IPOPT solve of the same
 OCP, started from the RTI's shifted iterate (then one cold retry; then the policy above),
 and the RTI restarts from IPOPT's solution, or, when IPOPT failed too, from its own last
@@ -62,6 +65,9 @@ from ..params import PowerModelParams, VehicleParams
 from .ocp import EcoOcp, Solution
 from .safety import GAP_TOLERANCE_M, EmergencyMonitor
 from .spec import EcoCACCSpec
+
+
+RTI_SECOND_ITERATION = True   # a failed RTI step gets a second SQP iteration before the convex retry / IPOPT
 
 
 class EcoCACC:
@@ -96,6 +102,8 @@ class EcoCACC:
         self._last_rti: np.ndarray | None = None   # iterate of the last accepted RTI step (if newer)
         self.rti_fallback_steps = 0
         self.rti_convex_steps = 0
+        self.rti_plain_steps = 0
+        self.rti_second_iterations = 0
         self.rti_steps = 0
         self._rti_failed_from = None
         if self.rti is not None:
@@ -197,19 +205,35 @@ class EcoCACC:
             viol = stat = np.nan
         spec = self.spec
         self._rti_failed_from = None
-        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+        ok = self._rti_ok(viol, stat)
+        if rti.step_fun_plain is not None and not (ok and stat <= rti.shift_tol_du):
+            # the shifted QP (rti.py SHIFT_NOTE) was not solved accurately: the same step unshifted, robust mode
+            viol, stat = self._rti_try(rti.retry_plain)
+            ok = self._rti_ok(viol, stat)
+            self.rti_plain_steps += 1
+        failed_from = None
+        if not ok and RTI_SECOND_ITERATION and np.isfinite(viol) and np.isfinite(stat):
+            # a second SQP iteration on the same data from the step's new iterate (e.g. a noisy forecast moved
+            # the optimum further than one full step reaches), shifted QP first, then unshifted
+            failed_from, failed_lam = rti.shifted_primal(), rti.shifted_duals()
+            viol, stat = self._rti_try(rti.iterate_again)
+            ok = self._rti_ok(viol, stat)
+            if not ok and rti.step_fun_plain is not None:
+                viol, stat = self._rti_try(rti.retry_plain)
+                ok = self._rti_ok(viol, stat)
+            self.rti_second_iterations += 1
+            if not ok:   # the convex retry below is of the first step again
+                rti._w_in[:], rti._lam_in[:] = failed_from, failed_lam
+        if not ok and rti.step_fun_convex is not None:
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
-            if rti.step_fun_convex is not None:
-                try:
-                    viol, stat, dstep, _ = rti.retry_convex()
-                except RuntimeError:
-                    viol = stat = np.nan
-                self.rti_convex_steps += 1
-        if not (viol <= spec.rti_tol_pr and stat <= spec.rti_tol_du):
+            viol, stat = self._rti_try(rti.retry_convex)
+            ok = self._rti_ok(viol, stat)
+            self.rti_convex_steps += 1
+        if not ok:
             self.rti_fallback_steps += 1
             # the RTI stays initialised on its last accepted iterate: if IPOPT fails too, the next step's
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
-            self._rti_failed_from = rti.shifted_primal()
+            self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
         dt = time.perf_counter() - t_solve
         rti.accept()
@@ -221,6 +245,21 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    @staticmethod
+    def _rti_try(attempt) -> tuple[float, float]:
+        """(violation, stationarity) of one of the RTI's step functions; NaN when CasADi refused the data."""
+        try:
+            info = attempt()
+            return info[0], info[1]
+        except RuntimeError:
+            return np.nan, np.nan
+
+    def _rti_ok(self, viol: float, stat: float) -> bool:
+        """The KKT check of the RTI's new iterate (every entry finite: CasADi's max ignores NaN)."""
+        rti = self.rti
+        return (viol <= self.spec.rti_tol_pr and stat <= self.spec.rti_tol_du
+                and bool(np.isfinite(rti.w_out.sum() + rti.lam_out.sum())))
 
     def _rti_guess(self, v0: float):
         """IPOPT's start after a failed RTI step: the RTI's shifted iterate (primal, and the dynamics
@@ -278,7 +317,8 @@ class EcoCACC:
         if self.rti is None:
             return {}
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
-                "rti_convex_steps": int(self.rti_convex_steps)}
+                "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
+                "rti_second_iterations": int(self.rti_second_iterations)}
 
 
 class _RtiPlan(Mapping):
