@@ -388,3 +388,24 @@ def test_compare_prints_the_captured_fraction(bundled_runs, tmp_path):
         assert opt["captured_pct"] is None
     table = CliRunner().invoke(main, ["compare", *dirs])
     assert "of optimum %" in table.output
+
+
+def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
+    """IPOPT's derivative functions compiled through the code cache: the same iterations and plan,
+    the trace's data passed as parameters (one build serves every trace of that length)."""
+    from ecocacc.optimum import nlp
+    from ecocacc.traces import trace_from_arrays
+
+    short = trace_from_arrays([0, 8, 20], [0, 10, 10], 0.1)
+    plain = _nlp(short, window_s=None)
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    fast = _nlp(short, window_s=None)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    assert fast.success and fast.iterations == plain.iterations
+    assert fast.cost_J == pytest.approx(plain.cost_J, rel=1e-9)
+    np.testing.assert_allclose(fast.speed_mps, plain.speed_mps, atol=1e-7)
+    # another trace of the same length reuses the three libraries
+    moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
+    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3

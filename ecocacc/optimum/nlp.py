@@ -50,6 +50,8 @@ import numpy as np
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+# below this many intervals compiling the NLP's functions costs more than it saves (a cold build)
+COMPILE_MIN_INTERVALS = 1000
 WINDOW_S = 200.0
 STRIDE_S = 150.0
 # the whole-trace solve from the stitched windows: it starts near the optimum
@@ -236,6 +238,33 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     return plan
 
 
+_COMPILED: dict = {}
+"""In-process memo of :func:`_compiled_derivatives` (hashing and loading cost about a second)."""
+
+
+def _compiled_derivatives(nlp_fn) -> dict:
+    """IPOPT's derivative functions of ``nlp_fn`` compiled through the project's code cache.
+
+    The gradient, the constraint Jacobian and the Hessian of the Lagrangian are about half of
+    IPOPT's time when evaluated by CasADi's virtual machines; compiled (``ecocacc.mpc.codecache``:
+    built once per machine for each number of intervals, then loaded) they cost a fraction of
+    that. The oracle itself stays uncompiled (CasADi derives its own helper functions from it);
+    a failed build gives the uncompiled function back (the cache's rule). Options for
+    :func:`casadi.nlpsol`.
+    """
+    from ..mpc.codecache import cache_dir, compiled
+
+    if cache_dir() is None:
+        return {}
+    fns = {
+        "grad_f": nlp_fn.factory("ecocacc_optimum_grad_f", ["x", "p"], ["f", "grad:f:x"]),
+        "jac_g": nlp_fn.factory("ecocacc_optimum_jac_g", ["x", "p"], ["g", "jac:g:x"]),
+        "hess_lag": nlp_fn.factory("ecocacc_optimum_hess_l", ["x", "p", "lam:f", "lam:g"],
+                                   ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]}),
+    }
+    return {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+
+
 def _phase(report, phase: str):
     if report is None:
         return None
@@ -247,7 +276,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                gap_penalty: float, dv_penalty: float, max_iter: int = 1000, tol: float = 1e-8,
                linear_solver: str = "mumps", guess: dict | None = None,
                end_state: tuple[float, float] | None = None, solver: str = "ipopt",
-               solver_options: dict | None = None, on_iteration=None) -> FullInfoPlan:
+               solver_options: dict | None = None, on_iteration=None,
+               compile_functions: bool = True) -> FullInfoPlan:
     """Solve the whole-trace NLP with ``model`` (a ControllerModel); never raises on solver failure.
 
     ``end_state``: (final speed m/s, final gap m) imposed as equalities, or None (free end).
@@ -291,6 +321,12 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     W = ca.MX.sym("W", nw, N)
     XN = ca.MX.sym("XN", 4)
     z = ca.vertcat(ca.vec(W), XN)
+    # the trace's data are parameters, not constants: the NLP's functions then depend on the trace
+    # only through N, so compiled functions are shared by every trace (and window) of that length
+    par = ca.MX.sym("par", 2 * N + 1)
+    VTp = par[:N + 1].T
+    dPp = par[N + 1:].T
+    p_val = np.concatenate([VT, np.diff(P)])
     Vh = ca.horzcat(W[0, :], XN[0])
     Dh = ca.horzcat(W[1, :], XN[1])
     Uh = W[2:2 + nu, :]
@@ -298,11 +334,10 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     SV = ca.horzcat(W[3 + nu, :], XN[3])
     Vv, Dv = Vh * vs_, Dh * D_SCALE
     Uv = Uh * ca.DM(us_)
-    vn, dsn, en, hn = stage(Vv[:, :-1], Dv[:, :-1], Uv, VT[:-1][None, :], VT[1:][None, :])
-    dP = np.diff(P)
+    vn, dsn, en, hn = stage(Vv[:, :-1], Dv[:, :-1], Uv, VTp[:, :-1], VTp[:, 1:])
     dyn_v = Vh[:, 1:] - vn / vs_
-    dyn_d = Dh[:, 1:] - (Dv[:, :-1] + ca.DM(dP[None, :]) - dsn) / D_SCALE
-    dvv = ca.DM(VT[None, :]) - Vv
+    dyn_d = Dh[:, 1:] - (Dv[:, :-1] + dPp - dsn) / D_SCALE
+    dvv = VTp - Vv
     dlo, dhi = dmin_m + margin_gap_m, dmax_m - margin_gap_m
     dvm = dv_max_mps - margin_dv_mps
     inf = np.inf
@@ -362,17 +397,25 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     x0 = np.clip(x0, lbx, ubx)
 
     plugin, opts = solver_setup(solver, max_iter, tol, linear_solver, layout, solver_options)
+    nlp_fn = ca.Function("ecocacc_optimum_nlp", [z, par], [obj, g], ["x", "p"], ["f", "g"])
     monitor = None
     if on_iteration is not None or plugin == "ipopt":
         monitor = _IterationMonitor(len(x0), len(lbg), lbg, ubg, on_iteration)
         opts = {**opts, "iteration_callback": monitor}
     t_build0 = time.perf_counter()
-    nlp = {"x": z, "f": obj, "g": g}
     fail = None
     try:
-        solver_fn = ca.nlpsol("full_info", plugin, nlp, opts)
+        if plugin == "ipopt" and compile_functions and N >= COMPILE_MIN_INTERVALS:
+            # the graph depends on the model, N, the end rows and the penalty weights (the trace's
+            # data are parameters): windows of one length share one set of functions
+            key = (id(model), N, end_state is not None, float(gap_penalty), float(dv_penalty))
+            hit = _COMPILED.get(key)
+            if hit is None or hit[0] is not model:
+                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn))
+            opts = {**opts, **hit[1]}
+        solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
         t_build = time.perf_counter() - t_build0
-        res = solver_fn(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver_fn(x0=x0, p=p_val, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     except RuntimeError as exc:  # a plugin that raises instead of reporting (error_on_fail is False)
         fail = str(exc)
         t_build = time.perf_counter() - t_build0
@@ -397,8 +440,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     sv = np.append(Ws[3 + nu], xN[3])
     torque, brake = model.commands(vs, us)
     max_slack = float(max(sg.max(initial=0.0), sv.max(initial=0.0)))
-    e_fn = ca.Function("energy", [z], [energy])
-    cost = float(e_fn(xs))
+    e_fn = ca.Function("energy", [z, par], [energy])
+    cost = float(e_fn(xs, p_val))
     ok = status in SUCCESS and np.all(np.isfinite(xs))
     lam = np.asarray(res["lam_g"]).ravel()
     extra = {"build_time_s": t_build, "intervals": N, "variables": int(len(xs)), "solver": plugin,

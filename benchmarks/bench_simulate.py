@@ -1,0 +1,188 @@
+"""Wall and CPU time of a whole ``ecocacc simulate`` by phase, cold and warm code cache (not a test).
+
+    PYTHONPATH=. python benchmarks/bench_simulate.py                               # highway1, cold then warm
+    PYTHONPATH=. python benchmarks/bench_simulate.py configs/highway1.yaml configs/udds.yaml --cache warm
+    PYTHONPATH=. python benchmarks/bench_simulate.py configs/udds.yaml --no-plots
+
+Each run is a fresh process (``python -m ecocacc simulate`` as a user types it, run through this
+file so that the phases can be timed): the parent times the whole process, the child times its
+phases by wrapping the library functions the command calls, without changing what they do:
+
+- ``imports``: ``ecocacc.cli`` and the simulate command's module (what runs before the scenario);
+- ``load scenario``;
+- ``build NAME`` for every controller (the optimum's includes re-running the baseline for its initial guess
+  and end state, listed below it as ``optimum: baseline run``);
+- ``closed loop NAME`` for every controller (the Eco-CACC's solves; the optimum's includes its
+  NLP, listed below it as ``optimum: NLP``);
+- ``summaries (runner)``: the runner's kinematic summaries and the baseline priced by each
+  controller's model;
+- ``evaluator`` (the backward QSS evaluator on every trajectory);
+- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots``.
+
+``--cache cold`` runs with an empty code cache (``ECOCACC_CACHE_DIR`` set to a new temporary
+folder: the compiled functions are built in that run); ``warm`` runs again with the same folder,
+so it reuses what the cold run built. ``--cache user`` uses the user's own cache folder as it is.
+Times: wall (perf_counter) and CPU of the whole process (every thread). The load average before
+and after each run is printed: on a shared machine wall times include waiting for a core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PHASE_ORDER = ["imports", "load scenario", "build *", "optimum: baseline run", "closed loop *",
+               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots"]
+
+
+# ---------------------------------------------------------------- child: one timed simulate
+def _child(config: str, out: str, plots: bool) -> None:
+    t_start, c_start = time.perf_counter(), time.process_time()
+    phases: dict[str, list[float]] = {}
+
+    def add(name, wall, cpu):
+        w, c = phases.setdefault(name, [0.0, 0.0])
+        phases[name] = [w + wall, c + cpu]
+
+    active: set[str] = set()
+
+    def timed(name_of, fn):
+        def wrapper(*a, **k):
+            name = name_of(*a, **k)
+            if name in active:  # a call nested in one of the same phase (counted there)
+                return fn(*a, **k)
+            active.add(name)
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                active.discard(name)
+                add(name, time.perf_counter() - t0, time.process_time() - c0)
+        return wrapper
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    import ecocacc.cli as cli
+    import ecocacc.cli.simulate as sim_cli
+    add("imports", time.perf_counter() - t0, time.process_time() - c0)
+
+    # wrap the functions the command calls (module attributes, looked up at call time)
+    import ecocacc.optimum.controller as opt_ctrl
+    import ecocacc.optimum.nlp as opt_nlp
+    import ecocacc.plots as plots_mod
+    import ecocacc.report as report
+    import ecocacc.runner as runner
+
+    sim_cli.load_scenario = timed(lambda *a, **k: "load scenario", sim_cli.load_scenario)
+    import ecocacc.metrics as metrics
+
+    runner.build_controller = timed(lambda sc, name, *a, **k: f"build {name}", runner.build_controller)
+    runner.kinematic_summary = timed(lambda *a, **k: "summaries (runner)", runner.kinematic_summary)
+    metrics.model_energy_J = timed(lambda *a, **k: "summaries (runner)", metrics.model_energy_J)
+    runner.simulate = timed(lambda ctrl, *a, **k: f"closed loop {ctrl.name}", runner.simulate)
+    runner.evaluate_trajectories = timed(lambda *a, **k: "evaluator", runner.evaluate_trajectories)
+    opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
+    opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
+    plots_mod.plot_run = timed(lambda *a, **k: "plots", plots_mod.plot_run)
+    sim_cli.write_run = timed(lambda *a, **k: "write_run", report.write_run)
+    import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
+
+    args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"])
+    t0 = time.perf_counter()
+    try:
+        cli.main(args, standalone_mode=False)
+    except SystemExit as exc:  # --strict exits; simulate without it returns
+        if exc.code not in (0, None):
+            raise
+    total = [time.perf_counter() - t_start, time.process_time() - c_start]
+    w, c = phases.pop("write_run", [0.0, 0.0])
+    pw, pc = phases.get("plots", [0.0, 0.0])
+    phases["writing"] = [w - pw, c - pc]
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
+    print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
+
+
+# ---------------------------------------------------------------- parent
+def _order(name: str) -> tuple[int, str]:
+    for i, p in enumerate(PHASE_ORDER):
+        if name == p or (p.endswith("*") and name.startswith(p[:-1])):
+            return i, ""
+    return len(PHASE_ORDER), name
+
+
+def run_one(config: str, cache_env: str | None, plots: bool) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    if cache_env is not None:
+        env["ECOCACC_CACHE_DIR"] = cache_env
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "run")
+        load0 = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        r0 = os.times()
+        p = subprocess.run([sys.executable, __file__, "--child", config, out, "1" if plots else "0"],
+                           env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        r1 = os.times()
+        load1 = os.getloadavg()[0]
+    if p.returncode != 0:
+        raise SystemExit(f"simulate {config} failed ({p.returncode}):\n{p.stderr[-3000:]}")
+    line = next(ln for ln in p.stdout.splitlines() if ln.startswith("BENCH "))
+    data = json.loads(line[6:])
+    data["wall_s"] = wall
+    data["cpu_s"] = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+    data["load"] = (load0, load1)
+    data["stderr"] = p.stderr
+    return data
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("configs", nargs="*", default=["configs/highway1.yaml"])
+    ap.add_argument("--cache", default="cold,warm", help="cold, warm and/or user (comma-separated, in order)")
+    ap.add_argument("--no-plots", action="store_true", help="simulate --no-plots")
+    args = ap.parse_args()
+    states = [s.strip() for s in args.cache.split(",") if s.strip()]
+    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} (cores {os.cpu_count()}); "
+          f"python {sys.version.split()[0]}")
+    results = []
+    with tempfile.TemporaryDirectory(prefix="ecocacc-bench-cache-") as cache:
+        for cfg in args.configs:
+            for state in states:
+                env = None if state == "user" else cache if state in ("cold", "warm") else None
+                if state == "cold":  # empty the shared temporary cache: this run builds everything
+                    for f in Path(cache).iterdir():
+                        f.unlink()
+                d = run_one(cfg, env, not args.no_plots)
+                results.append((cfg, state, d))
+                builds = sum("compiling" in ln for ln in d["stderr"].splitlines())
+                print(f"\n{Path(cfg).stem}, code cache {state} ({builds} builds): whole process {d['wall_s']:.2f} s "
+                      f"wall, {d['cpu_s']:.2f} s CPU; load average {d['load'][0]:.2f} -> {d['load'][1]:.2f}")
+                print(f"  {'phase':28s} {'wall s':>8s} {'CPU s':>8s}")
+                for name in sorted(d["phases"], key=_order):
+                    w, c = d["phases"][name]
+                    indent = "    " if name.startswith("optimum:") else "  "
+                    print(f"{indent}{name:{30 - len(indent)}s} {w:8.2f} {c:8.2f}")
+                inside = d["total_in_process"]
+                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith("optimum:"))
+                print(f"  {'other (interpreter, click)':28s} {d['wall_s'] - accounted:8.2f} "
+                      f"{d['cpu_s'] - sum(c for n, (_, c) in d['phases'].items() if not n.startswith('optimum:')):8.2f}")
+                print(f"  energies kWh: " + ", ".join(f"{n} {e:.6f}" for n, e in d["energy_kWh"].items()
+                                                      if e is not None))
+                del inside
+                sys.stdout.flush()
+    print(f"\nload average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 5 and sys.argv[1] == "--child":
+        _child(sys.argv[2], sys.argv[3], sys.argv[4] == "1")
+    else:
+        main()
