@@ -28,6 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 VARIANTS: dict[str, dict] = {
     # the default: IPOPT, monotone barrier from mu_init 1e-3, whole trace started from 200 s windows
     "ipopt": {"solver": "ipopt"},
+    "ipopt-w100": {"solver": "ipopt", "window_s": 100.0, "stride_s": 75.0},
+    "ipopt-w100s80": {"solver": "ipopt", "window_s": 100.0, "stride_s": 80.0},
     "fatrop": {"solver": "fatrop"},                    # structure-exploiting interior point, same NLP and windows
     # one solve of the whole trace from the baseline's trajectory (the previous method; slow on long traces)
     "ipopt-direct": {"solver": "ipopt", "window_s": None},
@@ -36,8 +38,8 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-def piece(config: str, seconds: float):
-    """(scenario, optimum controller built on the first ``seconds`` of the trace, baseline trajectory)."""
+def piece(config: str, seconds: float, start_s: float = 0.0):
+    """(scenario, optimum controller built on ``seconds`` of the trace from ``start_s``, the piece's trace)."""
     from ecocacc.closedloop import simulate
     from ecocacc.forecast import PerfectForecast
     from ecocacc.optimum.controller import OfflineOptimal
@@ -47,8 +49,10 @@ def piece(config: str, seconds: float):
 
     sc = load_scenario(ROOT / "configs" / f"{config}.yaml")
     tr = sc.trace
-    n = min(int(round(seconds / tr.ts_s)), tr.steps)
-    tr = TargetTrace(tr.t_s[:n + 1], tr.pos_m[:n + 1], tr.speed_mps[:n + 1], tr.ts_s, tr.source)
+    a = int(round(start_s / tr.ts_s))
+    n = min(int(round(seconds / tr.ts_s)), tr.steps - a)
+    tr = TargetTrace(tr.t_s[a:a + n + 1] - tr.t_s[a], tr.pos_m[a:a + n + 1] - tr.pos_m[a], tr.speed_mps[a:a + n + 1],
+                     tr.ts_s, tr.source)
     base = sc.baseline
     bspec = sc.controllers[base]
     bctrl = CONTROLLER_TYPES[bspec.type][1](base, bspec, sc.preset, tr, sc)
@@ -79,6 +83,10 @@ def main() -> None:
     ap.add_argument("--configs", default="udds,hwfet")
     ap.add_argument("--lengths", default="200,765,1370", help="trace seconds (cut at the trace's length)")
     ap.add_argument("--variants", default="ipopt", help=f"any of {', '.join(VARIANTS)}")
+    ap.add_argument("--tiles", type=float, default=0.0, metavar="SECONDS",
+                    help="also solve the cycle cut into pieces of SECONDS (each from rest of its own baseline) "
+                         "and print their mean work per trace second: the work of short traces along the whole "
+                         "cycle, not only its first piece, to compare the long solves with")
     args = ap.parse_args()
     lengths = [float(x) for x in args.lengths.split(",")]
     variants = args.variants.split(",")
@@ -91,34 +99,54 @@ def main() -> None:
             if tr.steps in seen:
                 continue
             seen.add(tr.steps)
-            v0 = float(tr.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
             for var in variants:
-                t0 = time.perf_counter()
-                try:
-                    plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **VARIANTS[var])
-                    status, slack, cost = plan.status, plan.max_slack, plan.cost_J
-                    it = plan.iterations + plan.extra.get("window_iterations", 0)
-                    # load-independent work: iterations × intervals of every solve
-                    work = plan.iterations * tr.steps + plan.extra.get("window_interval_iterations", 0)
-                except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
-                    status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
-                    work = 0
-                dt = time.perf_counter() - t0
-                dur = tr.duration_s
-                rows[var].append((dur, dt, work))
-                win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, whole {plan.iterations} it)"
-                       if it >= 0 and "windows" in plan.extra else "")
-                print(f"{cfg:6s} {dur:6.0f} s  {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
-                      f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  slack {slack:.1e}  "
-                      f"load {os.getloadavg()[0]:.2f}", flush=True)
+                rows[var].append(run_piece(cfg, var, sc, ctrl, tr))
+        tiles: dict[str, list] = {v: [] for v in variants}
+        if args.tiles:
+            total = piece(cfg, 1e9)[2].duration_s
+            starts = np.arange(0.0, total - 0.5 * args.tiles, args.tiles)
+            for a in starts:
+                sc, ctrl, tr = piece(cfg, args.tiles, a)
+                for var in variants:
+                    tiles[var].append(run_piece(cfg, var, sc, ctrl, tr, f"from {a:.0f} s"))
         for var, r in rows.items():
             per = [dt / dur for dur, dt, _ in r]
             work = [w / dur for dur, _, w in r]
             if len(per) > 1:
                 print(f"{cfg:6s} {var:14s} longest/shortest piece, per trace second: time {per[-1] / per[0]:.2f}, "
                       f"iterations × intervals {work[-1] / max(work[0], 1):.2f}")
+            if tiles[var]:
+                t = tiles[var]
+                tile_work = sum(w for _, _, w in t) / sum(d for d, _, _ in t)
+                tile_time = sum(dt for _, dt, _ in t) / sum(d for d, _, _ in t)
+                print(f"{cfg:6s} {var:14s} {len(t)} pieces of {args.tiles:g} s along the cycle: {tile_work:.0f} "
+                      f"interval-it/trace-s, {1e3 * tile_time:.2f} ms/trace-s; longest piece / them: "
+                      f"work {work[-1] / tile_work:.2f}, time {per[-1] / tile_time:.2f}")
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
 
+
+def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float, float, float]:
+    """Solve one piece with one variant, print its row; (trace seconds, solve seconds, work)."""
+    v0 = float(tr.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
+    t0 = time.perf_counter()
+    plan = None
+    try:
+        plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **VARIANTS[var])
+        status, slack, cost = plan.status, plan.max_slack, plan.cost_J
+        it = plan.iterations + plan.extra.get("window_iterations", 0)
+        # load-independent work: iterations × intervals of every solve
+        work = plan.iterations * tr.steps + plan.extra.get("window_interval_iterations", 0)
+    except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
+        status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
+        work = 0
+    dt = time.perf_counter() - t0
+    dur = tr.duration_s
+    win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, whole {plan.iterations} it)"
+           if plan is not None and "windows" in plan.extra else "")
+    print(f"{cfg:6s} {dur:6.0f} s {where:>11s} {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
+          f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  "
+          f"slack {slack:.1e}  load {os.getloadavg()[0]:.2f}", flush=True)
+    return dur, dt, work
 
 if __name__ == "__main__":
     np.seterr(all="ignore")

@@ -13,14 +13,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 from .runner import RunResult  # noqa: E402
 
 
-def _save(fig, path: Path, tight: bool = False) -> None:
+def _save(fig, path: Path, tight: bool = False, right_in: float = 0.2) -> None:
     # Fixed margins (in inches) instead of tight_layout, which draws every figure an extra time (half the
-    # plotting time of a run); tight only where a legend sits outside the axes. Fast PNG compression.
+    # plotting time of a run); ``right_in`` leaves room for a legend outside the axes; tight only for
+    # the torque validation's grid. Fast PNG compression.
     if tight:
         fig.tight_layout()
     else:
         w, h = fig.get_size_inches()
-        fig.subplots_adjust(left=0.8 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.4 / h, hspace=0.3)
+        fig.subplots_adjust(left=0.8 / w, right=1 - right_in / w, bottom=0.55 / h, top=1 - 0.4 / h, hspace=0.3)
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
@@ -157,7 +158,7 @@ def plot_energy_breakdown(result: RunResult, path: Path) -> None:
     ax.grid(alpha=0.3, axis="y")
     ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
     ax.set_title(f"{result.scenario.name}: energy breakdown")
-    _save(fig, path, tight=True)
+    _save(fig, path, right_in=2.3)  # the legend's column (longest label "battery (electrochemical)")
 
 
 def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:

@@ -14,6 +14,7 @@ from .closedloop import Trajectory, simulate
 from .evaluation import evaluate as evaluate_trajectories
 from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
+from .optimum.controller import recorded_baseline
 from .plausibility import result_problems
 from .registry import CONTROLLER_TYPES
 from .scenario import Scenario
@@ -101,9 +102,16 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     for name, ctrl in controllers.items():
         if on_controller is not None:
             on_controller(name)
-        traj = simulate(ctrl, scenario.trace, scenario.preset, reference if name == scenario.baseline else forecast,
-                        scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
-                        progress=progress)
+        # an optimum's build has already run the baseline exactly as here (its initial guess)
+        traj = recorded_baseline(scenario, name) if name == scenario.baseline else None
+        if traj is not None:
+            if progress is not None:
+                progress(traj.steps)
+        else:
+            traj = simulate(ctrl, scenario.trace, scenario.preset,
+                            reference if name == scenario.baseline else forecast,
+                            scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
+                            progress=progress)
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type,
                            **kinematic_summary(traj, controller_model(ctrl))}

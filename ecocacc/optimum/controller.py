@@ -295,7 +295,7 @@ def baseline_run(scenario, name: str):
     ``offline-optimal`` or is this controller.
     """
     from ..closedloop import simulate
-    from ..forecast import make_forecast
+    from ..forecast import make_forecast, unimpaired
     from ..registry import CONTROLLER_TYPES
 
     base = getattr(scenario, "baseline", None)
@@ -303,9 +303,30 @@ def baseline_run(scenario, name: str):
         return None, None
     spec = scenario.controllers[base]
     ctrl = CONTROLLER_TYPES[spec.type][1](base, spec, scenario.preset, scenario.trace, scenario)
-    traj = simulate(ctrl, scenario.trace, scenario.preset, make_forecast(scenario.spec.forecast.type, scenario.trace),
+    # the baseline's own run as the runner does it (the same unimpaired forecast), so that the runner can
+    # take this trajectory (recorded_baseline) instead of simulating the baseline a second time
+    traj = simulate(ctrl, scenario.trace, scenario.preset, make_forecast(unimpaired(scenario.spec.forecast),
+                                                                         scenario.trace),
                     scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps)
+    _RECORDED.clear()  # one record at most: nothing is kept for scenarios the runner never runs
+    _RECORDED[id(scenario)] = (scenario, base, traj)
     c = traj.columns
     guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
              "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
     return guess, (float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1]))
+
+
+_RECORDED: dict = {}
+
+
+def recorded_baseline(scenario, name: str):
+    """The trajectory :func:`baseline_run` simulated for ``scenario``'s baseline ``name`` (once), or None.
+
+    The runner builds every controller before running any; building an optimum has already run the
+    baseline closed loop, identically (same controller, trace and unimpaired forecast), so the runner
+    reuses it (highway1 0.5 s, udds 3 s). The record is handed out once and then dropped.
+    """
+    rec = _RECORDED.pop(id(scenario), None)
+    if rec is None or rec[0] is not scenario or rec[1] != name:
+        return None
+    return rec[2]
