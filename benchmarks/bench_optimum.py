@@ -1,7 +1,8 @@
 """Timings of the full-information optimum's NLP on leading pieces of UDDS and HWFET (not a test).
 
     PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py                  # udds 200/765/1370 s, hwfet 200/765 s
-    PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py --variants default,ipopt-old --lengths 200,765
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py --variants ipopt,ipopt-w200 --lengths 200,765
+    PYTHONPATH=. nice -n 10 python benchmarks/bench_optimum.py --configs udds --lengths 200,1370 --tiles 200
 
 For every trace piece: the scenario's baseline (``acc``) is simulated on the
 piece first (as the runner does: it is the initial guess and gives the end
@@ -10,7 +11,12 @@ per variant and piece: status, iterations, seconds, seconds per trace second
 and the ratio of the longest to the shortest piece's time per trace second
 (issue 9 asks for ≤ 1.5), plus the load average before and after (a loaded
 machine inflates every figure alike; compare the variants of one run).
-A solver failure is printed, never raised.
+A solver failure is printed, never raised. ``--tiles 200`` also solves the cycle cut into 200 s
+pieces (each with its own baseline run from the target's speed at its start) and compares the
+longest piece with their mean: the work per trace second depends on what the trace does (udds
+200-400 s: 1460, 400-600 s: 3220 interval-iterations per trace second), so the first 200 s alone
+is not the whole cycle's short-trace figure. The NLP's functions are compiled through the code
+cache as in a run (``ECOCACC_CACHE_DIR``; the first run of a length builds them).
 """
 
 from __future__ import annotations
@@ -26,10 +32,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # name -> keyword arguments of solve_full_info (solver and its options)
 VARIANTS: dict[str, dict] = {
-    # the default: IPOPT, monotone barrier from mu_init 1e-3, whole trace started from 200 s windows
+    # the default: IPOPT, monotone barrier from mu_init 1e-3; above 300 s the whole trace started from
+    # 100 s windows every 75 s
     "ipopt": {"solver": "ipopt"},
-    "ipopt-w100": {"solver": "ipopt", "window_s": 100.0, "stride_s": 75.0},
-    "ipopt-w100s80": {"solver": "ipopt", "window_s": 100.0, "stride_s": 80.0},
+    # the previous windows: 200 s every 150 s
+    "ipopt-w200": {"solver": "ipopt", "window_s": 200.0, "stride_s": 150.0},
+    # windowed at every length (also the 200 s piece)
+    "ipopt-w100-always": {"solver": "ipopt", "direct_up_to_s": 0.0},
     "fatrop": {"solver": "fatrop"},                    # structure-exploiting interior point, same NLP and windows
     # one solve of the whole trace from the baseline's trajectory (the previous method; slow on long traces)
     "ipopt-direct": {"solver": "ipopt", "window_s": None},

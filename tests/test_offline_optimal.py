@@ -174,7 +174,7 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     ends where one direct solve ends (here 36 s windows on 60 s), in few iterations. (The NLP is not
     convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher.)"""
     direct = _nlp(stop_and_go, window_s=None)
-    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0)
+    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
     assert win.iterations < direct.iterations
@@ -186,7 +186,7 @@ def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkey
     from ecocacc.optimum import nlp
 
     monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
-    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0)
+    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0, direct_up_to_s=0.0)
     assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
     assert "end_gap_price_J_per_m" not in plan.extra
     assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)

@@ -219,6 +219,29 @@ class OfflineOptimal:
             torque = -lim
         return torque, brake
 
+    def _secant(self, residual, big: float) -> float | None:
+        """The wheel-force correction zeroing ``residual`` by secant steps from 0, or None.
+
+        The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so this takes 3-4
+        plant steps where bracketing and Brent took 12 (the tracking was most of the optimum's
+        closed-loop time besides the NLP). Converged to the same 1e-9 N as Brent; None (the caller
+        brackets) if the steps leave [−big, big], stall or do not converge in 8 steps.
+        """
+        d0, r0 = 0.0, residual(0.0)
+        if r0 == 0.0:
+            return 0.0
+        d1 = -r0 * self.p.mass_kg / self.ts
+        for _ in range(8):
+            if not -big < d1 < big:
+                return None
+            r1 = residual(d1)
+            if r1 == 0.0 or abs(d1 - d0) <= 1e-9 + 1e-12 * abs(d1):
+                return d1
+            if r1 == r0:
+                return None
+            d0, r0, d1 = d1, r1, d1 - r1 * (d1 - d0) / (r1 - r0)
+        return None
+
     def step(self, t: float, obs: Observation) -> Command:
         t0 = time.perf_counter()
         first = self.plan is None
@@ -264,13 +287,15 @@ class OfflineOptimal:
                 return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, tq, br, motion).speed_mps - v_aim
 
             big = 2.0 * (lim * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
-            r_lo, r_hi = residual(-big), residual(big)
-            if r_hi <= 0:
-                delta, status = big, "saturated"
-            elif r_lo >= 0:
-                delta, status = -big, "saturated"
-            else:
-                delta = brentq(residual, -big, big, xtol=1e-9, rtol=1e-12)
+            delta = self._secant(residual, big)
+            if delta is None:  # no quick convergence (an actuator limit or a motor/brake switch): bracket
+                r_lo, r_hi = residual(-big), residual(big)
+                if r_hi <= 0:
+                    delta, status = big, "saturated"
+                elif r_lo >= 0:
+                    delta, status = -big, "saturated"
+                else:
+                    delta = brentq(residual, -big, big, xtol=1e-9, rtol=1e-12)
             torque, brake = self._split(delta, T0, F0, lim)
         slack = plan.max_slack > self.spec.slack_tol
         if slack and status == "ok":

@@ -33,11 +33,16 @@ Long traces (:func:`solve_full_info`): one solve of the whole UDDS from the
 baseline's trajectory took IPOPT hundreds of iterations more the longer the trace
 (udds, measured: 200 s 129 iterations, 765 s 675; the whole cycle hit the 1000
 limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
-IPOPT's inertia correction and line search act on the whole trace at once. So the
-trace is first solved in overlapping windows of 200 s (each starting where the
-previous plan was 150 s in, ending in the baseline's state), and the whole-trace
-NLP then starts from the stitched plan with a small barrier parameter: 24-38
+IPOPT's inertia correction and line search act on the whole trace at once. So a
+trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
+previous plan was 75 s in, ending in the baseline's state), and the whole-trace
+NLP then starts from the stitched plan with a small barrier parameter: 20-40
 iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
+
+IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
+compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
+1000 intervals; the trace's data enter the NLP as parameters, so one build serves every trace
+and window of a length.
 """
 
 from __future__ import annotations
@@ -52,8 +57,13 @@ COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # below this many intervals compiling the NLP's functions costs more than it saves (a cold build)
 COMPILE_MIN_INTERVALS = 1000
-WINDOW_S = 200.0
-STRIDE_S = 150.0
+# windows of 100 s every 75 s, for traces longer than 300 s (benchmarks/bench_optimum.py, udds:
+# 200 s windows every 150 s took ~200 iterations each, 2720-2910 interval-iterations per trace
+# second at 765-1369 s; 100 s windows every 75 s 2180-2230; shorter windows left a worse stitched plan
+# (50 s every 40 s: 152 whole-trace iterations at 765 s). A trace up to 300 s is one solve.
+WINDOW_S = 100.0
+STRIDE_S = 75.0
+DIRECT_UP_TO_S = 300.0
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
@@ -160,11 +170,12 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     linear_solver: str = "mumps", guess: dict | None = None,
                     end_state: tuple[float, float] | None = None, solver: str = "ipopt",
                     solver_options: dict | None = None, on_iteration=None,
-                    window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S) -> FullInfoPlan:
+                    window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
+                    direct_up_to_s: float = DIRECT_UP_TO_S) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
-    1.5 windows, the trace is first solved window by window: window i covers ``window_s``
+    1.5 windows and than ``direct_up_to_s``, the trace is first solved window by window: window i covers ``window_s``
     from its start, begins in the state the previous window's plan reached at its stride
     ``stride_s`` and ends in the guess's (baseline's) state at its end (the last window in
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
@@ -181,7 +192,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     W = int(round(window_s / h)) if window_s else 0
     S = int(round(stride_s / h)) if window_s else 0
     args = (dv_max_mps, margin_gap_m, margin_dv_mps, gap_penalty, dv_penalty, max_iter, tol, linear_solver)
-    if not W or not 0 < S < W or N <= 1.5 * W:
+    if not W or not 0 < S < W or N <= 1.5 * W or N * h <= direct_up_to_s:
         return solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=guess, end_state=end_state, solver=solver,
                           solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
     t0 = time.perf_counter()
