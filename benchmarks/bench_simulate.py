@@ -172,11 +172,11 @@ def main() -> None:
                     print(f"{indent}{name:{30 - len(indent)}s} {w:8.2f} {c:8.2f}")
                 inside = d["total_in_process"]
                 accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith("optimum:"))
-                print(f"  {'other (interpreter, click)':28s} {d['wall_s'] - accounted:8.2f} "
-                      f"{d['cpu_s'] - sum(c for n, (_, c) in d['phases'].items() if not n.startswith('optimum:')):8.2f}")
+                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith("optimum:"))
+                print(f"  {'rest of the command':28s} {inside[0] - accounted:8.2f} {inside[1] - cpu_acc:8.2f}")
+                print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} {d['cpu_s'] - inside[1]:8.2f}")
                 print(f"  energies kWh: " + ", ".join(f"{n} {e:.6f}" for n, e in d["energy_kWh"].items()
                                                       if e is not None))
-                del inside
                 sys.stdout.flush()
     print(f"\nload average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
 
