@@ -17,7 +17,8 @@ phases by wrapping the library functions the command calls, without changing wha
 - ``summaries (runner)``: the runner's kinematic summaries and the baseline priced by each
   controller's model;
 - ``evaluator`` (the backward QSS evaluator on every trajectory);
-- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots``.
+- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots`` (matplotlib's import
+  included).
 
 ``--cache cold`` runs with an empty code cache (``ECOCACC_CACHE_DIR`` set to a new temporary
 folder: the compiled functions are built in that run); ``warm`` runs again with the same folder,
@@ -75,9 +76,13 @@ def _child(config: str, out: str, plots: bool) -> None:
     # wrap the functions the command calls (module attributes, looked up at call time)
     import ecocacc.optimum.controller as opt_ctrl
     import ecocacc.optimum.nlp as opt_nlp
-    import ecocacc.plots as plots_mod
     import ecocacc.report as report
     import ecocacc.runner as runner
+
+    if plots:  # the command imports matplotlib only to plot: its import is counted in "plots"
+        t0, c0 = time.perf_counter(), time.process_time()
+        import ecocacc.plots as plots_mod
+        add("plots", time.perf_counter() - t0, time.process_time() - c0)
 
     sim_cli.load_scenario = timed(lambda *a, **k: "load scenario", sim_cli.load_scenario)
     import ecocacc.metrics as metrics
@@ -89,7 +94,8 @@ def _child(config: str, out: str, plots: bool) -> None:
     runner.evaluate_trajectories = timed(lambda *a, **k: "evaluator", runner.evaluate_trajectories)
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
-    plots_mod.plot_run = timed(lambda *a, **k: "plots", plots_mod.plot_run)
+    if plots:
+        plots_mod.plot_run = timed(lambda *a, **k: "plots", plots_mod.plot_run)
     sim_cli.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
