@@ -95,7 +95,7 @@ def _child(config: str, out: str, plots: bool) -> None:
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
     if plots:
-        plots_mod.plot_run = timed(lambda *a, **k: "plots", plots_mod.plot_run)
+        plots_mod.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.plot_run)
     sim_cli.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
@@ -108,8 +108,11 @@ def _child(config: str, out: str, plots: bool) -> None:
             raise
     total = [time.perf_counter() - t_start, time.process_time() - c_start]
     w, c = phases.pop("write_run", [0.0, 0.0])
-    pw, pc = phases.get("plots", [0.0, 0.0])
+    pw, pc = phases.pop("plot_run", [0.0, 0.0])   # inside write_run
     phases["writing"] = [w - pw, c - pc]
+    if plots:
+        iw, ic = phases.get("plots", [0.0, 0.0])  # matplotlib's import
+        phases["plots"] = [iw + pw, ic + pc]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
