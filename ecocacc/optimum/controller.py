@@ -349,7 +349,7 @@ def recorded_baseline(scenario, name: str):
 
     The runner builds every controller before running any; building an optimum has already run the
     baseline closed loop, identically (same controller, trace and unimpaired forecast), so the runner
-    reuses it (highway1 0.5 s, udds 3 s). The record is handed out once and then dropped.
+    reuses it (measured: highway1 0.45 s, udds 21 s of CPU). The record is handed out once and then dropped.
     """
     rec = _RECORDED.pop(id(scenario), None)
     if rec is None or rec[0] is not scenario or rec[1] != name:

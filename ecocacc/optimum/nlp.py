@@ -300,6 +300,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     after every solver iteration (infeasibility: the largest constraint violation, in the
     rows' scaled units); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
     next iteration and is raised here, never returned as a result.
+    ``compile_functions``: with IPOPT and at least ``COMPILE_MIN_INTERVALS`` intervals, use the
+    compiled derivative functions (:func:`_compiled_derivatives`; off when the cache is off).
     """
     import casadi as ca
 
@@ -422,6 +424,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
             key = (id(model), N, end_state is not None, float(gap_penalty), float(dv_penalty))
             hit = _COMPILED.get(key)
             if hit is None or hit[0] is not model:
+                if len(_COMPILED) >= 16:  # a sweep of many models: keep the memo small
+                    _COMPILED.clear()
                 hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn))
             opts = {**opts, **hit[1]}
         solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
