@@ -174,7 +174,7 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     ends where one direct solve ends (here 36 s windows on 60 s), in few iterations. (The NLP is not
     convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher.)"""
     direct = _nlp(stop_and_go, window_s=None)
-    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0)
+    win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
     assert win.iterations < direct.iterations
@@ -186,7 +186,7 @@ def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkey
     from ecocacc.optimum import nlp
 
     monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
-    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0)
+    plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0, direct_up_to_s=0.0)
     assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
     assert "end_gap_price_J_per_m" not in plan.extra
     assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
@@ -388,3 +388,24 @@ def test_compare_prints_the_captured_fraction(bundled_runs, tmp_path):
         assert opt["captured_pct"] is None
     table = CliRunner().invoke(main, ["compare", *dirs])
     assert "of optimum %" in table.output
+
+
+def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
+    """IPOPT's derivative functions compiled through the code cache: the same iterations and plan,
+    the trace's data passed as parameters (one build serves every trace of that length)."""
+    from ecocacc.optimum import nlp
+    from ecocacc.traces import trace_from_arrays
+
+    short = trace_from_arrays([0, 8, 20], [0, 10, 10], 0.1)
+    plain = _nlp(short, window_s=None)
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    fast = _nlp(short, window_s=None)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    assert fast.success and fast.iterations == plain.iterations
+    assert fast.cost_J == pytest.approx(plain.cost_J, rel=1e-9)
+    np.testing.assert_allclose(fast.speed_mps, plain.speed_mps, atol=1e-7)
+    # another trace of the same length reuses the three libraries
+    moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
+    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3

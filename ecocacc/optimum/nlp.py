@@ -33,11 +33,16 @@ Long traces (:func:`solve_full_info`): one solve of the whole UDDS from the
 baseline's trajectory took IPOPT hundreds of iterations more the longer the trace
 (udds, measured: 200 s 129 iterations, 765 s 675; the whole cycle hit the 1000
 limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
-IPOPT's inertia correction and line search act on the whole trace at once. So the
-trace is first solved in overlapping windows of 200 s (each starting where the
-previous plan was 150 s in, ending in the baseline's state), and the whole-trace
-NLP then starts from the stitched plan with a small barrier parameter: 24-38
+IPOPT's inertia correction and line search act on the whole trace at once. So a
+trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
+previous plan was 75 s in, ending in the baseline's state), and the whole-trace
+NLP then starts from the stitched plan with a small barrier parameter: 20-40
 iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
+
+IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
+compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
+1000 intervals; the trace's data enter the NLP as parameters, so one build serves every trace
+and window of a length.
 """
 
 from __future__ import annotations
@@ -50,8 +55,15 @@ import numpy as np
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-WINDOW_S = 200.0
-STRIDE_S = 150.0
+# below this many intervals compiling the NLP's functions costs more than it saves (a cold build)
+COMPILE_MIN_INTERVALS = 1000
+# windows of 100 s every 75 s, for traces longer than 300 s (benchmarks/bench_optimum.py, udds:
+# 200 s windows every 150 s took ~200 iterations each, 2720-2910 interval-iterations per trace
+# second at 765-1369 s; 100 s windows every 75 s 2180-2230; shorter windows left a worse stitched plan
+# (50 s every 40 s: 152 whole-trace iterations at 765 s). A trace up to 300 s is one solve.
+WINDOW_S = 100.0
+STRIDE_S = 75.0
+DIRECT_UP_TO_S = 300.0
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
@@ -158,11 +170,12 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     linear_solver: str = "mumps", guess: dict | None = None,
                     end_state: tuple[float, float] | None = None, solver: str = "ipopt",
                     solver_options: dict | None = None, on_iteration=None,
-                    window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S) -> FullInfoPlan:
+                    window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
+                    direct_up_to_s: float = DIRECT_UP_TO_S) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
-    1.5 windows, the trace is first solved window by window: window i covers ``window_s``
+    1.5 windows and than ``direct_up_to_s``, the trace is first solved window by window: window i covers ``window_s``
     from its start, begins in the state the previous window's plan reached at its stride
     ``stride_s`` and ends in the guess's (baseline's) state at its end (the last window in
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
@@ -179,7 +192,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     W = int(round(window_s / h)) if window_s else 0
     S = int(round(stride_s / h)) if window_s else 0
     args = (dv_max_mps, margin_gap_m, margin_dv_mps, gap_penalty, dv_penalty, max_iter, tol, linear_solver)
-    if not W or not 0 < S < W or N <= 1.5 * W:
+    if not W or not 0 < S < W or N <= 1.5 * W or N * h <= direct_up_to_s:
         return solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=guess, end_state=end_state, solver=solver,
                           solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
     t0 = time.perf_counter()
@@ -236,6 +249,33 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     return plan
 
 
+_COMPILED: dict = {}
+"""In-process memo of :func:`_compiled_derivatives` (hashing and loading cost about a second)."""
+
+
+def _compiled_derivatives(nlp_fn) -> dict:
+    """IPOPT's derivative functions of ``nlp_fn`` compiled through the project's code cache.
+
+    The gradient, the constraint Jacobian and the Hessian of the Lagrangian are about half of
+    IPOPT's time when evaluated by CasADi's virtual machines; compiled (``ecocacc.mpc.codecache``:
+    built once per machine for each number of intervals, then loaded) they cost a fraction of
+    that. The oracle itself stays uncompiled (CasADi derives its own helper functions from it);
+    a failed build gives the uncompiled function back (the cache's rule). Options for
+    :func:`casadi.nlpsol`.
+    """
+    from ..mpc.codecache import cache_dir, compiled
+
+    if cache_dir() is None:
+        return {}
+    fns = {
+        "grad_f": nlp_fn.factory("ecocacc_optimum_grad_f", ["x", "p"], ["f", "grad:f:x"]),
+        "jac_g": nlp_fn.factory("ecocacc_optimum_jac_g", ["x", "p"], ["g", "jac:g:x"]),
+        "hess_lag": nlp_fn.factory("ecocacc_optimum_hess_l", ["x", "p", "lam:f", "lam:g"],
+                                   ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]}),
+    }
+    return {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+
+
 def _phase(report, phase: str):
     if report is None:
         return None
@@ -247,7 +287,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                gap_penalty: float, dv_penalty: float, max_iter: int = 1000, tol: float = 1e-8,
                linear_solver: str = "mumps", guess: dict | None = None,
                end_state: tuple[float, float] | None = None, solver: str = "ipopt",
-               solver_options: dict | None = None, on_iteration=None) -> FullInfoPlan:
+               solver_options: dict | None = None, on_iteration=None,
+               compile_functions: bool = True) -> FullInfoPlan:
     """Solve the whole-trace NLP with ``model`` (a ControllerModel); never raises on solver failure.
 
     ``end_state``: (final speed m/s, final gap m) imposed as equalities, or None (free end).
@@ -259,6 +300,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     after every solver iteration (infeasibility: the largest constraint violation, in the
     rows' scaled units); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
     next iteration and is raised here, never returned as a result.
+    ``compile_functions``: with IPOPT and at least ``COMPILE_MIN_INTERVALS`` intervals, use the
+    compiled derivative functions (:func:`_compiled_derivatives`; off when the cache is off).
     """
     import casadi as ca
 
@@ -291,6 +334,12 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     W = ca.MX.sym("W", nw, N)
     XN = ca.MX.sym("XN", 4)
     z = ca.vertcat(ca.vec(W), XN)
+    # the trace's data are parameters, not constants: the NLP's functions then depend on the trace
+    # only through N, so compiled functions are shared by every trace (and window) of that length
+    par = ca.MX.sym("par", 2 * N + 1)
+    VTp = par[:N + 1].T
+    dPp = par[N + 1:].T
+    p_val = np.concatenate([VT, np.diff(P)])
     Vh = ca.horzcat(W[0, :], XN[0])
     Dh = ca.horzcat(W[1, :], XN[1])
     Uh = W[2:2 + nu, :]
@@ -298,11 +347,10 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     SV = ca.horzcat(W[3 + nu, :], XN[3])
     Vv, Dv = Vh * vs_, Dh * D_SCALE
     Uv = Uh * ca.DM(us_)
-    vn, dsn, en, hn = stage(Vv[:, :-1], Dv[:, :-1], Uv, VT[:-1][None, :], VT[1:][None, :])
-    dP = np.diff(P)
+    vn, dsn, en, hn = stage(Vv[:, :-1], Dv[:, :-1], Uv, VTp[:, :-1], VTp[:, 1:])
     dyn_v = Vh[:, 1:] - vn / vs_
-    dyn_d = Dh[:, 1:] - (Dv[:, :-1] + ca.DM(dP[None, :]) - dsn) / D_SCALE
-    dvv = ca.DM(VT[None, :]) - Vv
+    dyn_d = Dh[:, 1:] - (Dv[:, :-1] + dPp - dsn) / D_SCALE
+    dvv = VTp - Vv
     dlo, dhi = dmin_m + margin_gap_m, dmax_m - margin_gap_m
     dvm = dv_max_mps - margin_dv_mps
     inf = np.inf
@@ -362,17 +410,27 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     x0 = np.clip(x0, lbx, ubx)
 
     plugin, opts = solver_setup(solver, max_iter, tol, linear_solver, layout, solver_options)
+    nlp_fn = ca.Function("ecocacc_optimum_nlp", [z, par], [obj, g], ["x", "p"], ["f", "g"])
     monitor = None
     if on_iteration is not None or plugin == "ipopt":
         monitor = _IterationMonitor(len(x0), len(lbg), lbg, ubg, on_iteration)
         opts = {**opts, "iteration_callback": monitor}
     t_build0 = time.perf_counter()
-    nlp = {"x": z, "f": obj, "g": g}
     fail = None
     try:
-        solver_fn = ca.nlpsol("full_info", plugin, nlp, opts)
+        if plugin == "ipopt" and compile_functions and N >= COMPILE_MIN_INTERVALS:
+            # the graph depends on the model, N, the end rows and the penalty weights (the trace's
+            # data are parameters): windows of one length share one set of functions
+            key = (id(model), N, end_state is not None, float(gap_penalty), float(dv_penalty))
+            hit = _COMPILED.get(key)
+            if hit is None or hit[0] is not model:
+                if len(_COMPILED) >= 16:  # a sweep of many models: keep the memo small
+                    _COMPILED.clear()
+                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn))
+            opts = {**opts, **hit[1]}
+        solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
         t_build = time.perf_counter() - t_build0
-        res = solver_fn(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        res = solver_fn(x0=x0, p=p_val, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     except RuntimeError as exc:  # a plugin that raises instead of reporting (error_on_fail is False)
         fail = str(exc)
         t_build = time.perf_counter() - t_build0
@@ -397,8 +455,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     sv = np.append(Ws[3 + nu], xN[3])
     torque, brake = model.commands(vs, us)
     max_slack = float(max(sg.max(initial=0.0), sv.max(initial=0.0)))
-    e_fn = ca.Function("energy", [z], [energy])
-    cost = float(e_fn(xs))
+    e_fn = ca.Function("energy", [z, par], [energy])
+    cost = float(e_fn(xs, p_val))
     ok = status in SUCCESS and np.all(np.isfinite(xs))
     lam = np.asarray(res["lam_g"]).ravel()
     extra = {"build_time_s": t_build, "intervals": N, "variables": int(len(xs)), "solver": plugin,
