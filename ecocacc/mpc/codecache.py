@@ -48,7 +48,8 @@ def structure_hash(fun: ca.Function) -> str:
     h = hashlib.sha256()
     h.update(ca.__version__.encode())
     h.update(" ".join(CFLAGS).encode())
-    h.update(fun.serialize().encode() if isinstance(fun.serialize(), str) else bytes(fun.serialize()))
+    blob = fun.serialize()          # once: it is ~0.25 s for the optimum's long-trace functions
+    h.update(blob.encode() if isinstance(blob, str) else bytes(blob))
     return h.hexdigest()[:20]
 
 
