@@ -102,3 +102,28 @@ class Plant:
             s1, v1 = self._rk4(lo, s_stop, 0.0, ts - lo, torque, brake, target)
             return StepResult(s1, max(v1, 0.0), torque, brake)
         return StepResult(s_stop, 0.0, torque, brake)
+
+
+def secant_force(residual, start_N: float, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) -> float | None:
+    """The wheel force zeroing ``residual(force)`` (the plant's end speed minus the wanted one) by secant
+    steps from ``start_N``, or None (the caller brackets and uses Brent).
+
+    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so this takes 3-4 plant
+    steps where bracketing and Brent took about 12. Converged to the same 1e-9 N as Brent; None if a
+    step leaves (lo_N, hi_N), the residual stalls, or 8 steps do not converge (an actuator limit or the
+    motor/brake switch in between).
+    """
+    d0, r0 = start_N, residual(start_N)
+    if r0 == 0.0:
+        return d0
+    d1 = d0 - r0 * mass_kg / ts_s
+    for _ in range(8):
+        if not lo_N < d1 < hi_N:
+            return None
+        r1 = residual(d1)
+        if r1 == 0.0 or abs(d1 - d0) <= 1e-9 + 1e-12 * abs(d1):
+            return d1
+        if r1 == r0:
+            return None
+        d0, r0, d1 = d1, r1, d1 - r1 * (d1 - d0) / (r1 - r0)
+    return None

@@ -50,7 +50,7 @@ from ..control import Command, Observation
 from ..metrics import J_PER_KWH
 from ..params import Frozen, VehiclePreset
 from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
-from ..plant import Plant, TargetMotion
+from ..plant import Plant, TargetMotion, secant_force
 from ..traces import TargetTrace
 
 TRACK_A = 3.0 - 2.0 * math.sqrt(2.0)
@@ -219,29 +219,6 @@ class OfflineOptimal:
             torque = -lim
         return torque, brake
 
-    def _secant(self, residual, big: float) -> float | None:
-        """The wheel-force correction zeroing ``residual`` by secant steps from 0, or None.
-
-        The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so this takes 3-4
-        plant steps where bracketing and Brent took 12 (the tracking was most of the optimum's
-        closed-loop time besides the NLP). Converged to the same 1e-9 N as Brent; None (the caller
-        brackets) if the steps leave [−big, big], stall or do not converge in 8 steps.
-        """
-        d0, r0 = 0.0, residual(0.0)
-        if r0 == 0.0:
-            return 0.0
-        d1 = -r0 * self.p.mass_kg / self.ts
-        for _ in range(8):
-            if not -big < d1 < big:
-                return None
-            r1 = residual(d1)
-            if r1 == 0.0 or abs(d1 - d0) <= 1e-9 + 1e-12 * abs(d1):
-                return d1
-            if r1 == r0:
-                return None
-            d0, r0, d1 = d1, r1, d1 - r1 * (d1 - d0) / (r1 - r0)
-        return None
-
     def step(self, t: float, obs: Observation) -> Command:
         t0 = time.perf_counter()
         first = self.plan is None
@@ -287,7 +264,7 @@ class OfflineOptimal:
                 return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, tq, br, motion).speed_mps - v_aim
 
             big = 2.0 * (lim * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
-            delta = self._secant(residual, big)
+            delta = secant_force(residual, 0.0, self.p.mass_kg, self.ts, -big, big)
             if delta is None:  # no quick convergence (an actuator limit or a motor/brake switch): bracket
                 r_lo, r_hi = residual(-big), residual(big)
                 if r_hi <= 0:
