@@ -70,10 +70,13 @@ def _child(config: str, out: str, plots: bool) -> None:
 
     t0, c0 = time.perf_counter(), time.process_time()
     import ecocacc.cli as cli
-    import ecocacc.cli.simulate as sim_cli
+    import ecocacc.cli.simulate  # noqa: F401 - the command; it imports what it runs when it runs:
+    import ecocacc.report
+    import ecocacc.runner
+    import ecocacc.scenario  # noqa: F401 - ... these three, counted here as the command's imports
     add("imports", time.perf_counter() - t0, time.process_time() - c0)
 
-    # wrap the functions the command calls (module attributes, looked up at call time)
+    # wrap the functions the command calls (module attributes: the command imports them when it runs)
     import ecocacc.optimum.controller as opt_ctrl
     import ecocacc.optimum.nlp as opt_nlp
     import ecocacc.report as report
@@ -84,7 +87,9 @@ def _child(config: str, out: str, plots: bool) -> None:
         import ecocacc.plots as plots_mod
         add("plots", time.perf_counter() - t0, time.process_time() - c0)
 
-    sim_cli.load_scenario = timed(lambda *a, **k: "load scenario", sim_cli.load_scenario)
+    import ecocacc.scenario as scenario
+
+    scenario.load_scenario = timed(lambda *a, **k: "load scenario", scenario.load_scenario)
     import ecocacc.metrics as metrics
 
     runner.build_controller = timed(lambda sc, name, *a, **k: f"build {name}", runner.build_controller)
@@ -96,7 +101,7 @@ def _child(config: str, out: str, plots: bool) -> None:
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
     if plots:
         plots_mod.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.plot_run)
-    sim_cli.write_run = timed(lambda *a, **k: "write_run", report.write_run)
+    report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
     args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"])
