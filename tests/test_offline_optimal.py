@@ -310,10 +310,12 @@ def optimum_at_end_state_kWh(opt: dict, base: dict, other: dict) -> float:
     return opt["energy_kWh"] + shift_J / 3.6e6
 
 
-def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float]) -> float:
+def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float], start_from: str | None = None) -> float:
     """Evaluator energy of the optimum's plan re-solved to end in ``end_state`` (final speed, gap).
 
-    The plan's own speed and gap profile is evaluated (the closed loop tracks it within mm)."""
+    The plan's own speed and gap profile is evaluated (the closed loop tracks it within mm).
+    ``start_from``: a controller of the run whose closed-loop trajectory is IPOPT's initial guess
+    instead of the baseline's (no windows: one solve from it)."""
     from ecocacc.optimum.controller import baseline_run
     from ecocacc.optimum.nlp import solve_full_info
     from ecocacc.qss import evaluate
@@ -322,12 +324,18 @@ def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float]) -> float:
     spec = sc.controllers[o]
     ctrl = OfflineOptimal(o, spec, sc.preset, sc.trace, sc.ts_s, qss_params=getattr(sc, "qss_params", None))
     guess, _ = baseline_run(sc, o)
+    window = {}
+    if start_from is not None:
+        c = res.trajectories[start_from].columns
+        guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
+                 "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
+        window = {"window_s": None}
     gap0 = sc.spec.target.initial_gap_m
     v0 = float(sc.trace.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
     plan = solve_full_info(ctrl.model, sc.trace.pos_m + gap0, sc.trace.speed_mps, v0, gap0, spec.dv_max_mps,
                            spec.tracking_margin_gap_m, spec.tracking_margin_dv_mps, spec.gap_penalty_J_per_m,
                            spec.dv_penalty_J_per_mps, spec.max_iter, spec.tolerance, guess=guess,
-                           end_state=end_state, solver=spec.solver)
+                           end_state=end_state, solver=spec.solver, **window)
     assert plan.success, plan.message
     e = evaluate(plan.speed_mps, plan.gap_m, sc.ts_s, sc.preset, getattr(sc, "qss_params", None))
     return e.totals["battery_chem_J"] / 3.6e6
@@ -361,6 +369,14 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
                     # the first-order shift is not enough (a large end-gap difference): solve the optimum
                     # ending exactly where this controller ends
                     e_opt = optimum_ending_at_kWh(res, o, (r["final_speed_mps"], r["final_gap_m"]))
+                if e_opt > r["energy_kWh"] * (1 + BOUND_TOLERANCE):
+                    # the NLP is not convex: from the baseline's trajectory IPOPT can end in a local optimum
+                    # above this controller (stopgo: 0.2622 kWh from the ACC's run, 0.2605 from the
+                    # Eco-CACC's, which used 0.2616). Started from this controller's own run it must find a
+                    # plan at most as costly, unless the controller did something the optimum's model
+                    # forbids (envelope, gap limits): that is what remains checked.
+                    e_opt = min(e_opt, optimum_ending_at_kWh(res, o, (r["final_speed_mps"], r["final_gap_m"]),
+                                                             start_from=name))
                 print(f"{config} {name}: optimum at its end state {1e3 * e_opt:.2f} Wh, {name} "
                       f"{1e3 * r['energy_kWh']:.2f} Wh, margin {100 * (r['energy_kWh'] - e_opt) / r['energy_kWh']:+.3f} %")
                 assert e_opt <= r["energy_kWh"] * (1 + BOUND_TOLERANCE), (name, e_opt, r["energy_kWh"], r)
