@@ -104,26 +104,34 @@ class Plant:
         return StepResult(s_stop, 0.0, torque, brake)
 
 
-def secant_force(residual, start_N: float, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) -> float | None:
-    """The wheel force zeroing ``residual(force)`` (the plant's end speed minus the wanted one) by secant
-    steps from ``start_N``, or None (the caller brackets and uses Brent).
+def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) -> tuple[float, str]:
+    """(force, status): the wheel force in [lo_N, hi_N] zeroing ``residual(force)`` (the plant's end speed
+    minus the wanted one, increasing in the force); status ``"saturated"`` with the nearer bound when
+    none does, else ``"ok"``.
 
-    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so this takes 3-4 plant
-    steps where bracketing and Brent took about 12. Converged to the same 1e-9 N as Brent; None if a
-    step leaves (lo_N, hi_N), the residual stalls, or 8 steps do not converge (an actuator limit or the
-    motor/brake switch in between).
+    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so secant steps from 0
+    find the root in 3-4 plant steps where bracketing and Brent took about 12; they stop, and the
+    bracketing and Brent take over, when a step leaves (lo_N, hi_N), the residual stalls, or 8 steps
+    do not converge (an actuator limit or the motor/brake switch in between). Either way the root is
+    found to 1e-9 N.
     """
-    d0, r0 = start_N, residual(start_N)
+    d0, r0 = 0.0, residual(0.0)
     if r0 == 0.0:
-        return d0
+        return d0, "ok"
     d1 = d0 - r0 * mass_kg / ts_s
     for _ in range(8):
         if not lo_N < d1 < hi_N:
-            return None
+            break
         r1 = residual(d1)
         if r1 == 0.0 or abs(d1 - d0) <= 1e-9 + 1e-12 * abs(d1):
-            return d1
+            return d1, "ok"
         if r1 == r0:
-            return None
+            break
         d0, r0, d1 = d1, r1, d1 - r1 * (d1 - d0) / (r1 - r0)
-    return None
+    if residual(hi_N) <= 0:
+        return hi_N, "saturated"
+    if residual(lo_N) >= 0:
+        return lo_N, "saturated"
+    from scipy.optimize import brentq
+
+    return brentq(residual, lo_N, hi_N, xtol=1e-9, rtol=1e-12), "ok"

@@ -15,9 +15,9 @@ the near side of v_des, so e decays monotonically: no overshoot.
 The command is found by a root search on one scalar "wheel force demand" F:
 torque = clip(F·rw/gr, ±T_lim(ω)), brake = max(0, −F − T_lim·gr/rw). The
 plant's speed at the end of the step is monotonic in F and nearly linear, so
-secant steps from F = 0 find the root in 3-4 plant steps
-(:func:`ecocacc.plant.secant_force`); at the envelope or across the
-motor/brake switch, bracketing and Brent (about 12), to the same 1e-9 N.
+secant steps from F = 0 find the root in 3-4 plant steps; at the envelope or
+across the motor/brake switch, bracketing and Brent (about 12), to the same
+1e-9 N (:func:`ecocacc.plant.force_root`).
 """
 
 from __future__ import annotations
@@ -26,11 +26,10 @@ import time
 from typing import Literal
 
 from pydantic import Field
-from scipy.optimize import brentq
 
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
-from ..plant import Plant, TargetMotion, secant_force
+from ..plant import Plant, TargetMotion, force_root
 from ..vehicle import motor_speed_radps, motor_torque_limit_Nm
 
 
@@ -111,14 +110,6 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
 
     lo = -(lim * scale + p.brake_force_max_N)
     hi = lim * scale
-    force, status = secant_force(residual, 0.0, p.mass_kg, plant.ts, lo, hi), "ok"
-    if force is None:  # at or beyond the envelope, or across the motor/brake switch: bracket
-        r_lo, r_hi = residual(lo), residual(hi)
-        if r_hi <= 0:
-            force, status = hi, "saturated"
-        elif r_lo >= 0:
-            force, status = lo, "saturated"
-        else:
-            force = brentq(residual, lo, hi, xtol=1e-9, rtol=1e-12)
+    force, status = force_root(residual, p.mass_kg, plant.ts, lo, hi)
     torque, brake = _split(p, force, lim)
     return torque, brake, status

@@ -44,13 +44,12 @@ from typing import Literal, Mapping
 
 import numpy as np
 from pydantic import Field, model_validator
-from scipy.optimize import brentq
 
 from ..control import Command, Observation
 from ..metrics import J_PER_KWH
 from ..params import Frozen, VehiclePreset
 from ..power_models import POWER_MODEL_DESCRIPTION, PowerModelChoice
-from ..plant import Plant, TargetMotion, secant_force
+from ..plant import Plant, TargetMotion, force_root
 from ..traces import TargetTrace
 
 TRACK_A = 3.0 - 2.0 * math.sqrt(2.0)
@@ -264,15 +263,7 @@ class OfflineOptimal:
                 return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, tq, br, motion).speed_mps - v_aim
 
             big = 2.0 * (lim * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
-            delta = secant_force(residual, 0.0, self.p.mass_kg, self.ts, -big, big)
-            if delta is None:  # no quick convergence (an actuator limit or a motor/brake switch): bracket
-                r_lo, r_hi = residual(-big), residual(big)
-                if r_hi <= 0:
-                    delta, status = big, "saturated"
-                elif r_lo >= 0:
-                    delta, status = -big, "saturated"
-                else:
-                    delta = brentq(residual, -big, big, xtol=1e-9, rtol=1e-12)
+            delta, status = force_root(residual, self.p.mass_kg, self.ts, -big, big)
             torque, brake = self._split(delta, T0, F0, lim)
         slack = plan.max_slack > self.spec.slack_tol
         if slack and status == "ok":
