@@ -316,20 +316,16 @@ def optimum_ending_at_kWh(res, o: str, end_state: tuple[float, float], start_fro
     The plan's own speed and gap profile is evaluated (the closed loop tracks it within mm).
     ``start_from``: a controller of the run whose closed-loop trajectory is IPOPT's initial guess
     instead of the baseline's (no windows: one solve from it)."""
-    from ecocacc.optimum.controller import baseline_run
+    from ecocacc.optimum.controller import guess_from
     from ecocacc.optimum.nlp import solve_full_info
     from ecocacc.qss import evaluate
 
     sc = res.scenario
     spec = sc.controllers[o]
     ctrl = OfflineOptimal(o, spec, sc.preset, sc.trace, sc.ts_s, qss_params=getattr(sc, "qss_params", None))
-    guess, _ = baseline_run(sc, o)
-    window = {}
-    if start_from is not None:
-        c = res.trajectories[start_from].columns
-        guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
-                 "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
-        window = {"window_s": None}
+    # the baseline's run in ``res`` is the one baseline_run simulates (the runner reuses that very run)
+    guess = guess_from(res.trajectories[start_from or sc.baseline])
+    window = {} if start_from is None else {"window_s": None}
     gap0 = sc.spec.target.initial_gap_m
     v0 = float(sc.trace.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
     plan = solve_full_info(ctrl.model, sc.trace.pos_m + gap0, sc.trace.speed_mps, v0, gap0, spec.dv_max_mps,

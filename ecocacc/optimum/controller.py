@@ -304,9 +304,14 @@ def baseline_run(scenario, name: str):
     _RECORDED.clear()  # one record at most: nothing is kept for scenarios the runner never runs
     _RECORDED[id(scenario)] = (scenario, base, traj)
     c = traj.columns
-    guess = {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
-             "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
-    return guess, (float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1]))
+    return guess_from(traj), (float(c["ego_speed_mps"][-1]), float(c["gap_m"][-1]))
+
+
+def guess_from(traj) -> dict:
+    """A closed-loop trajectory as the optimum's initial guess (speeds, gaps and the applied commands)."""
+    c = traj.columns
+    return {"speed_mps": c["ego_speed_mps"], "gap_m": c["gap_m"],
+            "torque_Nm": c["motor_torque_Nm"][:-1], "brake_N": c["brake_force_N"][:-1]}
 
 
 _RECORDED: dict = {}
