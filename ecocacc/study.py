@@ -383,6 +383,7 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
     out = Path(out)
     rows = []
     cache: dict[str, Any] = {}
+    safety: dict[str, dict[str, dict[str, Any]]] = {}
     for r in study.runs:
         if r.run_id not in cache:
             try:
@@ -392,8 +393,8 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
                 err = json.loads(f.read_text())["error"] if f.exists() else "not run"
                 cache[r.run_id] = err
         got = cache[r.run_id]
-        if isinstance(got, dict) and "_safety" not in got:
-            got["_safety"] = safety_figures(run_dir(out, r.run_id))
+        if isinstance(got, dict) and r.run_id not in safety:
+            safety[r.run_id] = safety_figures(run_dir(out, r.run_id), got)
         for c in r.controllers:
             row: dict[str, Any] = {"run_id": r.run_id, "scenario": r.scenario, "controller": c, "seed": r.seed}
             row.update(r.values)
@@ -401,7 +402,7 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
                 s = got["runs"].get(c, {})
                 for k in RESULT_COLUMNS:
                     row[k] = s.get(k)
-                row.update(got["_safety"].get(c, dict.fromkeys(SAFETY_COLUMNS)))
+                row.update(safety[r.run_id].get(c, dict.fromkeys(SAFETY_COLUMNS)))
                 row["baseline"] = c == got.get("baseline")
                 row["status"], row["error"] = "ok", ""
             else:
@@ -425,13 +426,17 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
     return df
 
 
-def safety_figures(folder: Path) -> dict[str, dict[str, Any]]:
-    """SAFETY_COLUMNS of every controller of one run folder that has a ``dmin_m`` (its emergency monitor)."""
+def safety_figures(folder: Path, summary: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """SAFETY_COLUMNS of every controller of one run folder that has a ``dmin_m`` (its emergency monitor).
+
+    ``summary``: the folder's summary.json when the caller has already read it."""
     from .mpc.safety import GAP_TOLERANCE_M, first_impossible_sample
+    from .mpc.spec import EcoCACCSpec
     from .params import VehicleParams
 
     folder = Path(folder)
-    summary = json.loads((folder / "summary.json").read_text())
+    if summary is None:
+        summary = json.loads((folder / "summary.json").read_text())
     raw = yaml.safe_load((folder / "scenario.yaml").read_text()) or {}
     vehicle = VehicleParams(**summary["vehicle_params"])
     ts = pd.read_parquet(folder / "timeseries.parquet",
@@ -440,8 +445,6 @@ def safety_figures(folder: Path) -> dict[str, dict[str, Any]]:
     for name, spec in (raw.get("controllers") or {}).items():
         if not isinstance(spec, dict) or spec.get("type") != "eco-cacc":
             continue
-        from .mpc.spec import EcoCACCSpec
-
         dmin = EcoCACCSpec.model_fields["dmin_m"].default if spec.get("dmin_m") is None else float(spec["dmin_m"])
         c = ts[ts["controller"] == name]
         if c.empty:
