@@ -44,12 +44,16 @@ def command_source(status: str) -> str:
     slack), ``fallback-plan``, ``fallback-safe``, ``emergency``, ``saturated``
     (a law at its limit), ``end-of-plan``.
     """
+    if status == "ok":
+        return status
     return str(status).split(";", 1)[0].strip()
 
 
 def solver_status_of(cmd: Command) -> str:
     """The solver's own status string for this step ('' for controllers without a solver or steps without a solve)."""
-    extra = cmd.extra or {}
+    extra = cmd.extra
+    if not extra:
+        return ""
     for key in SOLVER_STATUS_KEYS:
         if key in extra and extra[key] is not None:
             return str(extra[key])
@@ -131,7 +135,12 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
     cols["target_pos_m"][:] = trace.pos_m + initial_gap_m
     cols["target_speed_mps"][:] = trace.speed_mps
     target_pos = cols["target_pos_m"]
-    target_speed = cols["target_speed_mps"]
+    # the per-step reads as Python floats, once (a numpy scalar per read costs more than the baselines' law)
+    t_list, pos_list, speed_list = trace.t_s.tolist(), target_pos.tolist(), cols["target_speed_mps"].tolist()
+    ego_pos, ego_speed = cols["ego_pos_m"], cols["ego_speed_mps"]
+    cmd_torque, cmd_brake = cols["commanded_torque_Nm"], cols["commanded_brake_N"]
+    applied_torque, applied_brake, solve_time = cols["motor_torque_Nm"], cols["brake_force_N"], cols["solve_time_s"]
+    scalar = (bool, int, float, str, np.number, np.bool_)
 
     def shifted_forecast(k, h):
         fc = forecast(k, h)
@@ -143,26 +152,29 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
     t_wall = time.perf_counter()
     horizon = int(getattr(controller, "horizon_steps", 0))
     for k in range(n):
-        cols["ego_pos_m"][k] = s
-        cols["ego_speed_mps"][k] = v
-        obs = Observation(k, s, v, float(target_pos[k]), float(target_speed[k]),
-                          shifted_forecast(k, horizon) if horizon else None)
-        cmd: Command = controller.step(float(trace.t_s[k]), obs)
+        ego_pos[k] = s
+        ego_speed[k] = v
+        tpos, tv = pos_list[k], speed_list[k]
+        obs = Observation(k, s, v, tpos, tv, shifted_forecast(k, horizon) if horizon else None)
+        cmd: Command = controller.step(t_list[k], obs)
         interrupt.check()  # a solver that swallowed Ctrl-C returned early: never record that step
-        res = plant.step(s, v, cmd.torque_Nm, cmd.brake_N,
-                         TargetMotion(float(target_pos[k]), float(target_speed[k]), float(target_speed[k + 1])))
-        cols["commanded_torque_Nm"][k] = cmd.torque_Nm
-        cols["commanded_brake_N"][k] = cmd.brake_N
-        cols["motor_torque_Nm"][k] = res.torque_Nm
-        cols["brake_force_N"][k] = res.brake_N
-        cols["solve_time_s"][k] = cmd.solve_time_s
+        res = plant.step(s, v, cmd.torque_Nm, cmd.brake_N, TargetMotion(tpos, tv, speed_list[k + 1]))
+        cmd_torque[k] = cmd.torque_Nm
+        cmd_brake[k] = cmd.brake_N
+        applied_torque[k] = res.torque_Nm
+        applied_brake[k] = res.brake_N
+        solve_time[k] = cmd.solve_time_s
         source[k], solver_status[k] = command_source(cmd.status), solver_status_of(cmd)
-        for key, val in (cmd.extra or {}).items():
-            if isinstance(val, (bool, int, float, str, np.number, np.bool_)):
-                extras.setdefault(key, {})[k] = val
-        iterations[k] = cmd.iterations
-        fallback[k] = cmd.fallback
-        infeasible[k] = cmd.infeasible
+        if cmd.extra:
+            for key, val in cmd.extra.items():
+                if isinstance(val, scalar):
+                    extras.setdefault(key, {})[k] = val
+        if cmd.iterations:
+            iterations[k] = cmd.iterations
+        if cmd.fallback:
+            fallback[k] = True
+        if cmd.infeasible:
+            infeasible[k] = True
         if cmd.plan is not None and k in keep_plans:
             plans[k] = cmd.plan
         s, v = res.pos_m, res.speed_mps

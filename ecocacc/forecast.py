@@ -99,6 +99,8 @@ class PerfectForecast:
     def __call__(self, k: int, n: int) -> Forecast:
         tr = self.trace
         last = tr.steps
+        if 0 <= k and k + n <= last:  # inside the trace: copies of two slices (what the general case gives)
+            return Forecast(tr.pos_m[k:k + n + 1].copy(), tr.speed_mps[k:k + n + 1].copy())
         idx = np.arange(k, k + n + 1)
         inside = np.minimum(idx, last)
         pos = tr.pos_m[inside].copy()

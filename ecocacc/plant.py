@@ -12,10 +12,22 @@ a step, the stopping instant is found by bisection on the RK4 sub-step and
 the car stays at rest for the rest of the step unless the motor force
 overcomes brake and rolling resistance (which, at rest, are static forces
 and never push backwards).
+
+Speed: the RK4 step of eq. 4.11 is one straight-line Python function per
+plant (:func:`_compiled_rk4`), written at construction by running the very
+functions of :mod:`ecocacc.vehicle` (and :func:`ecocacc.vehicle.rk4_step`) on
+recording symbols: the same operations in the same order, so its results
+are bit for bit those of the generic path, without the calls, tuples and
+closures of that path (about 8x faster). Should a future term not be plain
+arithmetic, recording fails and the plant uses the generic path. The motor
+envelope (numpy) is computed once per speed (a one-entry cache), and
+:meth:`Plant.end_speed` gives the end speed alone without the stopping-instant
+search (the speed of a car that stops is 0 whatever the instant).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .params import VehicleParams
@@ -53,29 +65,131 @@ class StepResult:
     """Brake force actually applied (after the limits)."""
 
 
+class _Recorder:
+    """Straight-line code of the arithmetic done on :class:`_Symbol` values, one assignment per operation."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def emit(self, expr: str) -> "_Symbol":
+        name = f"x{len(self.lines)}"
+        self.lines.append(f"    {name} = {expr}")
+        return _Symbol(self, name)
+
+
+def _operand(x) -> str:
+    if isinstance(x, _Symbol):
+        return x.name
+    if type(x) in (float, int) and math.isfinite(x):
+        return f"({float(x)!r})"   # repr round-trips a float exactly
+    raise TypeError(f"cannot record {type(x).__name__} operand")
+
+
+class _Symbol:
+    """A value whose arithmetic is recorded (what :func:`_compiled_rk4` runs the physics on)."""
+
+    __slots__ = ("rec", "name")
+
+    def __init__(self, rec: _Recorder, name: str):
+        self.rec, self.name = rec, name
+
+    def _op(self, other, op, reverse=False):
+        a, b = (_operand(other), self.name) if reverse else (self.name, _operand(other))
+        return self.rec.emit(f"{a} {op} {b}")
+
+    def __add__(self, o): return self._op(o, "+")
+    def __radd__(self, o): return self._op(o, "+", True)
+    def __sub__(self, o): return self._op(o, "-")
+    def __rsub__(self, o): return self._op(o, "-", True)
+    def __mul__(self, o): return self._op(o, "*")
+    def __rmul__(self, o): return self._op(o, "*", True)
+    def __truediv__(self, o): return self._op(o, "/")
+    def __rtruediv__(self, o): return self._op(o, "/", True)
+    def __neg__(self): return self.rec.emit(f"-{self.name}")
+    def __pos__(self): return self
+
+    def __bool__(self):  # a branch on a state: not straight-line code
+        raise TypeError("branch on a recorded value")
+
+    __float__ = __bool__
+    __array_ufunc__ = None  # numpy functions on a symbol raise TypeError
+
+
+_RK4_ARGS = ("tau0", "s", "v", "h", "torque", "brake", "tpos", "tv0", "tv1")
+
+
+def _compiled_rk4(plant: "Plant"):
+    """``rk4(tau0, s, v, h, torque, brake, tpos, tv0, tv1) -> (s1, v1)``: the plant's ``_rk4_generic`` as
+    straight-line code (module docstring), or None when the physics cannot be recorded."""
+    rec = _Recorder()
+    sym = {a: _Symbol(rec, a) for a in _RK4_ARGS}
+    target = TargetMotion(sym["tpos"], sym["tv0"], sym["tv1"])
+    try:
+        s1, v1 = plant._rk4_generic(sym["tau0"], sym["s"], sym["v"], sym["h"], sym["torque"], sym["brake"], target)
+        out = (_operand(s1), _operand(v1))
+    except (TypeError, ValueError, AttributeError):
+        return None
+    src = "\n".join([f"def rk4({', '.join(_RK4_ARGS)}):", *rec.lines, f"    return {out[0]}, {out[1]}", ""])
+    namespace: dict = {}
+    exec(compile(src, f"<plant rk4 of {plant.p.name}>", "exec"), namespace)
+    fn = namespace["rk4"]
+    fn.source = src
+    return fn
+
+
 class Plant:
     """Nonlinear longitudinal vehicle, one Ts at a time."""
 
     def __init__(self, p: VehicleParams, ts_s: float):
         self.p = p
         self.ts = float(ts_s)
+        self._lim_at: tuple[float, float] | None = None   # (speed, torque limit) of the last call
+        self._rolling_N = float(rolling_resistance_N(p))
+        self._rk4_flat = _compiled_rk4(self)
+
+    def torque_limit_Nm(self, speed_mps: float) -> float:
+        """The motor envelope at this vehicle speed (:func:`ecocacc.vehicle.motor_torque_limit_Nm`), as a float."""
+        at = self._lim_at
+        if at is not None and at[0] == speed_mps:
+            return at[1]
+        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
+        self._lim_at = (speed_mps, lim)
+        return lim
 
     def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
         """Torque within the motor envelope at this speed; brake in [0, Fb_max]."""
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
+        lim = self.torque_limit_Nm(speed_mps)
         torque = min(max(torque_Nm, -lim), lim)
         brake = min(max(brake_N, 0.0), self.p.brake_force_max_N)
         return torque, brake
 
     def _deriv(self, tau, s, v, torque, brake, target: TargetMotion):
         gap = target.pos_at(tau, self.ts) - s
-        return v, float(acceleration_mps2(v, drag_coefficient(gap, self.p), torque, brake, self.p))
+        return v, acceleration_mps2(v, drag_coefficient(gap, self.p), torque, brake, self.p)
 
-    def _rk4(self, tau0, s, v, h, torque, brake, target):
+    def _rk4_generic(self, tau0, s, v, h, torque, brake, target):
         return rk4_step(lambda tau, y: self._deriv(tau, y[0], y[1], torque, brake, target), tau0, (s, v), h)
 
+    def _rk4(self, tau0, s, v, h, torque, brake, target):
+        if self._rk4_flat is None:
+            return self._rk4_generic(tau0, s, v, h, torque, brake, target)
+        return self._rk4_flat(tau0, s, v, h, torque, brake, target.pos_m, target.speed0_mps, target.speed1_mps)
+
     def _moves_from_rest(self, torque, brake) -> bool:
-        return float(traction_force_N(torque, self.p)) > brake + rolling_resistance_N(self.p)
+        return float(traction_force_N(torque, self.p)) > brake + self._rolling_N
+
+    def end_speed(self, pos_m: float, speed_mps: float, torque_Nm: float, brake_N: float,
+                  target: TargetMotion) -> float:
+        """``step(...).speed_mps``, without the stopping-instant search when the car stops and stays at rest."""
+        torque, brake = self.saturate(speed_mps, torque_Nm, brake_N)
+        if speed_mps <= 0.0 and not self._moves_from_rest(torque, brake):
+            return 0.0
+        v1 = self._rk4(0.0, pos_m, max(speed_mps, 0.0), self.ts, torque, brake, target)[1]
+        if v1 >= 0.0:
+            return v1
+        if not self._moves_from_rest(torque, brake):
+            return 0.0
+        return self.step(pos_m, speed_mps, torque_Nm, brake_N, target).speed_mps
 
     def step(self, pos_m: float, speed_mps: float, torque_Nm: float, brake_N: float,
              target: TargetMotion) -> StepResult:

@@ -139,6 +139,40 @@ def test_speed_never_negative_and_no_backwards_motion(v, torque, brake):
     assert r.pos_m >= 0.0
 
 
+@settings(max_examples=300, deadline=None)
+@given(preset_name=st.sampled_from(["thesis", "bmw-i3"]), tau0=st.floats(0, 0.1), s=st.floats(-50, 50),
+       v=st.floats(0, 45), h=st.floats(0, 0.1), torque=st.floats(-800, 800), brake=st.floats(0, 8000),
+       tpos=st.floats(-10, 200), tv0=st.floats(0, 45), tv1=st.floats(0, 45))
+def test_recorded_rk4_is_the_generic_rk4_bit_for_bit(preset_name, tau0, s, v, h, torque, brake, tpos, tv0, tv1):
+    """The plant's straight-line RK4 (recorded from ecocacc.vehicle) gives exactly what the generic path gives."""
+    plant = Plant(preset(preset_name).vehicle, 0.1)
+    assert plant._rk4_flat is not None  # the physics is plain arithmetic: recording works
+    target = TargetMotion(tpos, tv0, tv1)
+    args = (tau0, s, v, h, torque, brake)
+    assert plant._rk4(*args, target) == plant._rk4_generic(*args, target)
+
+
+@settings(max_examples=200, deadline=None)
+@given(pos=st.floats(-5, 5), v=st.floats(0, 40), torque=st.floats(-800, 800), brake=st.floats(0, 8000))
+def test_end_speed_is_the_step_speed(pos, v, torque, brake):
+    plant = Plant(P, 0.1)
+    target = TargetMotion(12.0, v, 0.9 * v)
+    assert plant.end_speed(pos, v, torque, brake, target) == plant.step(pos, v, torque, brake, target).speed_mps
+
+
+def test_plant_falls_back_to_the_generic_rk4_when_the_physics_cannot_be_recorded(monkeypatch):
+    import ecocacc.plant as plant_mod
+
+    def branching_drag(gap_m, p):  # a branch on the state: not straight-line code
+        return p.cd0 if gap_m > 100 else p.cd0 * (1.0 - p.cd1_m / (p.cd2_m + gap_m))
+
+    monkeypatch.setattr(plant_mod, "drag_coefficient", branching_drag)
+    plant = Plant(P, 0.1)
+    assert plant._rk4_flat is None
+    r = plant.step(0.0, 10.0, 100.0, 0.0, TargetMotion(12.0, 10.0, 10.0))
+    assert r.speed_mps > 10.0
+
+
 def test_presets_validate_and_name_fields():
     from ecocacc.params import ParameterError, vehicle_from_spec
 

@@ -30,7 +30,6 @@ from pydantic import Field
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
 from ..plant import Plant, TargetMotion, force_root
-from ..vehicle import motor_speed_radps, motor_torque_limit_Nm
 
 
 class FixedGapSpec(Frozen):
@@ -90,7 +89,7 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
     torque and no brake (rolling resistance stops it inside the step) instead
     of the root search for the least braking, which aims a hair (1e-7 m/s)
     above zero and so, step after step, keeps a stopped car creeping at that
-    speed through the plant's costly stopping search. The fixed-gap ACC keeps
+    speed (a root search on every step). The fixed-gap ACC keeps
     0 (its results unchanged); the other baselines use 1e-6 m/s.
     """
     p = plant.p
@@ -101,12 +100,14 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
     # that stops the car at the end of the step (not full brake earlier).
     v_des = max(v_des, 1e-7)
     motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
-    lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, p), p))
+    pos, speed = obs.ego_pos_m, obs.ego_speed_mps
+    lim = plant.torque_limit_Nm(speed)
     scale = p.gear_ratio / p.wheel_radius_m
+    end_speed = plant.end_speed
 
     def residual(force):
         torque, brake = _split(p, force, lim)
-        return plant.step(obs.ego_pos_m, obs.ego_speed_mps, torque, brake, motion).speed_mps - v_des
+        return end_speed(pos, speed, torque, brake, motion) - v_des
 
     lo = -(lim * scale + p.brake_force_max_N)
     hi = lim * scale
