@@ -137,23 +137,29 @@ def _compiled_rk4(plant: "Plant"):
     return fn
 
 
+_LIMIT_AT: list = [None]
+"""(vehicle params, speed, torque limit) of the last :meth:`Plant.torque_limit_Nm` call (frozen params)."""
+
+
 class Plant:
     """Nonlinear longitudinal vehicle, one Ts at a time."""
 
     def __init__(self, p: VehicleParams, ts_s: float):
         self.p = p
         self.ts = float(ts_s)
-        self._lim_at: tuple[float, float] | None = None   # (speed, torque limit) of the last call
         self._rolling_N = float(rolling_resistance_N(p))
         self._rk4_flat = _compiled_rk4(self)
 
     def torque_limit_Nm(self, speed_mps: float) -> float:
-        """The motor envelope at this vehicle speed (:func:`ecocacc.vehicle.motor_torque_limit_Nm`), as a float."""
-        at = self._lim_at
-        if at is not None and at[0] == speed_mps:
-            return at[1]
+        """The motor envelope at this vehicle speed (:func:`ecocacc.vehicle.motor_torque_limit_Nm`), as a float.
+
+        The last (vehicle, speed, limit) is kept for every plant: a baseline's own plant model and the
+        closed loop's plant ask for the same speed in turn."""
+        at = _LIMIT_AT[0]
+        if at is not None and at[0] is self.p and at[1] == speed_mps:
+            return at[2]
         lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
-        self._lim_at = (speed_mps, lim)
+        _LIMIT_AT[0] = (self.p, speed_mps, lim)   # holds the params object: its id is never reused meanwhile
         return lim
 
     def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
@@ -218,18 +224,21 @@ class Plant:
         return StepResult(s_stop, 0.0, torque, brake)
 
 
-def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) -> tuple[float, str]:
+def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float,
+               guess_N: float = 0.0) -> tuple[float, str]:
     """(force, status): the wheel force in [lo_N, hi_N] zeroing ``residual(force)`` (the plant's end speed
     minus the wanted one, increasing in the force); status ``"saturated"`` with the nearer bound when
     none does, else ``"ok"``.
 
-    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so secant steps from 0
-    find the root in 3-4 plant steps where bracketing and Brent took about 12; they stop, and the
-    bracketing and Brent take over, when a step leaves (lo_N, hi_N), the residual stalls, or 8 steps
-    do not converge (an actuator limit or the motor/brake switch in between). Either way the root is
-    found to 1e-9 N.
+    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so secant steps from
+    ``guess_N`` (default 0) find the root in 3-4 plant steps where bracketing and Brent took about 12;
+    they stop, and the bracketing and Brent take over, when a step leaves (lo_N, hi_N), the residual
+    stalls, or 8 steps do not converge (an actuator limit or the motor/brake switch in between).
+    Either way the root is found to 1e-9 N. A guess where the residual is flat (a force that stops the
+    car inside the step: end speed 0 whatever the force) stalls the secant at once and costs Brent's
+    ~40 plant steps: :func:`ecocacc.acc.fixed_gap.command_for_speed` starts from the road load.
     """
-    d0, r0 = 0.0, residual(0.0)
+    d0, r0 = guess_N, residual(guess_N)
     if r0 == 0.0:
         return d0, "ok"
     d1 = d0 - r0 * mass_kg / ts_s
