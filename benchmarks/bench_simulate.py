@@ -121,6 +121,9 @@ def _child(config: str, out: str, plots: bool) -> None:
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
+    from ecocacc.cli import fast_exit
+
+    fast_exit(0)  # the program's own exit (ecocacc.cli.run): no interpreter teardown
 
 
 # ---------------------------------------------------------------- parent

@@ -111,4 +111,47 @@ class LazyGroup(click.Group):
 main: click.Group = LazyGroup(name=main_group.name, callback=main_group.callback, params=main_group.params,
                               help=main_group.help, context_settings=main_group.context_settings, lazy=LAZY)
 
-__all__ = ["main"]
+
+def run() -> None:
+    """The ``ecocacc`` program (console script and ``python -m ecocacc``): :data:`main`, then :func:`fast_exit`."""
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    fast_exit(code)
+
+
+def fast_exit(code=0) -> None:
+    """Exit with ``code`` (as ``sys.exit`` would) without the interpreter's teardown.
+
+    Once a command has finished (its files written and closed), the interpreter would still free
+    every module and object one by one: 0.3-1 s after a run that loaded pandas, CasADi and
+    matplotlib (measured: highway1 1.06 s at load 5.7, 0.04 s this way). Here the exit handlers run
+    (``atexit``: temporary folders, SUMO's connection), stdout and stderr are flushed, and the
+    process ends (``os._exit``). While another thread is alive, the ordinary exit (which waits for it).
+    """
+    import atexit
+    import os
+    import sys
+    import threading
+
+    if threading.active_count() > 1:
+        sys.exit(code)
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): printed, status 1
+        print(code, file=sys.stderr)
+        status = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (ecocacc compare | head) or stream
+            pass
+    os._exit(status)
+
+
+__all__ = ["main", "run", "fast_exit"]
