@@ -17,8 +17,10 @@ phases by wrapping the library functions the command calls, without changing wha
 - ``summaries (runner)``: the runner's kinematic summaries and the baseline priced by each
   controller's model;
 - ``evaluator`` (the backward QSS evaluator on every trajectory);
-- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots`` (matplotlib's import
-  included).
+- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots``: the main process's wait
+  for the figures' helper processes (:mod:`ecocacc.background_plots`: they import matplotlib while
+  the controllers run; the CPU column counts the main process only, the whole-process CPU the helpers
+  too).
 
 ``--cache cold`` runs with an empty code cache (``ECOCACC_CACHE_DIR`` set to a new temporary
 folder: the compiled functions are built in that run); ``warm`` runs again with the same folder,
@@ -82,10 +84,7 @@ def _child(config: str, out: str, plots: bool) -> None:
     import ecocacc.report as report
     import ecocacc.runner as runner
 
-    if plots:  # the command imports matplotlib only to plot: its import is counted in "plots"
-        t0, c0 = time.perf_counter(), time.process_time()
-        import ecocacc.plots as plots_mod
-        add("plots", time.perf_counter() - t0, time.process_time() - c0)
+    import ecocacc.background_plots as plots_mod  # the figures' helper processes (matplotlib is imported there)
 
     import ecocacc.scenario as scenario
 
@@ -99,11 +98,12 @@ def _child(config: str, out: str, plots: bool) -> None:
     runner.evaluate_trajectories = timed(lambda *a, **k: "evaluator", runner.evaluate_trajectories)
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
-    if plots:
-        plots_mod.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.plot_run)
+    if plots:  # the main process's wait for the helpers (and whatever it draws itself if one fails)
+        plots_mod.BackgroundPlotter.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.BackgroundPlotter.plot_run)
     report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
+    cli.program_setup()  # as the ecocacc program (ecocacc.cli.run): helper processes, the collector's thresholds
     args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"])
     t0 = time.perf_counter()
     try:
@@ -116,8 +116,7 @@ def _child(config: str, out: str, plots: bool) -> None:
     pw, pc = phases.pop("plot_run", [0.0, 0.0])   # inside write_run
     phases["writing"] = [w - pw, c - pc]
     if plots:
-        iw, ic = phases.get("plots", [0.0, 0.0])  # matplotlib's import
-        phases["plots"] = [iw + pw, ic + pc]
+        phases["plots"] = [pw, pc]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))

@@ -224,21 +224,21 @@ class Plant:
         return StepResult(s_stop, 0.0, torque, brake)
 
 
-def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float,
-               guess_N: float = 0.0) -> tuple[float, str]:
+def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) -> tuple[float, str]:
     """(force, status): the wheel force in [lo_N, hi_N] zeroing ``residual(force)`` (the plant's end speed
     minus the wanted one, increasing in the force); status ``"saturated"`` with the nearer bound when
     none does, else ``"ok"``.
 
-    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so secant steps from
-    ``guess_N`` (default 0) find the root in 3-4 plant steps where bracketing and Brent took about 12;
-    they stop, and the bracketing and Brent take over, when a step leaves (lo_N, hi_N), the residual
-    stalls, or 8 steps do not converge (an actuator limit or the motor/brake switch in between).
-    Either way the root is found to 1e-9 N. A guess where the residual is flat (a force that stops the
-    car inside the step: end speed 0 whatever the force) stalls the secant at once and costs Brent's
-    ~40 plant steps: :func:`ecocacc.acc.fixed_gap.command_for_speed` starts from the road load.
+    The plant's end speed is nearly linear in the force (slope ≈ Ts / mass), so secant steps from 0
+    find the root in 3-4 plant steps where bracketing and Brent took about 12; they stop, and the
+    bracketing and Brent take over, when a step leaves (lo_N, hi_N), the residual stalls, or 8 steps
+    do not converge (an actuator limit or the motor/brake switch in between). Either way the root is
+    found to 1e-9 N. (A car creeping at rest, the fixed-gap ACC's at a stop, stalls the secant at
+    once: 0 N stops it inside the step, where the residual is flat; Brent then takes ~40 plant steps.
+    Starting from the road load avoids that, 2.5x faster on udds, but moves the ACC's trajectory by
+    ~1e-13 and with it the optimum's IPOPT end point, which starts from it: kept from 0.)
     """
-    d0, r0 = guess_N, residual(guess_N)
+    d0, r0 = 0.0, residual(0.0)
     if r0 == 0.0:
         return d0, "ok"
     d1 = d0 - r0 * mass_kg / ts_s

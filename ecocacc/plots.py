@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
 
 import matplotlib
 import numpy as np
@@ -10,7 +11,11 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .runner import RunResult  # noqa: E402
+from .background_plots import mpc_trajectories as _mpc_trajectories  # noqa: E402
+from .background_plots import run_figures  # noqa: E402
+
+if TYPE_CHECKING:  # (not imported at run time: the background plotter's helper loads only matplotlib and numpy)
+    from .runner import RunResult
 
 
 def _save(fig, path: Path, tight: bool = False, right_in: float = 0.2) -> None:
@@ -22,7 +27,7 @@ def _save(fig, path: Path, tight: bool = False, right_in: float = 0.2) -> None:
     else:
         w, h = fig.get_size_inches()
         fig.subplots_adjust(left=0.8 / w, right=1 - right_in / w, bottom=0.55 / h, top=1 - 0.4 / h, hspace=0.3)
-    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
+    fig.savefig(path, dpi=110, format="png", pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 
@@ -49,16 +54,6 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
     ax2.legend(loc="best", fontsize=8)
     ax1.set_title(f"{result.scenario.name}: speed and gap")
     _save(fig, path)
-
-
-def _mpc_trajectories(result: RunResult) -> dict:
-    """Eco-CACC trajectories that carry an open-loop plan at step 0.
-
-    (The offline-optimal controller's "plan" spans the whole trace; it is not
-    a receding-horizon plan and is left out of these figures.)
-    """
-    types = {n: getattr(spec, "type", None) for n, spec in result.scenario.controllers.items()}
-    return {n: t for n, t in result.trajectories.items() if 0 in t.plans and types.get(n) == "eco-cacc"}
 
 
 def _plot_relative_speed_gap(series: dict, title: str, path: Path) -> None:
@@ -186,19 +181,20 @@ def plot_torque_validation(scenario: str, res: dict, path: Path) -> None:
     _save(fig, path, tight=True)
 
 
-def plot_run(result: RunResult, folder: Path) -> list[Path]:
+def plot_run(result: RunResult, folder: Path, only: Sequence[str] | None = None) -> list[Path]:
+    """The figures of a run (:func:`ecocacc.background_plots.run_figures`) into ``folder``; ``only``: just
+    these file names. ``result``: a RunResult, or what :func:`ecocacc.background_plots.plot_input` keeps
+    of one (the same attributes)."""
     folder.mkdir(parents=True, exist_ok=True)
-    paths = [folder / "speed_gap.png"]
-    plot_speed_gap(result, paths[0])
-    if _mpc_trajectories(result):
-        for fname, func in (("relative_speed_gap.png", plot_relative_speed_gap),
-                            ("open_loop_plans.png", plot_open_loop_plans),
-                            ("solve_times.png", plot_solve_times)):
+    paths = []
+    for fname in run_figures(result):
+        if only is None or fname in only:
             paths.append(folder / fname)
-            func(result, paths[-1])
-    if result.energy:
-        for fname, fn in (("energy_cumulative.png", plot_energy_cumulative), ("soc.png", plot_soc),
-                          ("energy_breakdown.png", plot_energy_breakdown)):
-            paths.append(folder / fname)
-            fn(result, paths[-1])
+            FIGURES[fname](result, paths[-1])
     return paths
+
+
+FIGURES = {"speed_gap.png": plot_speed_gap, "relative_speed_gap.png": plot_relative_speed_gap,
+           "open_loop_plans.png": plot_open_loop_plans, "solve_times.png": plot_solve_times,
+           "energy_cumulative.png": plot_energy_cumulative, "soc.png": plot_soc,
+           "energy_breakdown.png": plot_energy_breakdown}

@@ -12,7 +12,7 @@ import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import pandas as pd
 
@@ -89,10 +89,13 @@ def timeseries_frame(result: RunResult) -> pd.DataFrame:
     return pd.concat([t.to_pandas() for t in result.trajectories.values()], ignore_index=True)
 
 
-def write_run(result: RunResult, out: Path, plots: bool = True, overwrite: bool = False) -> Path:
+def write_run(result: RunResult, out: Path, plots: bool | Callable[[RunResult, Path], object] = True,
+              overwrite: bool = False) -> Path:
     """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots.
 
-    ``out`` must be new or empty, or a previous simulate run folder with ``overwrite``.
+    ``out`` must be new or empty, or a previous simulate run folder with ``overwrite``. ``plots``:
+    True draws the figures here (:func:`ecocacc.plots.plot_run`); a callable ``(result, folder)``
+    draws them instead (:class:`ecocacc.background_plots.BackgroundPlotter`'s ``plot_run``).
     """
     with atomic_dir(out, "simulate", overwrite) as tmp:
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
@@ -100,7 +103,9 @@ def write_run(result: RunResult, out: Path, plots: bool = True, overwrite: bool 
             frame.to_parquet(tmp / f"{name}.parquet", index=False)
         write_json(tmp / "summary.json", result.summary())
         (tmp / "scenario.yaml").write_text(result.scenario.path.read_text())
-        if plots:
+        if callable(plots):
+            plots(result, tmp / "plots")
+        elif plots:
             from .plots import plot_run
 
             plot_run(result, tmp / "plots")

@@ -15,7 +15,7 @@ the near side of v_des, so e decays monotonically: no overshoot.
 The command is found by a root search on one scalar "wheel force demand" F:
 torque = clip(F·rw/gr, ±T_lim(ω)), brake = max(0, −F − T_lim·gr/rw). The
 plant's speed at the end of the step is monotonic in F and nearly linear, so
-secant steps from the road load plus m·(v_des − v)/Ts find the root in 3-4 plant steps; at the envelope or
+secant steps from F = 0 find the root in 3-4 plant steps; at the envelope or
 across the motor/brake switch, bracketing and Brent (about 12), to the same
 1e-9 N (:func:`ecocacc.plant.force_root`).
 """
@@ -30,7 +30,6 @@ from pydantic import Field
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
 from ..plant import Plant, TargetMotion, force_root
-from ..vehicle import drag_coefficient, road_load_force_N
 
 
 class FixedGapSpec(Frozen):
@@ -112,10 +111,6 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
 
     lo = -(lim * scale + p.brake_force_max_N)
     hi = lim * scale
-    # start the secant from the force of a uniform acceleration to v_des against the road load now, not from
-    # 0 (which, for a car creeping at rest, lies where the car stops and the residual is flat: Brent)
-    road = float(road_load_force_N(speed, drag_coefficient(obs.gap_m, p), p))
-    guess = min(max(p.mass_kg * (v_des - speed) / plant.ts + road, lo), hi)
-    force, status = force_root(residual, p.mass_kg, plant.ts, lo, hi, guess)
+    force, status = force_root(residual, p.mass_kg, plant.ts, lo, hi)
     torque, brake = _split(p, force, lim)
     return torque, brake, status

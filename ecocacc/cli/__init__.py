@@ -113,13 +113,27 @@ main: click.Group = LazyGroup(name=main_group.name, callback=main_group.callback
 
 
 def run() -> None:
-    """The ``ecocacc`` program (console script and ``python -m ecocacc``): :data:`main`, then :func:`fast_exit`."""
+    """The ``ecocacc`` program (console script and ``python -m ecocacc``): :data:`main` as the program
+    (:func:`program_setup`), then :func:`fast_exit`."""
+    program_setup()
     try:
         main()
         code = 0
     except SystemExit as exc:
         code = exc.code
     fast_exit(code)
+
+
+def program_setup() -> None:
+    """What the program does before its command: ``common.IN_PROGRAM`` (helper processes allowed), and
+    the collector run less often: a run allocates many short-lived objects (measured on highway1:
+    0.49 s in the collector with the default thresholds, 0.20 s with these)."""
+    import gc
+
+    from . import common
+
+    common.IN_PROGRAM = True
+    gc.set_threshold(20_000, 50, 1000)
 
 
 def fast_exit(code=0) -> None:
@@ -154,4 +168,4 @@ def fast_exit(code=0) -> None:
     os._exit(status)
 
 
-__all__ = ["main", "run", "fast_exit"]
+__all__ = ["main", "run", "program_setup", "fast_exit"]

@@ -11,6 +11,11 @@ from ..errors import InputError
 from ..interrupt import handling_signals
 
 
+IN_PROGRAM = False
+"""True in the ``ecocacc`` program (:func:`ecocacc.cli.run`), False when :data:`ecocacc.cli.main` is called
+in-process (tests, notebooks): only the program starts helper processes (the background plotter)."""
+
+
 class UserError(click.ClickException):
     """Printed as one line ``Error: ...``, exit status 2."""
 

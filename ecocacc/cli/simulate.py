@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import click
 
 from ..errors import InputError, Problem
 from ..outputs import check_output_dir, safe_component
+from . import common
 from .common import handle_errors, overwrite_option, quiet_option
 from .progress import Progress
 
@@ -53,6 +55,7 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
       ecocacc simulate configs/hwfet.yaml -o runs/hwfet
       ecocacc simulate configs/udds.yaml --only eco
     """
+    from ..background_plots import BackgroundPlotter, default_helpers
     from ..report import write_run
     from ..runner import run_scenario, selected_controllers
     from ..scenario import load_scenario
@@ -61,9 +64,15 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
     out = out or Path("runs") / safe_component(sc.name)
     names = selected_controllers(sc, parse_only(only))
     check_output_dir(out, "simulate", overwrite)  # before minutes of simulation, not after
-    with Progress(sc.name, {n: sc.trace.steps for n in names}, enabled=not quiet) as bar:
-        result = run_scenario(sc, progress=bar.update, only=names, on_controller=bar.start)
-    write_run(result, out, plots=not no_plots, overwrite=overwrite)
+    # the figures' helper process imports matplotlib while the controllers run (ecocacc.background_plots;
+    # in the program only: called in-process, the figures are drawn here)
+    with contextlib.ExitStack() as stack:
+        plotter = None
+        if not no_plots and common.IN_PROGRAM:
+            plotter = stack.enter_context(BackgroundPlotter(helpers=default_helpers()))
+        with Progress(sc.name, {n: sc.trace.steps for n in names}, enabled=not quiet) as bar:
+            result = run_scenario(sc, progress=bar.update, only=names, on_controller=bar.start)
+        write_run(result, out, plots=plotter.plot_run if plotter is not None else not no_plots, overwrite=overwrite)
     base = sc.baseline
     implausible = []
     for name, s in result.summaries.items():

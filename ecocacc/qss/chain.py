@@ -25,9 +25,9 @@ expression, and :attr:`EnergyResult.balance_residual_J` checks the sum
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..errors import InputError
 from ..params import VehiclePreset
@@ -38,6 +38,9 @@ from .motor import MotorMap, ScaledMotor
 from .params import QSSParams, qss_params_for
 from .thermal import ThermalProfile, battery_resistance_factor, thermal_profile
 from .vehicle import vehicle_block
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 J_PER_KWH = 3.6e6
 
@@ -72,7 +75,9 @@ class EnergyResult:
     def balance_relative(self) -> float:
         return self.totals["balance_relative"]
 
-    def to_pandas(self) -> pd.DataFrame:
+    def to_pandas(self) -> "pd.DataFrame":
+        import pandas as pd
+
         return pd.DataFrame(self.steps)
 
     def breakdown_J(self) -> dict[str, float]:

@@ -40,7 +40,6 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..errors import InputError, Problem
 from ..params import VehicleParams
@@ -126,6 +125,8 @@ def _read_map_cached(name: str, _mtime: float) -> MotorMap:
     for k in META_KEYS:
         if k not in meta or not np.isfinite(meta[k]) or meta[k] <= 0:
             raise InputError(name, f"# {k}", meta.get(k, "missing"), "a positive number in a '# key: value' header line")
+    import pandas as pd
+
     try:
         df = pd.read_csv(path, comment="#")
     except Exception as exc:
