@@ -42,7 +42,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PHASE_ORDER = ["imports", "load scenario", "build *", "optimum: baseline run", "closed loop *",
-               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots"]
+               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots", "plots: *"]
+SUB_ROWS = ("optimum:", "plots:")  # parts of the row above (or beside it): not added up
 
 
 # ---------------------------------------------------------------- child: one timed simulate
@@ -117,6 +118,8 @@ def _child(config: str, out: str, plots: bool) -> None:
     phases["writing"] = [w - pw, c - pc]
     if plots:
         phases["plots"] = [pw, pc]
+        ch = os.times()  # the helper processes (waited for): their CPU, not in any phase of this process
+        phases["plots: helper processes' CPU"] = [0.0, ch.children_user + ch.children_system]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
@@ -127,7 +130,7 @@ def _child(config: str, out: str, plots: bool) -> None:
 
 # ---------------------------------------------------------------- parent
 def _order(name: str) -> tuple[int, str]:
-    for i, p in enumerate(PHASE_ORDER):
+    for i, p in reversed(list(enumerate(PHASE_ORDER))):  # the longest pattern first ("plots: *" before "plots")
         if name == p or (p.endswith("*") and name.startswith(p[:-1])):
             return i, ""
     return len(PHASE_ORDER), name
@@ -184,13 +187,15 @@ def main() -> None:
                 print(f"  {'phase':28s} {'wall s':>8s} {'CPU s':>8s}")
                 for name in sorted(d["phases"], key=_order):
                     w, c = d["phases"][name]
-                    indent = "    " if name.startswith("optimum:") else "  "
+                    indent = "    " if name.startswith(SUB_ROWS) else "  "
                     print(f"{indent}{name:{30 - len(indent)}s} {w:8.2f} {c:8.2f}")
                 inside = d["total_in_process"]
-                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith("optimum:"))
-                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith("optimum:"))
+                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith(SUB_ROWS))
+                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith(SUB_ROWS))
+                helpers_cpu = d["phases"].get("plots: helper processes' CPU", [0.0, 0.0])[1]
                 print(f"  {'rest of the command':28s} {inside[0] - accounted:8.2f} {inside[1] - cpu_acc:8.2f}")
-                print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} {d['cpu_s'] - inside[1]:8.2f}")
+                print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} "
+                      f"{d['cpu_s'] - inside[1] - helpers_cpu:8.2f}")
                 print(f"  energies kWh: " + ", ".join(f"{n} {e:.6f}" for n, e in d["energy_kWh"].items()
                                                       if e is not None))
                 sys.stdout.flush()
