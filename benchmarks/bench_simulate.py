@@ -101,6 +101,18 @@ def _child(config: str, out: str, plots: bool) -> None:
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
     if plots:  # the main process's wait for the helpers (and whatever it draws itself if one fails)
         plots_mod.BackgroundPlotter.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.BackgroundPlotter.plot_run)
+        wait_for_helpers = plots_mod.BackgroundPlotter._ask
+
+        def ask(self, *a, **k):  # the helpers' own CPU (children CPU before and after: not a compiler's)
+            t0 = os.times()
+            try:
+                return wait_for_helpers(self, *a, **k)
+            finally:
+                t1 = os.times()
+                add("plots: helper processes' CPU", 0.0, (t1.children_user - t0.children_user)
+                    + (t1.children_system - t0.children_system))
+
+        plots_mod.BackgroundPlotter._ask = ask
     report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
@@ -118,8 +130,6 @@ def _child(config: str, out: str, plots: bool) -> None:
     phases["writing"] = [w - pw, c - pc]
     if plots:
         phases["plots"] = [pw, pc]
-        ch = os.times()  # the helper processes (waited for): their CPU, not in any phase of this process
-        phases["plots: helper processes' CPU"] = [0.0, ch.children_user + ch.children_system]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))

@@ -18,6 +18,28 @@ if TYPE_CHECKING:  # (not imported at run time: the background plotter's helper 
     from .runner import RunResult
 
 
+MAX_LINE_POINTS = 4000
+"""A time line with more samples than this is drawn decimated (:func:`_line`): the figures are about
+1000 pixels wide, so each column of pixels still gets its samples' extremes."""
+
+
+def _line(t, y, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) for ``ax.plot``: as they are up to ``max_points`` samples, else each of max_points/2 runs of
+    consecutive samples reduced to its minimum and maximum in time order (the drawn envelope is the
+    same at the figure's resolution: a udds line has 13690 samples for ~1000 pixel columns)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    width = -(-n // (max_points // 2))                    # samples per run
+    runs = -(-n // width)
+    block = np.concatenate([y, np.full(runs * width - n, y[-1])]).reshape(runs, width)  # last run padded
+    base = np.arange(runs) * width
+    keep = np.concatenate([[0, n - 1], base + np.argmin(block, axis=1), base + np.argmax(block, axis=1)])
+    keep = np.unique(np.minimum(keep, n - 1))
+    return t[keep], y[keep]
+
+
 def _save(fig, path: Path, tight: bool = False, right_in: float = 0.2) -> None:
     # Fixed margins (in inches) instead of tight_layout, which draws every figure an extra time (half the
     # plotting time of a run); ``right_in`` leaves room for a legend outside the axes; tight only for
@@ -35,11 +57,11 @@ def plot_speed_gap(result: RunResult, path: Path) -> None:
     """Target and ego speed (top) and gap (bottom) of every controller (thesis figs. 13-14, 17-18)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     first = next(iter(result.trajectories.values())).columns
-    ax1.plot(first["t_s"], first["target_speed_mps"], "k-", lw=1.6, label="target")
+    ax1.plot(*_line(first["t_s"], first["target_speed_mps"]), "k-", lw=1.6, label="target")
     for name, traj in result.trajectories.items():
         c = traj.columns
-        ax1.plot(c["t_s"], c["ego_speed_mps"], lw=1.1, label=name)
-        ax2.plot(c["t_s"], c["gap_m"], lw=1.1, label=name)
+        ax1.plot(*_line(c["t_s"], c["ego_speed_mps"]), lw=1.1, label=name)
+        ax2.plot(*_line(c["t_s"], c["gap_m"]), lw=1.1, label=name)
     ax1.set_ylabel("speed [m/s]")
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
@@ -60,8 +82,8 @@ def _plot_relative_speed_gap(series: dict, title: str, path: Path) -> None:
     """Relative speed (target − ego) and gap of each named series (mappings with t_s, speeds, gap_m)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     for name, c in series.items():
-        ax1.plot(c["t_s"], c["target_speed_mps"] - c["ego_speed_mps"], lw=1.2, label=name)
-        ax2.plot(c["t_s"], c["gap_m"], lw=1.2, label=name)
+        ax1.plot(*_line(c["t_s"], c["target_speed_mps"] - c["ego_speed_mps"]), lw=1.2, label=name)
+        ax2.plot(*_line(c["t_s"], c["gap_m"]), lw=1.2, label=name)
     ax1.set_ylabel("target − ego speed [m/s]")
     ax2.set_ylabel("gap [m]")
     ax2.set_xlabel("time [s]")
@@ -90,7 +112,7 @@ def plot_solve_times(result: RunResult, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(10, 4))
     for name, traj in trajs.items():
         c = traj.columns
-        ax.plot(c["t_s"][:-1], 1e3 * c["solve_time_s"][:-1], lw=0.8, label=name)
+        ax.plot(*_line(c["t_s"][:-1], 1e3 * c["solve_time_s"][:-1]), lw=0.8, label=name)
     ax.axhline(1e3 * result.scenario.ts_s, color="k", ls="--", lw=1.2, label=f"Ts = {result.scenario.ts_s:g} s")
     ax.set_ylabel("solve time per step [ms]")
     ax.set_xlabel("time [s]")
@@ -107,7 +129,7 @@ def plot_energy_cumulative(result: RunResult, path: Path) -> None:
     for name, r in result.energy.items():
         s = r.steps
         t = s["t_s"] + r.ts_s
-        ax.plot(t, np.cumsum(s["battery_chem_J"]) / 3.6e6 * 1000.0, lw=1.2, label=name)
+        ax.plot(*_line(t, np.cumsum(s["battery_chem_J"]) / 3.6e6 * 1000.0), lw=1.2, label=name)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("battery energy [Wh]")
     ax.grid(alpha=0.3)
@@ -122,7 +144,7 @@ def plot_soc(result: RunResult, path: Path) -> None:
     for name, r in result.energy.items():
         s = r.steps
         t = np.append(s["t_s"], s["t_s"][-1] + r.ts_s)
-        ax.plot(t, 100.0 * np.append(s["soc"], r.soc_final), lw=1.2, label=name)
+        ax.plot(*_line(t, 100.0 * np.append(s["soc"], r.soc_final)), lw=1.2, label=name)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("SOC [%]")
     ax.grid(alpha=0.3)

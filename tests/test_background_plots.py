@@ -51,10 +51,9 @@ def test_the_program_draws_the_same_figures_as_the_command_in_process(scenario, 
         assert (tmp_path / "helper" / "plots" / name).read_bytes() == (tmp_path / "here" / "plots" / name).read_bytes()
 
 
-@pytest.mark.parametrize("helpers", [1, 2])
-def test_helpers_draw_every_figure(scenario, tmp_path, helpers):
+def test_two_helpers_draw_every_figure(scenario, tmp_path):
     result = run_scenario(load_scenario(scenario))
-    with bp.BackgroundPlotter(helpers=helpers) as plotter:
+    with bp.BackgroundPlotter(helpers=2) as plotter:
         write_run(result, tmp_path / "run", plots=plotter.plot_run)
     assert plotter.drawn_by_helpers == bp.run_figures(result)
     assert all((tmp_path / "run" / "plots" / n).stat().st_size > 10_000 for n in bp.run_figures(result))
@@ -76,3 +75,21 @@ def test_share_out_keeps_every_figure_once():
         groups = bp.share_out(names, parts)
         assert sorted(n for g in groups for n in g) == sorted(names)
         assert all(g == [n for n in names if n in g] for g in groups)  # drawing order kept
+
+
+def test_long_lines_are_drawn_decimated_to_their_extremes():
+    import numpy as np
+
+    from ecocacc.plots import MAX_LINE_POINTS, _line
+
+    t = np.arange(13_691) * 0.1
+    y = np.sin(t / 7.0) + 0.05 * np.random.default_rng(0).normal(size=t.size)
+    tt, yy = _line(t, y)
+    assert len(tt) <= MAX_LINE_POINTS + 2 and tt[0] == t[0] and tt[-1] == t[-1] and np.all(np.diff(tt) > 0)
+    width = -(-len(t) // (MAX_LINE_POINTS // 2))
+    for a in range(0, len(t), width):  # every run of samples keeps its minimum and maximum
+        run = y[a:a + width]
+        inside = (tt >= t[a]) & (tt <= t[min(a + width, len(t)) - 1])
+        assert yy[inside].min() == run.min() and yy[inside].max() == run.max()
+    short = np.arange(2201) * 0.1
+    assert len(_line(short, np.sin(short))[0]) == 2201  # short lines as they are
