@@ -17,8 +17,10 @@ phases by wrapping the library functions the command calls, without changing wha
 - ``summaries (runner)``: the runner's kinematic summaries and the baseline priced by each
   controller's model;
 - ``evaluator`` (the backward QSS evaluator on every trajectory);
-- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots`` (matplotlib's import
-  included).
+- ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots``: the main process's wait
+  for the figures' helper processes (:mod:`ecocacc.background_plots`: they import matplotlib while
+  the controllers run; the CPU column counts the main process only, the whole-process CPU the helpers
+  too).
 
 ``--cache cold`` runs with an empty code cache (``ECOCACC_CACHE_DIR`` set to a new temporary
 folder: the compiled functions are built in that run); ``warm`` runs again with the same folder,
@@ -40,7 +42,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PHASE_ORDER = ["imports", "load scenario", "build *", "optimum: baseline run", "closed loop *",
-               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots"]
+               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots", "plots: *"]
+SUB_ROWS = ("optimum:", "plots:")  # parts of the row above (or beside it): not added up
 
 
 # ---------------------------------------------------------------- child: one timed simulate
@@ -82,10 +85,7 @@ def _child(config: str, out: str, plots: bool) -> None:
     import ecocacc.report as report
     import ecocacc.runner as runner
 
-    if plots:  # the command imports matplotlib only to plot: its import is counted in "plots"
-        t0, c0 = time.perf_counter(), time.process_time()
-        import ecocacc.plots as plots_mod
-        add("plots", time.perf_counter() - t0, time.process_time() - c0)
+    import ecocacc.background_plots as plots_mod  # the figures' helper processes (matplotlib is imported there)
 
     import ecocacc.scenario as scenario
 
@@ -99,11 +99,24 @@ def _child(config: str, out: str, plots: bool) -> None:
     runner.evaluate_trajectories = timed(lambda *a, **k: "evaluator", runner.evaluate_trajectories)
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
-    if plots:
-        plots_mod.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.plot_run)
+    if plots:  # the main process's wait for the helpers (and whatever it draws itself if one fails)
+        plots_mod.BackgroundPlotter.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.BackgroundPlotter.plot_run)
+        wait_for_helpers = plots_mod.BackgroundPlotter._ask
+
+        def ask(self, *a, **k):  # the helpers' own CPU (children CPU before and after: not a compiler's)
+            t0 = os.times()
+            try:
+                return wait_for_helpers(self, *a, **k)
+            finally:
+                t1 = os.times()
+                add("plots: helper processes' CPU", 0.0, (t1.children_user - t0.children_user)
+                    + (t1.children_system - t0.children_system))
+
+        plots_mod.BackgroundPlotter._ask = ask
     report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
+    cli.program_setup()  # as the ecocacc program (ecocacc.cli.run): helper processes, the collector's thresholds
     args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"])
     t0 = time.perf_counter()
     try:
@@ -116,16 +129,18 @@ def _child(config: str, out: str, plots: bool) -> None:
     pw, pc = phases.pop("plot_run", [0.0, 0.0])   # inside write_run
     phases["writing"] = [w - pw, c - pc]
     if plots:
-        iw, ic = phases.get("plots", [0.0, 0.0])  # matplotlib's import
-        phases["plots"] = [iw + pw, ic + pc]
+        phases["plots"] = [pw, pc]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
     print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
+    from ecocacc.cli import fast_exit
+
+    fast_exit(0)  # the program's own exit (ecocacc.cli.run): no interpreter teardown
 
 
 # ---------------------------------------------------------------- parent
 def _order(name: str) -> tuple[int, str]:
-    for i, p in enumerate(PHASE_ORDER):
+    for i, p in reversed(list(enumerate(PHASE_ORDER))):  # the longest pattern first ("plots: *" before "plots")
         if name == p or (p.endswith("*") and name.startswith(p[:-1])):
             return i, ""
     return len(PHASE_ORDER), name
@@ -182,13 +197,15 @@ def main() -> None:
                 print(f"  {'phase':28s} {'wall s':>8s} {'CPU s':>8s}")
                 for name in sorted(d["phases"], key=_order):
                     w, c = d["phases"][name]
-                    indent = "    " if name.startswith("optimum:") else "  "
+                    indent = "    " if name.startswith(SUB_ROWS) else "  "
                     print(f"{indent}{name:{30 - len(indent)}s} {w:8.2f} {c:8.2f}")
                 inside = d["total_in_process"]
-                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith("optimum:"))
-                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith("optimum:"))
+                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith(SUB_ROWS))
+                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith(SUB_ROWS))
+                helpers_cpu = d["phases"].get("plots: helper processes' CPU", [0.0, 0.0])[1]
                 print(f"  {'rest of the command':28s} {inside[0] - accounted:8.2f} {inside[1] - cpu_acc:8.2f}")
-                print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} {d['cpu_s'] - inside[1]:8.2f}")
+                print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} "
+                      f"{d['cpu_s'] - inside[1] - helpers_cpu:8.2f}")
                 print(f"  energies kWh: " + ", ".join(f"{n} {e:.6f}" for n, e in d["energy_kWh"].items()
                                                       if e is not None))
                 sys.stdout.flush()

@@ -1,3 +1,4 @@
-from .cli import main
+from .cli import run
 
-main()
+if __name__ == "__main__":  # not when multiprocessing re-imports the main module in a worker
+    run()
