@@ -74,6 +74,9 @@ HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # The curvature shift (SHIFT_NOTE): with it the QP goes to HPIPM's cheaper "speed" mode with these options;
 # the unshifted QP in "robust" mode (HPIPM_OPTIONS) is the retry of a shifted step that fails the KKT check.
 CURVATURE_SHIFT = True   # only for one-input models (see _build)
+# "direct": each step is one C call (hpipm_shim.c: the compiled stage functions, the shift, HPIPM with its
+# workspace created once, the KKT check); "conic": the CasADi graph with conic('hpipm') (also the fallback)
+QP_INTERFACE = "direct"
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
@@ -282,6 +285,7 @@ class RtiOcp:
         self.shifted = CURVATURE_SHIFT and self.nu == 1 and STAGE_HESSIAN == "exact"
         shift = self._shift_function() if self.shifted else None
         self.shift_tol_du = SHIFT_TOL_DU
+        raw = {"stage": stage, "kkt": stage_kkt, "term": term, "stage_c": stage_c, "term_c": term_c, "shift": shift}
         if compile_code:
             label = "the Eco-CACC RTI stage functions"
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
@@ -412,6 +416,52 @@ class RtiOcp:
                 buf.set_arg(i, memoryview(a))
             for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
                 buf.set_res(i, memoryview(a))
+        self.direct = False
+        if compile_code and QP_INTERFACE == "direct":
+            lbw_c, ubw_c = lbw.copy(), ubw.copy()
+            lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0]: set in the C step
+            self._build_direct(raw, lbw_c, ubw_c)
+
+    def _build_direct(self, raw: dict, lbw_c: np.ndarray, ubw_c: np.ndarray) -> None:
+        """The step functions as one C call each (:mod:`.hpipm_direct`), the same computation as the CasADi
+        graphs above; on any failure (no compiler or HPIPM headers, uncompiled stage functions, a failed
+        self-test) a one-line warning and the CasADi graphs stay in use."""
+        import warnings
+
+        from . import hpipm_direct as hd
+
+        lib = hd.load()
+        if lib is None:
+            return
+        m = self.model
+        common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
+                      lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
+                      mu=SHIFT_MU)
+        try:
+            if self.shifted:
+                main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
+                                   funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]],
+                                   options=HPIPM_OPTIONS_SHIFTED)
+                plain = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                    funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
+            else:
+                main = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                   funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
+                plain = None
+            convex = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                 funs=[raw["stage_c"], raw["kkt"], raw["term_c"]], options=HPIPM_OPTIONS)
+        except Exception as exc:  # noqa: BLE001 - any failure: the CasADi graphs
+            warnings.warn(f"ecocacc: direct HPIPM step unavailable ({str(exc).strip().splitlines()[-1][:160]}); "
+                          "using CasADi's hpipm plugin", RuntimeWarning, stacklevel=3)
+            return
+        bufs = (self._w_in, self._lam_in, self._p, self._v0, self.w_out, self.lam_out, self.info,
+                self.grad_lagrangian)
+        self._c_steps = (main, plain, convex)
+        self._eval = main.bind(*bufs)
+        self._eval_c = convex.bind(*bufs)
+        if plain is not None:
+            self._eval_p = plain.bind(*bufs)
+        self.direct = True
 
     def _index_arrays(self) -> None:
         """Index arrays of the layout and of the shift by 1..N stages (computed once)."""
@@ -523,6 +573,9 @@ class RtiOcp:
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
         self.w = self.w_out.copy()
+        if self.direct:   # the C steps write into fixed arrays
+            np.copyto(self.lam, self.lam_out)
+            return
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
         self._buf_c.set_res(1, memoryview(self.lam_out))

@@ -1,0 +1,489 @@
+/* Direct HPIPM calls for the Eco-CACC RTI (ecocacc/mpc/hpipm_direct.py compiles and loads this file).
+ *
+ * One shim instance holds HPIPM's dim, qp, sol, ipm arg and ipm workspace, created once (one malloc);
+ * each solve copies one flat array of stage blocks in (layout below), solves, and writes the primal
+ * step and the multipliers out in the RTI's own layout (rti.py): per stage k < N the variables
+ * [x_k, u_k] and the rows [dynamics (nx), general rows (ng)], then x_N.
+ *
+ * Input layout, stage k < N (column-major blocks, dims of the stage):
+ *   A (nx1*nx) B (nx1*nu) b (nx1) Q (nx*nx) S (nu*nx) R (nu*nu) q (nx) r (nu)
+ *   lbx (nbx) ubx (nbx) lbu (nbu) ubu (nbu) C (ng*nx) D (ng*nu) lg (ng) ug (ng)
+ * stage N: Q q lbx ubx (and C lg ug if ng[N] > 0; nu[N] must be 0).
+ * HPIPM's problem: min sum ½[u;x]ᵀ[R S; Sᵀ Q][u;x] + rᵀu + qᵀx, x_{k+1} = A x_k + B u_k + b,
+ * lbx ≤ x[idxbx] ≤ ubx, lbu ≤ u[idxbu] ≤ ubu, lg ≤ C x + D u ≤ ug.
+ * Output: dw (variables as above), lam_a (per stage k < N: pi_k (CasADi's multiplier of the dynamics
+ * rows written F − x_{k+1}, Lagrangian f + λᵀg), lam_ug − lam_lg), lam_x (lam_ub − lam_lb per boxed variable, 0 otherwise).
+ */
+#include <stdlib.h>
+#include <math.h>
+#include <string.h>
+#include <time.h>
+
+#include "hpipm_d_ocp_qp.h"
+#include "hpipm_d_ocp_qp_dim.h"
+#include "hpipm_d_ocp_qp_ipm.h"
+#include "hpipm_d_ocp_qp_sol.h"
+
+#define NMAX_STAGE 64   /* largest nx, nu, nb or ng of a stage (stack buffers) */
+
+typedef struct {
+    int N;
+    int *nx, *nu, *nbx, *nbu, *ng, *ns;
+    int **idxbx, **idxbu;
+    struct d_ocp_qp_dim dim;
+    struct d_ocp_qp qp;
+    struct d_ocp_qp_sol sol;
+    struct d_ocp_qp_ipm_arg arg;
+    struct d_ocp_qp_ipm_ws ws;
+    void *mem, *dim_mem, *ws_mem;
+    int *idx;
+    int last_iter;
+    int last_status;
+    double last_res[4];
+} shim_t;
+
+static size_t align64(size_t n) { return (n + 63) & ~(size_t)63; }
+
+/* options: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, warm_start, itref_corr_max (<0: default),
+ * tolerances tol[4] = stat, eq, ineq, comp (<= 0: default). Box indices: idxbx/idxbu concatenated over stages. */
+void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, const int *nbu, const int *ng,
+                           const int *idxbx_all, const int *idxbu_all, int mode, int iter_max, int warm_start,
+                           int itref_corr_max, const double *tol) {
+    shim_t *s = calloc(1, sizeof(shim_t));
+    if (!s) return NULL;
+    s->N = N;
+    int n1 = N + 1;
+    s->nx = calloc(7 * n1, sizeof(int));
+    s->nu = s->nx + n1; s->nbx = s->nu + n1; s->nbu = s->nbx + n1; s->ng = s->nbu + n1; s->ns = s->ng + n1;
+    int nbtot = 0;
+    for (int k = 0; k <= N; k++) {
+        s->nx[k] = nx[k]; s->nu[k] = nu[k]; s->nbx[k] = nbx[k]; s->nbu[k] = nbu[k]; s->ng[k] = ng[k]; s->ns[k] = 0;
+        nbtot += nbx[k] + nbu[k];
+        if (nx[k] > NMAX_STAGE || nu[k] > NMAX_STAGE || ng[k] > NMAX_STAGE) { free(s->nx); free(s); return NULL; }
+    }
+    int *idx = calloc(nbtot > 0 ? nbtot : 1, sizeof(int));
+    s->idx = idx;
+    s->idxbx = calloc(2 * n1, sizeof(int *));
+    s->idxbu = s->idxbx + n1;
+    int ox = 0, ou = 0, o = 0;
+    for (int k = 0; k <= N; k++) {
+        s->idxbx[k] = idx + o;
+        for (int i = 0; i < nbx[k]; i++) idx[o++] = idxbx_all[ox++];
+        s->idxbu[k] = idx + o;
+        for (int i = 0; i < nbu[k]; i++) idx[o++] = idxbu_all[ou++];
+    }
+    size_t dim_size = align64(d_ocp_qp_dim_memsize(N));
+    void *dim_mem = malloc(dim_size);
+    s->dim_mem = dim_mem;
+    d_ocp_qp_dim_create(N, &s->dim, dim_mem);
+    d_ocp_qp_dim_set_all(s->nx, s->nu, s->nbx, s->nbu, s->ng, s->ns, &s->dim);
+    size_t qp_size = align64(d_ocp_qp_memsize(&s->dim));
+    size_t sol_size = align64(d_ocp_qp_sol_memsize(&s->dim));
+    size_t arg_size = align64(d_ocp_qp_ipm_arg_memsize(&s->dim));
+    s->mem = NULL;
+    char *m = malloc(qp_size + sol_size + arg_size + 64);
+    if (!m || !dim_mem) return NULL;
+    s->mem = m;
+    d_ocp_qp_create(&s->dim, &s->qp, m);
+    d_ocp_qp_sol_create(&s->dim, &s->sol, m + qp_size);
+    d_ocp_qp_ipm_arg_create(&s->dim, &s->arg, m + qp_size + sol_size);
+    d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->arg);
+    d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &s->arg);
+    d_ocp_qp_ipm_arg_set_warm_start(&warm_start, &s->arg);
+    if (itref_corr_max >= 0) s->arg.itref_corr_max = itref_corr_max;   /* no setter for it in this HPIPM */
+    if (tol) {
+        double t;
+        if (tol[0] > 0) { t = tol[0]; d_ocp_qp_ipm_arg_set_tol_stat(&t, &s->arg); }
+        if (tol[1] > 0) { t = tol[1]; d_ocp_qp_ipm_arg_set_tol_eq(&t, &s->arg); }
+        if (tol[2] > 0) { t = tol[2]; d_ocp_qp_ipm_arg_set_tol_ineq(&t, &s->arg); }
+        if (tol[3] > 0) { t = tol[3]; d_ocp_qp_ipm_arg_set_tol_comp(&t, &s->arg); }
+    }
+    size_t ws_size = d_ocp_qp_ipm_ws_memsize(&s->dim, &s->arg);
+    void *ws_mem = malloc(ws_size + 64);
+    s->ws_mem = ws_mem;
+    if (!ws_mem) return NULL;
+    d_ocp_qp_ipm_ws_create(&s->dim, &s->arg, &s->ws, ws_mem);
+    d_ocp_qp_set_all_zero(&s->qp);
+    for (int k = 0; k <= N; k++) {
+        if (nbx[k]) d_ocp_qp_set_idxbx(k, s->idxbx[k], &s->qp);
+        if (nbu[k]) d_ocp_qp_set_idxbu(k, s->idxbu[k], &s->qp);
+    }
+    return s;
+}
+
+/* Length of the input array (doubles). */
+int ecocacc_hpipm_data_size(void *h) {
+    shim_t *s = h;
+    int n = 0;
+    for (int k = 0; k <= s->N; k++) {
+        int nx = s->nx[k], nu = s->nu[k], ng = s->ng[k];
+        int nx1 = k < s->N ? s->nx[k + 1] : 0;
+        if (k < s->N) n += nx1 * nx + nx1 * nu + nx1;
+        n += nx * nx + nu * nx + nu * nu + nx + nu + 2 * s->nbx[k] + 2 * s->nbu[k] + ng * nx + ng * nu + 2 * ng;
+    }
+    return n;
+}
+
+/* One solve. Returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN, 4 inconsistent eq). */
+int ecocacc_hpipm_solve(void *h, const double *data, double *dw, double *lam_a, double *lam_x) {
+    shim_t *s = h;
+    struct d_ocp_qp *qp = &s->qp;
+    const double *p = data;
+    for (int k = 0; k <= s->N; k++) {
+        int nx = s->nx[k], nu = s->nu[k], ng = s->ng[k], nbx = s->nbx[k], nbu = s->nbu[k];
+        if (k < s->N) {
+            int nx1 = s->nx[k + 1];
+            d_ocp_qp_set_A(k, (double *)p, qp); p += nx1 * nx;
+            d_ocp_qp_set_B(k, (double *)p, qp); p += nx1 * nu;
+            d_ocp_qp_set_b(k, (double *)p, qp); p += nx1;
+        }
+        d_ocp_qp_set_Q(k, (double *)p, qp); p += nx * nx;
+        if (nu) { d_ocp_qp_set_S(k, (double *)p, qp); } p += nu * nx;
+        if (nu) { d_ocp_qp_set_R(k, (double *)p, qp); } p += nu * nu;
+        d_ocp_qp_set_q(k, (double *)p, qp); p += nx;
+        if (nu) { d_ocp_qp_set_r(k, (double *)p, qp); } p += nu;
+        if (nbx) { d_ocp_qp_set_lbx(k, (double *)p, qp); d_ocp_qp_set_ubx(k, (double *)(p + nbx), qp); }
+        p += 2 * nbx;
+        if (nbu) { d_ocp_qp_set_lbu(k, (double *)p, qp); d_ocp_qp_set_ubu(k, (double *)(p + nbu), qp); }
+        p += 2 * nbu;
+        if (ng) {
+            d_ocp_qp_set_C(k, (double *)p, qp); p += ng * nx;
+            if (nu) d_ocp_qp_set_D(k, (double *)p, qp);
+            p += ng * nu;
+            d_ocp_qp_set_lg(k, (double *)p, qp); d_ocp_qp_set_ug(k, (double *)(p + ng), qp); p += 2 * ng;
+        }
+    }
+    d_ocp_qp_ipm_solve(qp, &s->sol, &s->arg, &s->ws);
+    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
+    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
+    double r;
+    d_ocp_qp_ipm_get_max_res_stat(&s->ws, &r); s->last_res[0] = r;
+    d_ocp_qp_ipm_get_max_res_eq(&s->ws, &r); s->last_res[1] = r;
+    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, &r); s->last_res[2] = r;
+    d_ocp_qp_ipm_get_max_res_comp(&s->ws, &r); s->last_res[3] = r;
+    double lb[NMAX_STAGE], ub[NMAX_STAGE], lg[NMAX_STAGE], ug[NMAX_STAGE];
+    double *w = dw, *la = lam_a, *lx = lam_x;
+    for (int k = 0; k <= s->N; k++) {
+        int nx = s->nx[k], nu = s->nu[k], ng = s->ng[k], nbx = s->nbx[k], nbu = s->nbu[k];
+        d_ocp_qp_sol_get_x(k, &s->sol, w);
+        if (nu) d_ocp_qp_sol_get_u(k, &s->sol, w + nx);
+        memset(lx, 0, (nx + nu) * sizeof(double));
+        if (nbx + nbu) {
+            d_ocp_qp_sol_get_lam_lb(k, &s->sol, lb);   /* [u bounds, x bounds] */
+            d_ocp_qp_sol_get_lam_ub(k, &s->sol, ub);
+            for (int i = 0; i < nbu; i++) lx[nx + s->idxbu[k][i]] = ub[i] - lb[i];
+            for (int i = 0; i < nbx; i++) lx[s->idxbx[k][i]] = ub[nbu + i] - lb[nbu + i];
+        }
+        w += nx + nu;
+        lx += nx + nu;
+        if (k < s->N) {
+            int nx1 = s->nx[k + 1];
+            d_ocp_qp_sol_get_pi(k, &s->sol, la);   /* HPIPM's pi is CasADi's multiplier of the rows F − x_{k+1} */
+            la += nx1;
+        }
+        if (ng) {
+            d_ocp_qp_sol_get_lam_lg(k, &s->sol, lg);
+            d_ocp_qp_sol_get_lam_ug(k, &s->sol, ug);
+            for (int i = 0; i < ng; i++) la[i] = ug[i] - lg[i];
+            la += ng;
+        }
+    }
+    return s->last_status;
+}
+
+int ecocacc_hpipm_last_iter(void *h) { return ((shim_t *)h)->last_iter; }
+
+void ecocacc_hpipm_last_res(void *h, double *res) { memcpy(res, ((shim_t *)h)->last_res, 4 * sizeof(double)); }
+
+void ecocacc_hpipm_free(void *h) {
+    shim_t *s = h;
+    if (!s) return;
+    free(s->ws_mem);
+    free(s->mem);
+    free(s->dim_mem);
+    free(s->idxbx);
+    free(s->idx);
+    free(s->nx);
+    free(s);
+}
+
+
+/* ---------------------------------------------------------------------------------------------------
+ * The whole RTI step in C (rti.py, direct path): the compiled CasADi stage functions called stage by
+ * stage, the curvature shift's backward recursion, HPIPM, the shift's multiplier correction and the
+ * KKT residual of the new iterate; the same computation as rti.py's CasADi step graph.
+ *
+ * CasADi-generated functions: int f(const double **arg, double **res, long long *iw, double *w, int mem),
+ * work sizes from int f_work(long long *sz_arg, long long *sz_res, long long *sz_iw, long long *sz_w).
+ * stage  (x, u, x1, p, gn, lam) -> (h nonzeros, grad, jac nonzeros, lba, uba)
+ * kkt    (x, u, x1, p, gn, lam) -> (viol, gradL (nst + nx), cost)
+ * term   (xN, pN) -> (hN (nx*nx), grad, cost)
+ * shift  (E1, h, jac, lba) -> (E0, h_shifted, dgrad)        (optional)
+ * ------------------------------------------------------------------------------------------------- */
+typedef int (*casadi_fun_t)(const double **, double **, long long *, double *, int);
+typedef int (*casadi_work_t)(long long *, long long *, long long *, long long *);
+
+typedef struct {
+    casadi_fun_t f;
+    const double **arg;
+    double **res;
+    long long *iw;
+    double *w;
+} cfun_t;
+
+static int cfun_init(cfun_t *c, void *f, void *work) {
+    long long na = 0, nr = 0, ni = 0, nw = 0;
+    c->f = (casadi_fun_t)f;
+    if (((casadi_work_t)work)(&na, &nr, &ni, &nw)) return 1;
+    c->arg = calloc(na + 1, sizeof(double *));
+    c->res = calloc(nr + 1, sizeof(double *));
+    c->iw = calloc(ni + 1, sizeof(long long));
+    c->w = calloc(nw + 1, sizeof(double));
+    return !(c->arg && c->res && c->iw && c->w);
+}
+
+static void cfun_free(cfun_t *c) { free(c->arg); free(c->res); free(c->iw); free(c->w); }
+
+typedef struct {
+    shim_t *qp;
+    int N, nx, nu, ng, nst, ngs, nz, nga, nnzh, nnzj, shifted;
+    cfun_t stage, kkt, term, shift;
+    int *hr, *hc, *jr, *jc;          /* row/column of each nonzero of the stage Hessian and Jacobian */
+    double *lbw, *ubw;                /* constant bounds (scaled), x0 entries 0 */
+    double v0_lo, v0_hi, v0_scale, inf, mu;
+    double *h, *g, *jac, *lba, *uba, *E, *dw, *lq, *lx, *gl, *tmp;
+    double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
+} rti_t;
+
+static double cpu_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
+                         const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
+                         double v0_hi, double v0_scale, double inf, double mu, void **funs, int shifted,
+                         int mode, int iter_max, int warm_start, int itref_corr_max, const double *tol) {
+    rti_t *r = calloc(1, sizeof(rti_t));
+    if (!r) return NULL;
+    r->N = N; r->nx = nx; r->nu = nu; r->ng = ng; r->nst = nx + nu; r->ngs = nx + ng;
+    r->nz = N * r->nst + nx; r->nga = N * r->ngs; r->nnzh = nnzh; r->nnzj = nnzj; r->shifted = shifted;
+    r->v0_lo = v0_lo; r->v0_hi = v0_hi; r->v0_scale = v0_scale; r->inf = inf; r->mu = mu;
+    if (r->nst > NMAX_STAGE || r->ngs > NMAX_STAGE) { free(r); return NULL; }
+    if (cfun_init(&r->stage, funs[0], funs[1]) || cfun_init(&r->kkt, funs[2], funs[3])
+        || cfun_init(&r->term, funs[4], funs[5]) || (shifted && cfun_init(&r->shift, funs[6], funs[7]))) return NULL;
+    r->hr = malloc(2 * (nnzh + nnzj) * sizeof(int));
+    r->hc = r->hr + nnzh; r->jr = r->hc + nnzh; r->jc = r->jr + nnzj;
+    memcpy(r->hr, hr, nnzh * sizeof(int)); memcpy(r->hc, hc, nnzh * sizeof(int));
+    memcpy(r->jr, jr, nnzj * sizeof(int)); memcpy(r->jc, jc, nnzj * sizeof(int));
+    int nz = r->nz, nst = r->nst, ngs = r->ngs;
+    size_t nd = 2 * (size_t)nz + (size_t)N * (nnzh + nst + nnzj + 2 * ngs + nst + nx) + (size_t)(N + 1) * nx * nx
+                + 2 * (size_t)nz + r->nga + 8 * NMAX_STAGE * NMAX_STAGE;
+    double *d = calloc(nd, sizeof(double));
+    if (!d) return NULL;
+    r->lbw = d; d += nz; r->ubw = d; d += nz;
+    memcpy(r->lbw, lbw, nz * sizeof(double)); memcpy(r->ubw, ubw, nz * sizeof(double));
+    r->h = d; d += (size_t)N * nnzh; r->g = d; d += (size_t)N * nst; r->jac = d; d += (size_t)N * nnzj;
+    r->lba = d; d += (size_t)N * ngs; r->uba = d; d += (size_t)N * ngs;
+    r->gl = d; d += (size_t)N * (nst + nx);
+    r->E = d; d += (size_t)(N + 1) * nx * nx;
+    r->dw = d; d += nz; r->lx = d; d += nz; r->lq = d; d += r->nga;
+    r->tmp = d;
+    int *nxs = malloc(6 * (N + 1) * sizeof(int)), *ibx = malloc((N + 1) * (nx + nu) * sizeof(int));
+    int *nus = nxs + (N + 1), *ngv = nus + (N + 1), *nbx = ngv + (N + 1), *nbu = nbx + (N + 1);
+    int *ibu = ibx + (N + 1) * nx, ox = 0, ou = 0;
+    for (int k = 0; k <= N; k++) {
+        nxs[k] = nx; nus[k] = k < N ? nu : 0; ngv[k] = k < N ? ng : 0; nbx[k] = nx; nbu[k] = nus[k];
+        for (int i = 0; i < nx; i++) ibx[ox++] = i;
+        for (int i = 0; i < nus[k]; i++) ibu[ou++] = i;
+    }
+    r->qp = ecocacc_hpipm_create(N, nxs, nus, nbx, nbu, ngv, ibx, ibu, mode, iter_max, warm_start, itref_corr_max,
+                                 tol);
+    free(nxs); free(ibx);
+    return r->qp ? r : NULL;
+}
+
+static double clip(double v, double inf) { return v > inf ? inf : (v < -inf ? -inf : v); }
+
+/* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.
+ * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL. Returns HPIPM's status. */
+int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *p, double v0, double *w_next,
+                     double *lam_next, double *info, double *gradL) {
+    rti_t *r = h;
+    int N = r->N, nx = r->nx, nu = r->nu, ng = r->ng, nst = r->nst, ngs = r->ngs, nz = r->nz;
+    const double *G = p, *VT = p + N + 1;
+    double pk[3], pN[3] = {G[N], VT[N], VT[N]}, hN[NMAX_STAGE * NMAX_STAGE], gN[NMAX_STAGE], cost = 0.0;
+    double *H = r->tmp, *J = H + NMAX_STAGE * NMAX_STAGE, *blk = J + NMAX_STAGE * NMAX_STAGE;
+    double *blk2 = blk + NMAX_STAGE * NMAX_STAGE, *lo = blk2 + NMAX_STAGE * NMAX_STAGE, *hi = lo + NMAX_STAGE;
+    struct d_ocp_qp *qp = &r->qp->qp;
+    double t0 = cpu_s(), t1, t2, t3;
+    /* stage functions */
+    cfun_t *c = &r->stage;
+    for (int k = 0; k < N; k++) {
+        pk[0] = G[k]; pk[1] = VT[k]; pk[2] = VT[k + 1];
+        c->arg[0] = w + k * nst; c->arg[1] = w + k * nst + nx; c->arg[2] = w + (k + 1) * nst; c->arg[3] = pk;
+        c->arg[4] = G + k + 1; c->arg[5] = lam + k * ngs;
+        c->res[0] = r->h + k * r->nnzh; c->res[1] = r->g + k * nst; c->res[2] = r->jac + k * r->nnzj;
+        c->res[3] = r->lba + k * ngs; c->res[4] = r->uba + k * ngs;
+        if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+    }
+    c = &r->term;
+    c->arg[0] = w + N * nst; c->arg[1] = pN; c->res[0] = hN; c->res[1] = gN; c->res[2] = NULL;
+    if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+    double *E = r->E;   /* E_0 .. E_N (nx*nx each, column-major) */
+    if (r->shifted) {
+        double *EN = E + N * nx * nx, dg[NMAX_STAGE];
+        for (int i = 0; i < nx * nx; i++) EN[i] = hN[i] - ((i % (nx + 1)) == 0 ? r->mu : 0.0);
+        c = &r->shift;
+        for (int k = N - 1; k >= 0; k--) {
+            c->arg[0] = E + (k + 1) * nx * nx; c->arg[1] = r->h + k * r->nnzh; c->arg[2] = r->jac + k * r->nnzj;
+            c->arg[3] = r->lba + k * ngs;
+            c->res[0] = E + k * nx * nx; c->res[1] = blk; c->res[2] = dg;
+            if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+            memcpy(r->h + k * r->nnzh, blk, r->nnzh * sizeof(double));
+            for (int i = 0; i < nst; i++) r->g[k * nst + i] += dg[i];
+        }
+        for (int i = 0; i < nx * nx; i++) hN[i] = (i % (nx + 1)) == 0 ? r->mu : 0.0;
+    }
+    t1 = cpu_s();
+    /* HPIPM's blocks */
+    double v0c = (v0 < r->v0_lo ? r->v0_lo : (v0 > r->v0_hi ? r->v0_hi : v0)) / r->v0_scale;
+    for (int k = 0; k < N; k++) {
+        memset(H, 0, nst * nst * sizeof(double));
+        memset(J, 0, ngs * nst * sizeof(double));
+        const double *hk = r->h + k * r->nnzh, *jk = r->jac + k * r->nnzj, *lb = r->lba + k * ngs;
+        const double *ub = r->uba + k * ngs, *gk = r->g + k * nst;
+        for (int i = 0; i < r->nnzh; i++) H[r->hr[i] + r->hc[i] * nst] = hk[i];
+        for (int i = 0; i < r->nnzj; i++) J[r->jr[i] + r->jc[i] * ngs] = jk[i];
+        /* A (nx x nx), B (nx x nu): rows 0..nx-1 of J */
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + j * ngs];
+        d_ocp_qp_set_A(k, blk, qp);
+        for (int j = 0; j < nu; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + (nx + j) * ngs];
+        d_ocp_qp_set_B(k, blk, qp);
+        for (int i = 0; i < nx; i++) blk[i] = -lb[i];
+        d_ocp_qp_set_b(k, blk, qp);
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = H[i + j * nst];
+        d_ocp_qp_set_Q(k, blk, qp);
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nu; i++) blk[i + j * nu] = H[nx + i + j * nst];
+        d_ocp_qp_set_S(k, blk, qp);
+        for (int j = 0; j < nu; j++) for (int i = 0; i < nu; i++) blk[i + j * nu] = H[nx + i + (nx + j) * nst];
+        d_ocp_qp_set_R(k, blk, qp);
+        d_ocp_qp_set_q(k, (double *)gk, qp);
+        d_ocp_qp_set_r(k, (double *)(gk + nx), qp);
+        for (int i = 0; i < nst; i++) {
+            int o = k * nst + i;
+            double l = r->lbw[o], u = r->ubw[o];
+            if (o == 0) l = u = v0c;
+            lo[i] = clip(l - w[o], r->inf); hi[i] = clip(u - w[o], r->inf);
+        }
+        d_ocp_qp_set_lbx(k, lo, qp); d_ocp_qp_set_ubx(k, hi, qp);
+        d_ocp_qp_set_lbu(k, lo + nx, qp); d_ocp_qp_set_ubu(k, hi + nx, qp);
+        for (int j = 0; j < nx; j++) for (int i = 0; i < ng; i++) blk[i + j * ng] = J[nx + i + j * ngs];
+        d_ocp_qp_set_C(k, blk, qp);
+        for (int j = 0; j < nu; j++) for (int i = 0; i < ng; i++) blk2[i + j * ng] = J[nx + i + (nx + j) * ngs];
+        d_ocp_qp_set_D(k, blk2, qp);
+        for (int i = 0; i < ng; i++) { lo[i] = clip(lb[nx + i], r->inf); hi[i] = clip(ub[nx + i], r->inf); }
+        d_ocp_qp_set_lg(k, lo, qp); d_ocp_qp_set_ug(k, hi, qp);
+    }
+    d_ocp_qp_set_Q(N, hN, qp);
+    d_ocp_qp_set_q(N, gN, qp);
+    for (int i = 0; i < nx; i++) {
+        int o = N * nst + i;
+        lo[i] = clip(r->lbw[o] - w[o], r->inf); hi[i] = clip(r->ubw[o] - w[o], r->inf);
+    }
+    d_ocp_qp_set_lbx(N, lo, qp); d_ocp_qp_set_ubx(N, hi, qp);
+    /* solve, read the step and the multipliers (RTI layout) */
+    shim_t *s = r->qp;
+    t2 = cpu_s();
+    d_ocp_qp_ipm_solve(qp, &s->sol, &s->arg, &s->ws);
+    t3 = cpu_s();
+    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
+    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
+    double *dw = r->dw, *lx = r->lx, *lq = lam_next;
+    for (int k = 0; k <= N; k++) {
+        int nuk = k < N ? nu : 0;
+        d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nst);
+        if (nuk) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nst + nx);
+        d_ocp_qp_sol_get_lam_lb(k, &s->sol, lo);   /* [u bounds, x bounds] */
+        d_ocp_qp_sol_get_lam_ub(k, &s->sol, hi);
+        for (int i = 0; i < nx; i++) lx[k * nst + i] = hi[nuk + i] - lo[nuk + i];
+        for (int i = 0; i < nuk; i++) lx[k * nst + nx + i] = hi[i] - lo[i];
+        if (k < N) {
+            d_ocp_qp_sol_get_pi(k, &s->sol, lq + k * ngs);
+            d_ocp_qp_sol_get_lam_lg(k, &s->sol, lo);
+            d_ocp_qp_sol_get_lam_ug(k, &s->sol, hi);
+            for (int i = 0; i < ng; i++) lq[k * ngs + nx + i] = hi[i] - lo[i];
+        }
+    }
+    if (r->shifted) {   /* multipliers of the unshifted QP (rti.py SHIFT_NOTE) */
+        for (int k = 0; k < N; k++) {
+            const double *E1 = E + (k + 1) * nx * nx, *dx1 = dw + (k + 1) * nst;
+            for (int i = 0; i < nx; i++) {
+                double a = 0.0;
+                for (int j = 0; j < nx; j++) a += E1[i + j * nx] * dx1[j];
+                lq[k * ngs + i] += a;
+            }
+        }
+        for (int i = 0; i < nx; i++) {
+            double a = 0.0;
+            for (int j = 0; j < nx; j++) a += E[i + j * nx] * dw[j];
+            lx[i] -= a;
+        }
+    }
+    /* the new iterate and its KKT residual */
+    double viol = 0.0, dmax = 0.0;
+    for (int i = 0; i < nz; i++) {
+        w_next[i] = w[i] + dw[i];
+        double l = r->lbw[i], u = r->ubw[i];
+        if (i == 0) l = u = v0c;
+        double v = w_next[i] < l ? l - w_next[i] : (w_next[i] > u ? w_next[i] - u : 0.0);
+        viol = v > viol ? v : viol;
+        double a = fabs(dw[i]);
+        dmax = a > dmax ? a : dmax;
+    }
+    c = &r->kkt;
+    for (int k = 0; k < N; k++) {
+        double vk = 0.0, ck = 0.0;
+        pk[0] = G[k]; pk[1] = VT[k]; pk[2] = VT[k + 1];
+        c->arg[0] = w_next + k * nst; c->arg[1] = w_next + k * nst + nx; c->arg[2] = w_next + (k + 1) * nst;
+        c->arg[3] = pk; c->arg[4] = G + k + 1; c->arg[5] = lam_next + k * ngs;
+        c->res[0] = &vk; c->res[1] = r->gl + k * (nst + nx); c->res[2] = &ck;
+        if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+        viol = vk > viol ? vk : viol;
+        cost += ck;
+    }
+    c = &r->term;
+    double cN = 0.0;
+    c->arg[0] = w_next + N * nst; c->arg[1] = pN; c->res[0] = NULL; c->res[1] = gN; c->res[2] = &cN;
+    if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+    double stat = 0.0;
+    for (int k = 0; k <= N; k++) {
+        int n = k < N ? nst : nx;
+        for (int i = 0; i < n; i++) {
+            double a = (k < N ? r->gl[k * (nst + nx) + i] : gN[i]) + lx[k * nst + i];
+            if (i < nx && k > 0) a += r->gl[(k - 1) * (nst + nx) + nst + i];
+            gradL[k * nst + i] = a;
+            a = fabs(a);
+            stat = a > stat ? a : stat;
+        }
+    }
+    info[0] = viol; info[1] = stat; info[2] = dmax; info[3] = cost + cN;
+    r->t_part[0] = t1 - t0; r->t_part[1] = t2 - t1; r->t_part[2] = t3 - t2; r->t_part[3] = cpu_s() - t3;
+    return s->last_status;
+}
+
+int ecocacc_rti_last_iter(void *h) { return ((rti_t *)h)->qp->last_iter; }
+
+void ecocacc_rti_last_times(void *h, double *t) { memcpy(t, ((rti_t *)h)->t_part, 4 * sizeof(double)); }
+
+void ecocacc_rti_free(void *h) {
+    rti_t *r = h;
+    if (!r) return;
+    ecocacc_hpipm_free(r->qp);
+    cfun_free(&r->stage); cfun_free(&r->kkt); cfun_free(&r->term);
+    if (r->shifted) cfun_free(&r->shift);
+    free(r->hr);
+    free(r->lbw);
+    free(r);
+}
