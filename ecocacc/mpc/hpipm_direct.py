@@ -5,7 +5,8 @@ HPIPM/BLASFEO headers and ``libhpipm.so`` the casadi wheel ships, into the user 
 :mod:`.codecache` (name: a hash of the source, the casadi version and the flags; rpath to casadi's
 folder), loads it with ctypes and checks it on a small QP with a known solution. Any failure (no
 compiler, no headers or library, a compile error, a failed self-test) returns None with a one-line
-warning; the RTI then keeps CasADi's ``conic('hpipm')`` (rti.py).
+warning; the RTI then keeps CasADi's ``conic('hpipm')`` (rti.py). With compiled code switched off
+(``ECOCACC_CACHE_DIR=off``) or ``ECOCACC_HPIPM_DIRECT=0`` it returns None silently.
 
 Why: CasADi's hpipm plugin allocates and creates HPIPM's memory on every call and converts the
 sparse QP into HPIPM's blocks each time; with the blocks computed stage by stage by one compiled
@@ -80,15 +81,14 @@ def _declare(lib) -> None:
 def load():
     """The shim library (ctypes), or None when it cannot be built, loaded or fails its self-test."""
     global _LIB
+    if os.environ.get("ECOCACC_HPIPM_DIRECT", "1").strip().lower() in {"0", "off", "no", "false"}:
+        return None
+    folder = cache_dir()
+    if folder is None:   # compiled code switched off (ECOCACC_CACHE_DIR=off): everything runs in CasADi
+        return None
     if _LIB is not None:
         return _LIB or None
     try:
-        if os.environ.get("ECOCACC_HPIPM_DIRECT", "1").strip().lower() in {"0", "off", "no", "false"}:
-            _LIB = False
-            return None
-        folder = cache_dir()
-        if folder is None:
-            raise RuntimeError("the code cache is switched off (ECOCACC_CACHE_DIR)")
         import casadi
 
         cdir = _casadi_dir()
@@ -202,12 +202,14 @@ def _declare_rti(lib) -> None:
     vp = ctypes.c_void_p
     lib.ecocacc_rti_create.restype = vp
     lib.ecocacc_rti_create.argtypes = ([ctypes.c_int] * 5 + [_ip, _ip, ctypes.c_int, _ip, _ip, _dp, _dp]
-                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp), ctypes.c_int]
+                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp), ctypes.c_int, ctypes.c_int]
                                        + [ctypes.c_int] * 4 + [_dp])
     lib.ecocacc_rti_step.restype = ctypes.c_int
     lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp]
     lib.ecocacc_rti_last_iter.restype = ctypes.c_int
     lib.ecocacc_rti_last_iter.argtypes = [vp]
+    lib.ecocacc_rti_last_res.restype = None
+    lib.ecocacc_rti_last_res.argtypes = [vp, _dp]
     lib.ecocacc_rti_last_times.restype = None
     lib.ecocacc_rti_last_times.argtypes = [vp, _dp]
     lib.ecocacc_rti_free.restype = None
@@ -252,7 +254,7 @@ class RtiStepC:
     """
 
     def __init__(self, lib, N, nx, nu, ng, hsp, jsp, lbw, ubw, v0_lo, v0_hi, v0_scale, inf, mu, funs, shifted,
-                 options):
+                 options, masks=True):
         self.lib = lib
         self._libs, ptrs = [], []
         for f in funs:
@@ -268,7 +270,7 @@ class RtiStepC:
         h = lib.ecocacc_rti_create(N, nx, nu, ng, len(hr), _ptr(hr, _ip), _ptr(hc, _ip), len(jr), _ptr(jr, _ip),
                                    _ptr(jc, _ip), _ptr(self._keep[4]), _ptr(self._keep[5]), float(v0_lo),
                                    float(v0_hi), float(v0_scale), float(inf), float(mu), self._ptrs, int(shifted),
-                                   mode, it, ws, itref, _ptr(tol))
+                                   int(masks), mode, it, ws, itref, _ptr(tol))
         if not h:
             raise RuntimeError("creating the C RTI step failed")
         self._h = ctypes.c_void_p(h)
@@ -288,6 +290,13 @@ class RtiStepC:
     @property
     def iterations(self) -> int:
         return int(self.lib.ecocacc_rti_last_iter(self._h))
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """HPIPM's residuals after the last solve: stationarity, equalities, inequalities, complementarity."""
+        r = np.zeros(4)
+        self.lib.ecocacc_rti_last_res(self._h, _ptr(r))
+        return r
 
     @property
     def part_times(self) -> np.ndarray:

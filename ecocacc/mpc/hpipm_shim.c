@@ -252,6 +252,8 @@ typedef struct {
     double *lbw, *ubw;                /* constant bounds (scaled), x0 entries 0 */
     double v0_lo, v0_hi, v0_scale, inf, mu;
     double *h, *g, *jac, *lba, *uba, *E, *dw, *lq, *lx, *gl, *tmp;
+    int *boxed;                       /* per variable: in HPIPM's box constraints */
+    int use_masks;                    /* infinite bounds masked out (1) or set to +-inf (0, as CasADi's plugin) */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
 
@@ -264,12 +266,13 @@ static double cpu_s(void) {
 void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
                          const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
                          double v0_hi, double v0_scale, double inf, double mu, void **funs, int shifted,
-                         int mode, int iter_max, int warm_start, int itref_corr_max, const double *tol) {
+                         int use_masks, int mode, int iter_max, int warm_start, int itref_corr_max, const double *tol) {
     rti_t *r = calloc(1, sizeof(rti_t));
     if (!r) return NULL;
     r->N = N; r->nx = nx; r->nu = nu; r->ng = ng; r->nst = nx + nu; r->ngs = nx + ng;
     r->nz = N * r->nst + nx; r->nga = N * r->ngs; r->nnzh = nnzh; r->nnzj = nnzj; r->shifted = shifted;
     r->v0_lo = v0_lo; r->v0_hi = v0_hi; r->v0_scale = v0_scale; r->inf = inf; r->mu = mu;
+    r->use_masks = use_masks;
     if (r->nst > NMAX_STAGE || r->ngs > NMAX_STAGE) { free(r); return NULL; }
     if (cfun_init(&r->stage, funs[0], funs[1]) || cfun_init(&r->kkt, funs[2], funs[3])
         || cfun_init(&r->term, funs[4], funs[5]) || (shifted && cfun_init(&r->shift, funs[6], funs[7]))) return NULL;
@@ -279,7 +282,7 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     memcpy(r->jr, jr, nnzj * sizeof(int)); memcpy(r->jc, jc, nnzj * sizeof(int));
     int nz = r->nz, nst = r->nst, ngs = r->ngs;
     size_t nd = 2 * (size_t)nz + (size_t)N * (nnzh + nst + nnzj + 2 * ngs + nst + nx) + (size_t)(N + 1) * nx * nx
-                + 2 * (size_t)nz + r->nga + 8 * NMAX_STAGE * NMAX_STAGE;
+                + 2 * (size_t)nz + r->nga + 8 * NMAX_STAGE * NMAX_STAGE + 16 * NMAX_STAGE;
     double *d = calloc(nd, sizeof(double));
     if (!d) return NULL;
     r->lbw = d; d += nz; r->ubw = d; d += nz;
@@ -293,10 +296,16 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     int *nxs = malloc(6 * (N + 1) * sizeof(int)), *ibx = malloc((N + 1) * (nx + nu) * sizeof(int));
     int *nus = nxs + (N + 1), *ngv = nus + (N + 1), *nbx = ngv + (N + 1), *nbu = nbx + (N + 1);
     int *ibu = ibx + (N + 1) * nx, ox = 0, ou = 0;
+    r->boxed = calloc(nz, sizeof(int));
     for (int k = 0; k <= N; k++) {
-        nxs[k] = nx; nus[k] = k < N ? nu : 0; ngv[k] = k < N ? ng : 0; nbx[k] = nx; nbu[k] = nus[k];
-        for (int i = 0; i < nx; i++) ibx[ox++] = i;
-        for (int i = 0; i < nus[k]; i++) ibu[ou++] = i;
+        nxs[k] = nx; nus[k] = k < N ? nu : 0; ngv[k] = k < N ? ng : 0; nbx[k] = 0; nbu[k] = 0;
+        for (int i = 0; i < nx + nus[k]; i++) {
+            int o = k * r->nst + i;
+            /* a box on the variables with a finite bound (x0 always: fixed to the measurement) */
+            r->boxed[o] = (k == 0 && i < nx) || isfinite(lbw[o]) || isfinite(ubw[o]);
+            if (!r->boxed[o]) continue;
+            if (i < nx) { ibx[ox++] = i; nbx[k]++; } else { ibu[ou++] = i - nx; nbu[k]++; }
+        }
     }
     r->qp = ecocacc_hpipm_create(N, nxs, nus, nbx, nbu, ngv, ibx, ibu, mode, iter_max, warm_start, itref_corr_max,
                                  tol);
@@ -305,6 +314,35 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
 }
 
 static double clip(double v, double inf) { return v > inf ? inf : (v < -inf ? -inf : v); }
+
+/* HPIPM's box bounds of stage k (the boxed variables of its n = nx + nu, states first), lo/hi scratch. */
+static void set_box(rti_t *r, int k, int n, const double *w, double v0c, double *lo, double *hi,
+                    struct d_ocp_qp *qp) {
+    int nx = r->nx, jx = 0, ju = 0;
+    double *lu = lo + NMAX_STAGE, *hu = hi + NMAX_STAGE;   /* lo, hi: 8 * NMAX_STAGE each */
+    double *mlx = hi + 2 * NMAX_STAGE, *mux = hi + 3 * NMAX_STAGE, *mlu = hi + 4 * NMAX_STAGE, *muu = hi + 5 * NMAX_STAGE;
+    for (int i = 0; i < n; i++) {
+        int o = k * r->nst + i;
+        if (!r->boxed[o]) continue;
+        double l = r->lbw[o], u = r->ubw[o];
+        if (o == 0) l = u = v0c;
+        double ml = 1.0, mu = 1.0;
+        if (r->use_masks) {
+            if (!isfinite(l)) { ml = 0.0; l = w[o]; }
+            if (!isfinite(u)) { mu = 0.0; u = w[o]; }
+        }
+        if (i < nx) { lo[jx] = clip(l - w[o], r->inf); hi[jx] = clip(u - w[o], r->inf); mlx[jx] = ml; mux[jx++] = mu; }
+        else { lu[ju] = clip(l - w[o], r->inf); hu[ju] = clip(u - w[o], r->inf); mlu[ju] = ml; muu[ju++] = mu; }
+    }
+    if (jx) {
+        d_ocp_qp_set_lbx(k, lo, qp); d_ocp_qp_set_ubx(k, hi, qp);
+        if (r->use_masks) { d_ocp_qp_set_lbx_mask(k, mlx, qp); d_ocp_qp_set_ubx_mask(k, mux, qp); }
+    }
+    if (ju) {
+        d_ocp_qp_set_lbu(k, lu, qp); d_ocp_qp_set_ubu(k, hu, qp);
+        if (r->use_masks) { d_ocp_qp_set_lbu_mask(k, mlu, qp); d_ocp_qp_set_ubu_mask(k, muu, qp); }
+    }
+}
 
 /* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.
  * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL. Returns HPIPM's status. */
@@ -315,7 +353,7 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     const double *G = p, *VT = p + N + 1;
     double pk[3], pN[3] = {G[N], VT[N], VT[N]}, hN[NMAX_STAGE * NMAX_STAGE], gN[NMAX_STAGE], cost = 0.0;
     double *H = r->tmp, *J = H + NMAX_STAGE * NMAX_STAGE, *blk = J + NMAX_STAGE * NMAX_STAGE;
-    double *blk2 = blk + NMAX_STAGE * NMAX_STAGE, *lo = blk2 + NMAX_STAGE * NMAX_STAGE, *hi = lo + NMAX_STAGE;
+    double *blk2 = blk + NMAX_STAGE * NMAX_STAGE, *lo = blk2 + NMAX_STAGE * NMAX_STAGE, *hi = lo + 8 * NMAX_STAGE;
     struct d_ocp_qp *qp = &r->qp->qp;
     double t0 = cpu_s(), t1, t2, t3;
     /* stage functions */
@@ -371,28 +409,26 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
         d_ocp_qp_set_R(k, blk, qp);
         d_ocp_qp_set_q(k, (double *)gk, qp);
         d_ocp_qp_set_r(k, (double *)(gk + nx), qp);
-        for (int i = 0; i < nst; i++) {
-            int o = k * nst + i;
-            double l = r->lbw[o], u = r->ubw[o];
-            if (o == 0) l = u = v0c;
-            lo[i] = clip(l - w[o], r->inf); hi[i] = clip(u - w[o], r->inf);
-        }
-        d_ocp_qp_set_lbx(k, lo, qp); d_ocp_qp_set_ubx(k, hi, qp);
-        d_ocp_qp_set_lbu(k, lo + nx, qp); d_ocp_qp_set_ubu(k, hi + nx, qp);
+        set_box(r, k, nst, w, v0c, lo, hi, qp);
         for (int j = 0; j < nx; j++) for (int i = 0; i < ng; i++) blk[i + j * ng] = J[nx + i + j * ngs];
         d_ocp_qp_set_C(k, blk, qp);
         for (int j = 0; j < nu; j++) for (int i = 0; i < ng; i++) blk2[i + j * ng] = J[nx + i + (nx + j) * ngs];
         d_ocp_qp_set_D(k, blk2, qp);
-        for (int i = 0; i < ng; i++) { lo[i] = clip(lb[nx + i], r->inf); hi[i] = clip(ub[nx + i], r->inf); }
+        if (r->use_masks) {
+            double *ml = hi + NMAX_STAGE, *mu = hi + 2 * NMAX_STAGE;
+            for (int i = 0; i < ng; i++) {
+                ml[i] = isfinite(lb[nx + i]) ? 1.0 : 0.0; mu[i] = isfinite(ub[nx + i]) ? 1.0 : 0.0;
+                lo[i] = ml[i] != 0.0 ? lb[nx + i] : 0.0; hi[i] = mu[i] != 0.0 ? ub[nx + i] : 0.0;
+            }
+            d_ocp_qp_set_lg_mask(k, ml, qp); d_ocp_qp_set_ug_mask(k, mu, qp);
+        } else {
+            for (int i = 0; i < ng; i++) { lo[i] = clip(lb[nx + i], r->inf); hi[i] = clip(ub[nx + i], r->inf); }
+        }
         d_ocp_qp_set_lg(k, lo, qp); d_ocp_qp_set_ug(k, hi, qp);
     }
     d_ocp_qp_set_Q(N, hN, qp);
     d_ocp_qp_set_q(N, gN, qp);
-    for (int i = 0; i < nx; i++) {
-        int o = N * nst + i;
-        lo[i] = clip(r->lbw[o] - w[o], r->inf); hi[i] = clip(r->ubw[o] - w[o], r->inf);
-    }
-    d_ocp_qp_set_lbx(N, lo, qp); d_ocp_qp_set_ubx(N, hi, qp);
+    set_box(r, N, nx, w, v0c, lo, hi, qp);
     /* solve, read the step and the multipliers (RTI layout) */
     shim_t *s = r->qp;
     t2 = cpu_s();
@@ -400,15 +436,24 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     t3 = cpu_s();
     d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
     d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
+    d_ocp_qp_ipm_get_max_res_stat(&s->ws, s->last_res);
+    d_ocp_qp_ipm_get_max_res_eq(&s->ws, s->last_res + 1);
+    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, s->last_res + 2);
+    d_ocp_qp_ipm_get_max_res_comp(&s->ws, s->last_res + 3);
     double *dw = r->dw, *lx = r->lx, *lq = lam_next;
     for (int k = 0; k <= N; k++) {
         int nuk = k < N ? nu : 0;
         d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nst);
         if (nuk) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nst + nx);
-        d_ocp_qp_sol_get_lam_lb(k, &s->sol, lo);   /* [u bounds, x bounds] */
+        d_ocp_qp_sol_get_lam_lb(k, &s->sol, lo);   /* [u bounds, x bounds] of the boxed variables */
         d_ocp_qp_sol_get_lam_ub(k, &s->sol, hi);
-        for (int i = 0; i < nx; i++) lx[k * nst + i] = hi[nuk + i] - lo[nuk + i];
-        for (int i = 0; i < nuk; i++) lx[k * nst + nx + i] = hi[i] - lo[i];
+        int nbu = s->nbu[k], ju = 0, jx = 0;
+        for (int i = 0; i < nx + nuk; i++) {
+            int o = k * nst + i;
+            if (!r->boxed[o]) { lx[o] = 0.0; continue; }
+            int j = i < nx ? nbu + jx++ : ju++;
+            lx[o] = hi[j] - lo[j];
+        }
         if (k < N) {
             d_ocp_qp_sol_get_pi(k, &s->sol, lq + k * ngs);
             d_ocp_qp_sol_get_lam_lg(k, &s->sol, lo);
@@ -475,6 +520,8 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
 
 int ecocacc_rti_last_iter(void *h) { return ((rti_t *)h)->qp->last_iter; }
 
+void ecocacc_rti_last_res(void *h, double *res) { memcpy(res, ((rti_t *)h)->qp->last_res, 4 * sizeof(double)); }
+
 void ecocacc_rti_last_times(void *h, double *t) { memcpy(t, ((rti_t *)h)->t_part, 4 * sizeof(double)); }
 
 void ecocacc_rti_free(void *h) {
@@ -485,5 +532,6 @@ void ecocacc_rti_free(void *h) {
     if (r->shifted) cfun_free(&r->shift);
     free(r->hr);
     free(r->lbw);
+    free(r->boxed);
     free(r);
 }

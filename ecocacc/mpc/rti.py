@@ -77,6 +77,7 @@ CURVATURE_SHIFT = True   # only for one-input models (see _build)
 # "direct": each step is one C call (hpipm_shim.c: the compiled stage functions, the shift, HPIPM with its
 # workspace created once, the KKT check); "conic": the CasADi graph with conic('hpipm') (also the fallback)
 QP_INTERFACE = "direct"
+HPIPM_MASKS = False  # direct: infinite bounds masked out of the QP instead of ±HPIPM_INF (see HPIPM_NOTE)
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
@@ -436,7 +437,7 @@ class RtiOcp:
         m = self.model
         common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
                       lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
-                      mu=SHIFT_MU)
+                      mu=SHIFT_MU, masks=HPIPM_MASKS)
         try:
             if self.shifted:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,

@@ -1,0 +1,145 @@
+"""The RTI step in C (ecocacc/mpc/hpipm_shim.c, hpipm_direct.py): the same step as CasADi's graph with conic('hpipm')."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi")
+
+from ecocacc.mpc import hpipm_direct  # noqa: E402
+from ecocacc.mpc.controller import EcoCACC  # noqa: E402
+from ecocacc.mpc.spec import EcoCACCSpec  # noqa: E402
+from ecocacc.params import preset  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TS = 0.1
+THESIS = preset("thesis")
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One compiled-code cache for the module (the stage functions and the shim compile once)."""
+    return tmp_path_factory.mktemp("ecocacc-cache")
+
+
+@pytest.fixture
+def direct(cache, monkeypatch):
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(cache))
+    monkeypatch.setattr(hpipm_direct, "_LIB", None)
+    if hpipm_direct.load() is None:
+        pytest.skip("no C compiler or HPIPM headers: the direct interface is not available here")
+    return cache
+
+
+def _ramp(n, v0=25.0, a=-0.2, gap=3.0):
+    t = np.arange(n + 1) * TS
+    return gap + v0 * t + 0.5 * a * t * t, v0 + a * t
+
+
+def _controller(model_kind: str, horizon_s: float) -> EcoCACC:
+    spec = EcoCACCSpec(horizon_s=horizon_s)
+    if model_kind == "evaluator":   # one input: the curvature shift and HPIPM's speed mode
+        from ecocacc.controller_model import build_controller_model
+
+        model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+        return EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    return EcoCACC("eco", spec, THESIS.vehicle, THESIS.power_model, TS)   # two inputs, robust mode
+
+
+@pytest.mark.parametrize("model_kind,horizon_s", [("evaluator", 10.0), ("thesis", 5.0)])
+def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
+    """From a perturbed optimum, each of the step variants (main, unshifted retry, convexified) gives the
+    new iterate, multipliers, KKT residuals and cost of CasADi's graph on the same data (HPIPM stops on its
+    tolerances in both: agreement to ~1e-8, not to rounding)."""
+    ctrl = _controller(model_kind, horizon_s)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    assert rti.direct
+    g, vt = _ramp(n)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    rti.w[rti.iu[:, 0]] *= 1.02
+    rti.lam[:] += 0.01 * np.random.default_rng(0).standard_normal(rti.ng)
+    rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
+    rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
+    variants = [(rti._eval, rti.step_fun), (rti._eval_c, rti.step_fun_convex)]
+    if rti.shifted:
+        variants.append((rti._eval_p, rti.step_fun_plain))
+    for c_step, graph in variants:
+        status = c_step()
+        assert status in (0, 1)          # solved, or HPIPM's iteration limit (its iterate is still taken)
+        ref = graph(w=rti._w_in, lam=rti._lam_in, p=rti._p, v0=25.0)
+        w_ref, lam_ref = np.array(ref["w_next"]).ravel(), np.array(ref["lam_next"]).ravel()
+        info_ref = np.array(ref["info"]).ravel()
+        assert np.abs(rti.w_out - rti._w_in).max() > 1e-3            # a real step
+        np.testing.assert_allclose(rti.w_out, w_ref, atol=1e-7)
+        np.testing.assert_allclose(rti.lam_out, lam_ref, atol=1e-7 * np.abs(lam_ref).max())
+        assert rti.info[2] == pytest.approx(info_ref[2], abs=1e-7)     # |step|
+        assert rti.info[3] == pytest.approx(info_ref[3], rel=1e-7)     # cost
+        assert rti.info[0] < 1e-9 and info_ref[0] < 1e-9
+        assert rti.info[1] == pytest.approx(info_ref[1], rel=1e-2, abs=1e-6)
+
+
+def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
+    """150 steps of highway 1 (evaluator power model, N = 100): the C step and CasADi's graph give the same
+    trajectory (energy to 1e-6 relative, speeds to 2e-4 m/s: HPIPM mostly stops at its iteration limit, where a 1e-8 change of the QP moves its iterate) and the same counters."""
+    from ecocacc.closedloop import simulate
+    from ecocacc.forecast import make_forecast
+    from ecocacc.metrics import kinematic_summary
+    from ecocacc.registry import CONTROLLER_TYPES
+    from ecocacc.runner import controller_model
+    from ecocacc.scenario import load_scenario
+
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_solvers import _truncate
+
+    sc = load_scenario(ROOT / "configs" / "highway1.yaml")
+    name = next(k for k, s in sc.controllers.items() if s.type == "eco-cacc")
+    trace = _truncate(sc.trace, 150)
+    _, factory = CONTROLLER_TYPES["eco-cacc"]
+    out = {}
+    for mode in ("1", "0"):
+        monkeypatch.setenv("ECOCACC_HPIPM_DIRECT", mode)
+        ctrl = factory(name, sc.controllers[name].replace(solver="rti"), sc.preset, trace, sc)
+        assert ctrl.rti.direct == (mode == "1")
+        traj = simulate(ctrl, trace, sc.preset, make_forecast(sc.spec.forecast.type, trace),
+                        sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
+        out[mode] = (kinematic_summary(traj, controller_model(ctrl))["model_energy_kWh"], ctrl.summary_extra(),
+                     traj.columns["ego_speed_mps"])
+    assert out["1"][1] == out["0"][1]
+    assert out["1"][0] == pytest.approx(out["0"][0], rel=1e-6)
+    np.testing.assert_allclose(out["1"][2], out["0"][2], atol=2e-4)
+
+
+def test_direct_interface_failure_keeps_casadis_step(cache, monkeypatch):
+    """A shim that fails its self-test (or cannot be built) gives a one-line warning, never a crash: the RTI
+    runs CasADi's graph."""
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(cache))
+    monkeypatch.setattr(hpipm_direct, "_LIB", None)
+
+    def broken(lib):
+        raise RuntimeError("self-test failed (status 3)")
+
+    monkeypatch.setattr(hpipm_direct, "_self_test", broken)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ctrl = _controller("thesis", 2.0)
+    assert not ctrl.rti.direct
+    msgs = [str(w.message) for w in caught if "direct HPIPM" in str(w.message)]
+    assert len(msgs) == 1 and "self-test failed" in msgs[0]
+    g, vt = _ramp(ctrl.horizon_steps)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    ctrl._load_rti(exact)
+    viol, stat, _, _ = ctrl.rti.step(25.0, g, vt)
+    assert viol < 1e-6 and stat < ctrl.spec.rti_tol_du
+
+
+def test_shim_self_test_solves_a_known_qp(direct):
+    lib = hpipm_direct.load()
+    hpipm_direct._self_test(lib)      # raises when the solution or the multipliers are off
