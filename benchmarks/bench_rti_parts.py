@@ -1,7 +1,8 @@
 """Where the time of one RTI step goes (thread CPU, median over repeated calls on one step's data).
 
 Not a test. Runs the scenario's Eco-CACC (``solver: rti``) closed loop for ``--steps`` steps, then
-times, on the data of the last step: the whole compiled step (one CasADi call), the stage functions
+times, on the data of the last step: the whole step (the C step of hpipm_shim.c with its own timers per part,
+and the same step through CasADi's graph with conic('hpipm')), the stage functions
 mapped over the horizon (QP data: Hessian blocks, gradients, Jacobians), the KKT-check functions
 mapped over the horizon, and the HPIPM QP alone (with the step's QP data), for the configured
 HPIPM options and a few alternatives (iterations, mode), each with its distance to a tightly solved
@@ -90,9 +91,34 @@ def main(argv=None) -> int:
           f"curvature shift {'on' if rti.shifted else 'off'}")
     rti._w_in[:], rti._lam_in[:] = w, lam
     t_step = cpu_ms(rti._eval)
-    print(f"  whole RTI step (one call)       {t_step:7.3f}")
+    print(f"  whole RTI step (one call)       {t_step:7.3f}   ({'C step, hpipm_shim.c' if rti.direct else 'CasADi graph'})")
+    if rti.direct:   # the C step's own timers (thread CPU), median over 200 calls, and HPIPM's iterations
+        labels = ("main", "unshifted retry", "convex retry")
+        evals = (rti._eval, getattr(rti, "_eval_p", None), rti._eval_c)
+        for label, c_step, ev in zip(labels, rti._c_steps, evals):
+            if c_step is None:
+                continue
+            parts, its = [], []
+            for _ in range(200):
+                rti._w_in[:], rti._lam_in[:] = w, lam
+                ev()
+                parts.append(c_step.part_times)
+                its.append(c_step.iterations)
+            pm = 1e3 * np.median(parts, axis=0)
+            print(f"    C {label:15s}: stage functions + shift {pm[0]:.3f}, HPIPM blocks {pm[1]:.3f}, HPIPM "
+                  f"{pm[2]:.3f} ({int(np.median(its))} iterations, {1e3 * pm[2] / max(np.median(its), 1):.0f} us "
+                  f"each), correction + KKT {pm[3]:.3f}")
+        rti._w_in[:], rti._lam_in[:] = w, lam
     if rti.shifted:
         print(f"  whole step unshifted (retry)    {cpu_ms(rti._eval_p):7.3f}")
+    if rti.direct:   # the same step through CasADi's graph (conic('hpipm'), allocation per call)
+        buf, ev = rti.step_fun.buffer()
+        outs = [np.zeros(a.size) for a in (rti.w_out, rti.lam_out, rti.info, rti.grad_lagrangian)]
+        for i, a in enumerate((rti._w_in, rti._lam_in, rti._p, rti._v0)):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(outs):
+            buf.set_res(i, memoryview(a))
+        print(f"  same step, CasADi graph (conic) {cpu_ms(ev):7.3f}")
     print(f"  stage functions, mapped (QP data){cpu_ms(lambda: stage_map(*sargs)):7.3f}")
     print(f"  KKT-check functions, mapped     {cpu_ms(lambda: kkt_map(*sargs)):7.3f}")
     print(f"  QP data (stage map + assembly)  {cpu_ms(lambda: qpdata(w=w, lam=lam, p=p, v0=v0)):7.3f}")

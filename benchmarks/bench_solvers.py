@@ -53,7 +53,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
-    ap.add_argument("--solvers", default=",".join(SOLVERS))
+    ap.add_argument("--solvers", default=",".join(SOLVERS),
+                    help="comma-separated; rti variants: rti:conic, rti:noshift, rti:it=8, rti:mode=speed_abs, "
+                    "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
     ap.add_argument("--horizons", default="5,10,20", help="Horizons in seconds (default 5,10,20: N = 50, 100, 200)")
@@ -86,16 +88,32 @@ def main(argv=None) -> int:
     print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
-        solver, _, variant = solver.partition(":")   # rti:noshift = the RTI without its curvature shift
+        # rti:noshift = the RTI without its curvature shift; rti:conic = CasADi's conic('hpipm') instead of the C
+        # step; rti:it=8 / rti:mode=speed_abs = HPIPM options of the (shifted) step; variants joined by '+'
+        solver, _, variant = solver.partition(":")
         spec = base_spec.replace(solver=solver, jit=jit, horizon_s=horizon)
         t_build = time.perf_counter()
         from ecocacc.mpc import rti as rti_module
-        shift = rti_module.CURVATURE_SHIFT
-        rti_module.CURVATURE_SHIFT = shift and variant != "noshift"
+        saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
+                                                      "HPIPM_OPTIONS")}
+        opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
+        for v in filter(None, variant.split("+")):
+            if v == "noshift":
+                rti_module.CURVATURE_SHIFT = False
+            elif v == "conic":
+                rti_module.QP_INTERFACE = "conic"
+            elif v.startswith("it="):
+                opts["iter_max"] = int(v[3:])
+            elif v.startswith("mode="):
+                opts["mode"] = v[5:]
+            else:
+                raise SystemExit(f"unknown solver variant {v!r} in {label!r}")
+        rti_module.HPIPM_OPTIONS_SHIFTED = opts
         try:
             ctrl = factory(f"{name}-{label}", spec, sc.preset, trace, sc)
         finally:
-            rti_module.CURVATURE_SHIFT = shift
+            for k, val in saved.items():
+                setattr(rti_module, k, val)
         t_build = time.perf_counter() - t_build
         cpu = []
         step = ctrl.step
@@ -130,7 +148,7 @@ def main(argv=None) -> int:
         print(f"{r['N']:4d} {r['solver']:12s} {r['build_s']:7.2f} {r['median']:8.2f} {r['p95']:7.2f} {r['p99']:7.2f} "
               f"{r['max']:7.1f} {r['cpu_med']:7.2f} {r['cpu_med'] / ref['cpu_med']:6.3f} "
               f"{r['median'] / ref['median']:6.3f} {r['it_med']:6.1f} {r['fallback']:6d} {r['infeasible']:6d} {fb:>7s} "
-              f"{r['energy_kWh']:10.5f} {de:+8.4f} {de_ev:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
+              f"{r['energy_kWh']:10.6f} {de:+8.4f} {de_ev:+8.4f} {r['min_gap']:7.3f} {r['max_dv']:7.3f}"
               + ("  COLLISION" if r["collision"] else ""), flush=True)
         if any(k.startswith("rti_") for k in extra):
             print("     " + ", ".join(f"{k} {v}" for k, v in extra.items()), flush=True)

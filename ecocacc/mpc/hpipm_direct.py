@@ -65,7 +65,7 @@ def _build(lib: Path, cdir: Path) -> None:
 
 def _declare(lib) -> None:
     lib.ecocacc_hpipm_create.restype = ctypes.c_void_p
-    lib.ecocacc_hpipm_create.argtypes = [ctypes.c_int] + [_ip] * 7 + [ctypes.c_int] * 4 + [_dp]
+    lib.ecocacc_hpipm_create.argtypes = [ctypes.c_int] + [_ip] * 8 + [ctypes.c_int] * 4 + [_dp]
     lib.ecocacc_hpipm_data_size.restype = ctypes.c_int
     lib.ecocacc_hpipm_data_size.argtypes = [ctypes.c_void_p]
     lib.ecocacc_hpipm_solve.restype = ctypes.c_int
@@ -139,7 +139,7 @@ class HpipmQP:
         self._ibu = c(np.concatenate([np.asarray(i, int) for i in idxbu]) if sum(map(len, idxbu)) else [0])
         self._tol = np.asarray(tol, dtype=float)
         h = lib.ecocacc_hpipm_create(N, _ptr(self._nx, _ip), _ptr(self._nu, _ip), _ptr(self._nbx, _ip),
-                                     _ptr(self._nbu, _ip), _ptr(self._ng, _ip), _ptr(self._ibx, _ip),
+                                     _ptr(self._nbu, _ip), _ptr(self._ng, _ip), None, _ptr(self._ibx, _ip),
                                      _ptr(self._ibu, _ip), MODES[mode], int(iter_max), int(warm_start),
                                      int(itref_corr_max), _ptr(self._tol))
         if not h:
@@ -202,7 +202,7 @@ def _declare_rti(lib) -> None:
     vp = ctypes.c_void_p
     lib.ecocacc_rti_create.restype = vp
     lib.ecocacc_rti_create.argtypes = ([ctypes.c_int] * 5 + [_ip, _ip, ctypes.c_int, _ip, _ip, _dp, _dp]
-                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp), ctypes.c_int, ctypes.c_int]
+                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 5
                                        + [ctypes.c_int] * 4 + [_dp])
     lib.ecocacc_rti_step.restype = ctypes.c_int
     lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp]
@@ -254,7 +254,7 @@ class RtiStepC:
     """
 
     def __init__(self, lib, N, nx, nu, ng, hsp, jsp, lbw, ubw, v0_lo, v0_hi, v0_scale, inf, mu, funs, shifted,
-                 options, masks=True):
+                 options, masks=False, soft=False):
         self.lib = lib
         self._libs, ptrs = [], []
         for f in funs:
@@ -270,7 +270,7 @@ class RtiStepC:
         h = lib.ecocacc_rti_create(N, nx, nu, ng, len(hr), _ptr(hr, _ip), _ptr(hc, _ip), len(jr), _ptr(jr, _ip),
                                    _ptr(jc, _ip), _ptr(self._keep[4]), _ptr(self._keep[5]), float(v0_lo),
                                    float(v0_hi), float(v0_scale), float(inf), float(mu), self._ptrs, int(shifted),
-                                   int(masks), mode, it, ws, itref, _ptr(tol))
+                                   int(masks), int(soft), nu - 2, ng - 4, mode, it, ws, itref, _ptr(tol))
         if not h:
             raise RuntimeError("creating the C RTI step failed")
         self._h = ctypes.c_void_p(h)

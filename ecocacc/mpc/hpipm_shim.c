@@ -47,8 +47,9 @@ static size_t align64(size_t n) { return (n + 63) & ~(size_t)63; }
 /* options: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, warm_start, itref_corr_max (<0: default),
  * tolerances tol[4] = stat, eq, ineq, comp (<= 0: default). Box indices: idxbx/idxbu concatenated over stages. */
 void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, const int *nbu, const int *ng,
-                           const int *idxbx_all, const int *idxbu_all, int mode, int iter_max, int warm_start,
+                           const int *ns, const int *idxbx_all, const int *idxbu_all, int mode, int iter_max, int warm_start,
                            int itref_corr_max, const double *tol) {
+    if (N < 1 || N > 100000) return NULL;
     shim_t *s = calloc(1, sizeof(shim_t));
     if (!s) return NULL;
     s->N = N;
@@ -57,11 +58,12 @@ void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, 
     s->nu = s->nx + n1; s->nbx = s->nu + n1; s->nbu = s->nbx + n1; s->ng = s->nbu + n1; s->ns = s->ng + n1;
     int nbtot = 0;
     for (int k = 0; k <= N; k++) {
-        s->nx[k] = nx[k]; s->nu[k] = nu[k]; s->nbx[k] = nbx[k]; s->nbu[k] = nbu[k]; s->ng[k] = ng[k]; s->ns[k] = 0;
+        s->nx[k] = nx[k]; s->nu[k] = nu[k]; s->nbx[k] = nbx[k]; s->nbu[k] = nbu[k]; s->ng[k] = ng[k];
+        s->ns[k] = ns ? ns[k] : 0;
         nbtot += nbx[k] + nbu[k];
         if (nx[k] > NMAX_STAGE || nu[k] > NMAX_STAGE || ng[k] > NMAX_STAGE) { free(s->nx); free(s); return NULL; }
     }
-    int *idx = calloc(nbtot > 0 ? nbtot : 1, sizeof(int));
+    int *idx = calloc(nbtot > 0 ? (size_t)nbtot : 1u, sizeof(int));
     s->idx = idx;
     s->idxbx = calloc(2 * n1, sizeof(int *));
     s->idxbu = s->idxbx + n1;
@@ -253,6 +255,9 @@ typedef struct {
     double v0_lo, v0_hi, v0_scale, inf, mu;
     double *h, *g, *jac, *lba, *uba, *E, *dw, *lq, *lx, *gl, *tmp;
     int *boxed;                       /* per variable: in HPIPM's box constraints */
+    int soft;                         /* the two L1 slacks as HPIPM's soft constraints (see ecocacc_rti_create) */
+    int nuq, ngq, js, jrow;           /* HPIPM's inputs and rows per stage; first slack (in u), first gap row */
+    double *zs;                       /* soft: the slacks' curvature per stage */
     int use_masks;                    /* infinite bounds masked out (1) or set to +-inf (0, as CasADi's plugin) */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
@@ -266,13 +271,20 @@ static double cpu_s(void) {
 void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
                          const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
                          double v0_hi, double v0_scale, double inf, double mu, void **funs, int shifted,
-                         int use_masks, int mode, int iter_max, int warm_start, int itref_corr_max, const double *tol) {
+                         int use_masks, int soft, int js, int jrow, int mode, int iter_max, int warm_start,
+                         int itref_corr_max, const double *tol) {
     rti_t *r = calloc(1, sizeof(rti_t));
     if (!r) return NULL;
     r->N = N; r->nx = nx; r->nu = nu; r->ng = ng; r->nst = nx + nu; r->ngs = nx + ng;
     r->nz = N * r->nst + nx; r->nga = N * r->ngs; r->nnzh = nnzh; r->nnzj = nnzj; r->shifted = shifted;
     r->v0_lo = v0_lo; r->v0_hi = v0_hi; r->v0_scale = v0_scale; r->inf = inf; r->mu = mu;
     r->use_masks = use_masks;
+    /* soft = 1: inputs js, js+1 are the L1 slacks σg, σv of rows jr, jr+1 (σg: row jr = a + σg >= lb, row jr+1
+     * = a − σg <= ub, same a) and rows jr+2, jr+3 (σv); HPIPM gets one two-sided row per pair with HPIPM's own
+     * slacks sl, su >= 0 (lb − sl <= a <= ub + su, linear cost zl = zu = the slack's) and σ' = sl + su: the same
+     * QP (σ' needs to cover one side only, since lb < ub), with 2 inputs and 2 rows less per stage. */
+    r->soft = soft; r->js = js; r->jrow = jrow;
+    if (soft && (js != nu - 2 || jrow != ng - 4)) { free(r); return NULL; }   /* slacks last, their rows last */
     if (r->nst > NMAX_STAGE || r->ngs > NMAX_STAGE) { free(r); return NULL; }
     if (cfun_init(&r->stage, funs[0], funs[1]) || cfun_init(&r->kkt, funs[2], funs[3])
         || cfun_init(&r->term, funs[4], funs[5]) || (shifted && cfun_init(&r->shift, funs[6], funs[7]))) return NULL;
@@ -297,19 +309,36 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     int *nus = nxs + (N + 1), *ngv = nus + (N + 1), *nbx = ngv + (N + 1), *nbu = nbx + (N + 1);
     int *ibu = ibx + (N + 1) * nx, ox = 0, ou = 0;
     r->boxed = calloc(nz, sizeof(int));
+    r->zs = calloc(2 * N + 2, sizeof(double));
+    int *nsv = calloc(N + 1, sizeof(int));
+    r->nuq = nu - 2 * r->soft; r->ngq = ng - 2 * r->soft;
     for (int k = 0; k <= N; k++) {
-        nxs[k] = nx; nus[k] = k < N ? nu : 0; ngv[k] = k < N ? ng : 0; nbx[k] = 0; nbu[k] = 0;
-        for (int i = 0; i < nx + nus[k]; i++) {
+        nxs[k] = nx; nus[k] = k < N ? r->nuq : 0; ngv[k] = k < N ? r->ngq : 0; nbx[k] = 0; nbu[k] = 0;
+        nsv[k] = k < N ? 2 * r->soft : 0;
+        for (int i = 0; i < nx + (k < N ? nu : 0); i++) {
             int o = k * r->nst + i;
             /* a box on the variables with a finite bound (x0 always: fixed to the measurement) */
-            r->boxed[o] = (k == 0 && i < nx) || isfinite(lbw[o]) || isfinite(ubw[o]);
+            r->boxed[o] = ((k == 0 && i < nx) || isfinite(lbw[o]) || isfinite(ubw[o]))
+                          && !(r->soft && i >= nx + r->js && i < nx + r->js + 2);   /* soft: slacks are HPIPM's */
             if (!r->boxed[o]) continue;
             if (i < nx) { ibx[ox++] = i; nbx[k]++; } else { ibu[ou++] = i - nx; nbu[k]++; }
         }
     }
-    r->qp = ecocacc_hpipm_create(N, nxs, nus, nbx, nbu, ngv, ibx, ibu, mode, iter_max, warm_start, itref_corr_max,
-                                 tol);
-    free(nxs); free(ibx);
+    r->qp = ecocacc_hpipm_create(N, nxs, nus, nbx, nbu, ngv, nsv, ibx, ibu, mode, iter_max, warm_start,
+                                 itref_corr_max, tol);
+    if (r->qp && r->soft) {   /* soft rows: the merged gap row and the merged speed-difference row */
+        double zero[2] = {0.0, 0.0};
+        for (int k = 0; k < N; k++) {
+            int nb = nbx[k] + nbu[k], idxs[2] = {nb + r->jrow, nb + r->jrow + 1};
+            d_ocp_qp_set_idxs(k, idxs, &r->qp->qp);
+            double one[2] = {1.0, 1.0};
+            d_ocp_qp_set_lls(k, zero, &r->qp->qp);
+            d_ocp_qp_set_lus(k, zero, &r->qp->qp);
+            d_ocp_qp_set_lls_mask(k, one, &r->qp->qp);
+            d_ocp_qp_set_lus_mask(k, one, &r->qp->qp);
+        }
+    }
+    free(nxs); free(ibx); free(nsv);
     return r->qp ? r : NULL;
 }
 
@@ -349,7 +378,7 @@ static void set_box(rti_t *r, int k, int n, const double *w, double v0c, double 
 int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *p, double v0, double *w_next,
                      double *lam_next, double *info, double *gradL) {
     rti_t *r = h;
-    int N = r->N, nx = r->nx, nu = r->nu, ng = r->ng, nst = r->nst, ngs = r->ngs, nz = r->nz;
+    int N = r->N, nx = r->nx, nu = r->nu, nst = r->nst, ngs = r->ngs, nz = r->nz;
     const double *G = p, *VT = p + N + 1;
     double pk[3], pN[3] = {G[N], VT[N], VT[N]}, hN[NMAX_STAGE * NMAX_STAGE], gN[NMAX_STAGE], cost = 0.0;
     double *H = r->tmp, *J = H + NMAX_STAGE * NMAX_STAGE, *blk = J + NMAX_STAGE * NMAX_STAGE;
@@ -394,37 +423,58 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
         const double *ub = r->uba + k * ngs, *gk = r->g + k * nst;
         for (int i = 0; i < r->nnzh; i++) H[r->hr[i] + r->hc[i] * nst] = hk[i];
         for (int i = 0; i < r->nnzj; i++) J[r->jr[i] + r->jc[i] * ngs] = jk[i];
-        /* A (nx x nx), B (nx x nu): rows 0..nx-1 of J */
+        int nuq = r->nuq, ngq = r->ngq, jr = r->jrow;
+        const double *sig = w + k * nst + nx + r->js;   /* σg, σv (soft) */
+        /* A (nx x nx), B (nx x nuq): rows 0..nx-1 of J */
         for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + j * ngs];
         d_ocp_qp_set_A(k, blk, qp);
-        for (int j = 0; j < nu; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + (nx + j) * ngs];
+        for (int j = 0; j < nuq; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + (nx + j) * ngs];
         d_ocp_qp_set_B(k, blk, qp);
         for (int i = 0; i < nx; i++) blk[i] = -lb[i];
         d_ocp_qp_set_b(k, blk, qp);
         for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = H[i + j * nst];
         d_ocp_qp_set_Q(k, blk, qp);
-        for (int j = 0; j < nx; j++) for (int i = 0; i < nu; i++) blk[i + j * nu] = H[nx + i + j * nst];
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nuq; i++) blk[i + j * nuq] = H[nx + i + j * nst];
         d_ocp_qp_set_S(k, blk, qp);
-        for (int j = 0; j < nu; j++) for (int i = 0; i < nu; i++) blk[i + j * nu] = H[nx + i + (nx + j) * nst];
+        for (int j = 0; j < nuq; j++) for (int i = 0; i < nuq; i++) blk[i + j * nuq] = H[nx + i + (nx + j) * nst];
         d_ocp_qp_set_R(k, blk, qp);
         d_ocp_qp_set_q(k, (double *)gk, qp);
         d_ocp_qp_set_r(k, (double *)(gk + nx), qp);
         set_box(r, k, nst, w, v0c, lo, hi, qp);
-        for (int j = 0; j < nx; j++) for (int i = 0; i < ng; i++) blk[i + j * ng] = J[nx + i + j * ngs];
+        /* general rows: HPIPM's row q from the stage's row src (soft: a gap / speed-difference pair merged) */
+        for (int q = 0; q < ngq; q++) {
+            int src = nx + ((r->soft && q >= jr) ? jr + 2 * (q - jr) : q);
+            for (int j = 0; j < nx; j++) blk[q + j * ngq] = J[src + j * ngs];
+            for (int j = 0; j < nuq; j++) blk2[q + j * ngq] = J[src + (nx + j) * ngs];
+            if (r->soft && q >= jr) {
+                double sq = sig[q - jr];
+                lo[q] = lb[src] + sq; hi[q] = ub[src + 1] - sq;
+            } else {
+                lo[q] = lb[src]; hi[q] = ub[src];
+            }
+        }
         d_ocp_qp_set_C(k, blk, qp);
-        for (int j = 0; j < nu; j++) for (int i = 0; i < ng; i++) blk2[i + j * ng] = J[nx + i + (nx + j) * ngs];
         d_ocp_qp_set_D(k, blk2, qp);
         if (r->use_masks) {
             double *ml = hi + NMAX_STAGE, *mu = hi + 2 * NMAX_STAGE;
-            for (int i = 0; i < ng; i++) {
-                ml[i] = isfinite(lb[nx + i]) ? 1.0 : 0.0; mu[i] = isfinite(ub[nx + i]) ? 1.0 : 0.0;
-                lo[i] = ml[i] != 0.0 ? lb[nx + i] : 0.0; hi[i] = mu[i] != 0.0 ? ub[nx + i] : 0.0;
+            for (int q = 0; q < ngq; q++) {
+                ml[q] = isfinite(lo[q]) ? 1.0 : 0.0; mu[q] = isfinite(hi[q]) ? 1.0 : 0.0;
+                if (ml[q] == 0.0) lo[q] = 0.0;
+                if (mu[q] == 0.0) hi[q] = 0.0;
             }
             d_ocp_qp_set_lg_mask(k, ml, qp); d_ocp_qp_set_ug_mask(k, mu, qp);
         } else {
-            for (int i = 0; i < ng; i++) { lo[i] = clip(lb[nx + i], r->inf); hi[i] = clip(ub[nx + i], r->inf); }
+            for (int q = 0; q < ngq; q++) { lo[q] = clip(lo[q], r->inf); hi[q] = clip(hi[q], r->inf); }
         }
         d_ocp_qp_set_lg(k, lo, qp); d_ocp_qp_set_ug(k, hi, qp);
+        if (r->soft) {   /* the slacks' cost g σ' + ½ε(σ' − σ)² up to a constant: Z = ε, z = g − εσ */
+            int o = nx + r->js;
+            double Z[2] = {H[o + o * nst], H[(o + 1) + (o + 1) * nst]};
+            double z[2] = {gk[o] - Z[0] * sig[0], gk[o + 1] - Z[1] * sig[1]};
+            d_ocp_qp_set_Zl(k, Z, qp); d_ocp_qp_set_Zu(k, Z, qp);
+            d_ocp_qp_set_zl(k, z, qp); d_ocp_qp_set_zu(k, z, qp);
+            r->zs[2 * k] = Z[0]; r->zs[2 * k + 1] = Z[1];
+        }
     }
     d_ocp_qp_set_Q(N, hN, qp);
     d_ocp_qp_set_q(N, gN, qp);
@@ -442,9 +492,9 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     d_ocp_qp_ipm_get_max_res_comp(&s->ws, s->last_res + 3);
     double *dw = r->dw, *lx = r->lx, *lq = lam_next;
     for (int k = 0; k <= N; k++) {
-        int nuk = k < N ? nu : 0;
+        int nuk = k < N ? nu : 0, nuq = k < N ? r->nuq : 0, ngq = r->ngq, jr = r->jrow;
         d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nst);
-        if (nuk) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nst + nx);
+        if (nuq) d_ocp_qp_sol_get_u(k, &s->sol, dw + k * nst + nx);
         d_ocp_qp_sol_get_lam_lb(k, &s->sol, lo);   /* [u bounds, x bounds] of the boxed variables */
         d_ocp_qp_sol_get_lam_ub(k, &s->sol, hi);
         int nbu = s->nbu[k], ju = 0, jx = 0;
@@ -455,10 +505,31 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             lx[o] = hi[j] - lo[j];
         }
         if (k < N) {
+            double *lgv = lo + 2 * NMAX_STAGE, *ugv = hi + 6 * NMAX_STAGE;
             d_ocp_qp_sol_get_pi(k, &s->sol, lq + k * ngs);
-            d_ocp_qp_sol_get_lam_lg(k, &s->sol, lo);
-            d_ocp_qp_sol_get_lam_ug(k, &s->sol, hi);
-            for (int i = 0; i < ng; i++) lq[k * ngs + nx + i] = hi[i] - lo[i];
+            d_ocp_qp_sol_get_lam_lg(k, &s->sol, lgv);
+            d_ocp_qp_sol_get_lam_ug(k, &s->sol, ugv);
+            double *lr = lq + k * ngs + nx;
+            for (int q = 0; q < ngq; q++) {
+                if (r->soft && q >= jr) {
+                    int src = jr + 2 * (q - jr);
+                    lr[src] = -lgv[q]; lr[src + 1] = ugv[q];
+                } else {
+                    lr[q] = ugv[q] - lgv[q];
+                }
+            }
+            if (r->soft) {   /* σ' = sl + su; the bound multiplier of σ >= 0 from σ's stationarity */
+                double sl[2], su[2];
+                d_ocp_qp_sol_get_sl(k, &s->sol, sl);
+                d_ocp_qp_sol_get_su(k, &s->sol, su);
+                int o = k * nst + nx + r->js;
+                const double *gk = r->g + k * nst + nx + r->js;
+                for (int i = 0; i < 2; i++) {
+                    double eps = r->zs[2 * k + i], d = sl[i] + su[i] - w[o + i];
+                    dw[o + i] = d;
+                    lx[o + i] = -gk[i] - eps * d + lgv[jr + i] + ugv[jr + i];
+                }
+            }
         }
     }
     if (r->shifted) {   /* multipliers of the unshifted QP (rti.py SHIFT_NOTE) */
@@ -533,5 +604,6 @@ void ecocacc_rti_free(void *h) {
     free(r->hr);
     free(r->lbw);
     free(r->boxed);
+    free(r->zs);
     free(r);
 }

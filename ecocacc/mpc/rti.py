@@ -78,6 +78,7 @@ CURVATURE_SHIFT = True   # only for one-input models (see _build)
 # workspace created once, the KKT check); "conic": the CasADi graph with conic('hpipm') (also the fallback)
 QP_INTERFACE = "direct"
 HPIPM_MASKS = False  # direct: infinite bounds masked out of the QP instead of ±HPIPM_INF (see HPIPM_NOTE)
+HPIPM_SOFT = True    # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create)
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
@@ -437,7 +438,7 @@ class RtiOcp:
         m = self.model
         common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
                       lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
-                      mu=SHIFT_MU, masks=HPIPM_MASKS)
+                      mu=SHIFT_MU, masks=HPIPM_MASKS, soft=HPIPM_SOFT)
         try:
             if self.shifted:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
@@ -457,11 +458,30 @@ class RtiOcp:
             return
         bufs = (self._w_in, self._lam_in, self._p, self._v0, self.w_out, self.lam_out, self.info,
                 self.grad_lagrangian)
-        self._c_steps = (main, plain, convex)
+        if plain is not None and HPIPM_SOFT:
+            # HPIPM's speed mode stops at its minimum step on some soft-constrained shifted QPs that it solves with the
+            # slacks as inputs (10 of highway1's first 150 steps): that QP is the first retry, then the unshifted one
+            hard = hd.RtiStepC(lib, **dict(common, soft=False), inf=HPIPM_INF_SHIFTED, shifted=True,
+                               funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]],
+                               options=HPIPM_OPTIONS_SHIFTED)
+        else:
+            hard = None
+        self._c_steps = (main, plain, convex, hard)
+        self._c_args = (lib, common, raw)   # diagnostics (benchmarks/bench_rti_parts.py): more C steps alike
         self._eval = main.bind(*bufs)
         self._eval_c = convex.bind(*bufs)
         if plain is not None:
             self._eval_p = plain.bind(*bufs)
+        if hard is not None:
+            hard_step, plain_step, info, spec = hard.bind(*bufs), self._eval_p, self.info, self.spec
+
+            def retry():   # the shifted QP with the slacks as inputs; if its step fails the check, the unshifted QP
+                status = hard_step()
+                if info[0] <= spec.rti_tol_pr and info[1] <= spec.rti_tol_du and np.isfinite(info).all():
+                    return status
+                return plain_step()
+
+            self._eval_p = retry
         self.direct = True
 
     def _index_arrays(self) -> None:
@@ -561,7 +581,8 @@ class RtiOcp:
 
     def retry_plain(self) -> np.ndarray:
         """The same step again (same starting point and data) without the curvature shift, HPIPM in its
-        robust mode on the exact stage blocks (the RTI's step before the shift)."""
+        robust mode on the exact stage blocks (the RTI's step before the shift). With the C step and HPIPM's
+        soft constraints (``HPIPM_SOFT``), first the shifted QP with the slacks as inputs, then that."""
         self._eval_p()
         return self.info
 
