@@ -93,24 +93,26 @@ def main(argv=None) -> int:
     t_step = cpu_ms(rti._eval)
     print(f"  whole RTI step (one call)       {t_step:7.3f}   ({'C step, hpipm_shim.c' if rti.direct else 'CasADi graph'})")
     if rti.direct:   # the C step's own timers (thread CPU), median over 200 calls, and HPIPM's iterations
-        labels = ("main", "unshifted retry", "convex retry")
-        evals = (rti._eval, getattr(rti, "_eval_p", None), rti._eval_c)
-        for label, c_step, ev in zip(labels, rti._c_steps, evals):
+        labels = ("main (shifted, soft)", "unshifted (robust)", "convex (robust)", "shifted, slacks as inputs")
+        bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(),
+                rti.grad_lagrangian.copy())
+        for label, c_step in zip(labels, rti._c_steps):
             if c_step is None:
                 continue
-            parts, its = [], []
+            ev = c_step.bind(*bufs)
+            tparts, its = [], []
             for _ in range(200):
-                rti._w_in[:], rti._lam_in[:] = w, lam
                 ev()
-                parts.append(c_step.part_times)
+                tparts.append(c_step.part_times)
                 its.append(c_step.iterations)
-            pm = 1e3 * np.median(parts, axis=0)
-            print(f"    C {label:15s}: stage functions + shift {pm[0]:.3f}, HPIPM blocks {pm[1]:.3f}, HPIPM "
+            pm = 1e3 * np.median(tparts, axis=0)
+            print(f"    C {label:26s}: stage functions + shift {pm[0]:.3f}, HPIPM blocks {pm[1]:.3f}, HPIPM "
                   f"{pm[2]:.3f} ({int(np.median(its))} iterations, {1e3 * pm[2] / max(np.median(its), 1):.0f} us "
                   f"each), correction + KKT {pm[3]:.3f}")
         rti._w_in[:], rti._lam_in[:] = w, lam
     if rti.shifted:
-        print(f"  whole step unshifted (retry)    {cpu_ms(rti._eval_p):7.3f}")
+        print(f"  whole step retry (unshifted)    {cpu_ms(rti._eval_p):7.3f}"
+              + ("   (C: shifted with the slacks as inputs first)" if rti.direct else ""))
     if rti.direct:   # the same step through CasADi's graph (conic('hpipm'), allocation per call)
         buf, ev = rti.step_fun.buffer()
         outs = [np.zeros(a.size) for a in (rti.w_out, rti.lam_out, rti.info, rti.grad_lagrangian)]

@@ -258,8 +258,7 @@ class EcoCACC:
     def _rti_ok(self, viol: float, stat: float) -> bool:
         """The KKT check of the RTI's new iterate (every entry finite: CasADi's max ignores NaN)."""
         rti = self.rti
-        return (viol <= self.spec.rti_tol_pr and stat <= self.spec.rti_tol_du
-                and bool(np.isfinite(rti.w_out.sum() + rti.lam_out.sum())))
+        return viol <= self.spec.rti_tol_pr and stat <= self.spec.rti_tol_du and rti.out_finite()
 
     def _rti_guess(self, v0: float):
         """IPOPT's start after a failed RTI step: the RTI's shifted iterate (primal, and the dynamics

@@ -127,7 +127,7 @@ class HpipmQP:
     """
 
     def __init__(self, lib, nx, nu, ng, idxbx, idxbu, mode="speed", iter_max=15, warm_start=0,
-                 itref_corr_max=-1, tol=(0.0, 0.0, 0.0, 0.0)):
+                 itref_corr_max=-1, tol=(0.0, 0.0, 0.0, 0.0, -1.0)):
         self.lib = lib
         N = len(nx) - 1
         self.N = N
@@ -205,7 +205,7 @@ def _declare_rti(lib) -> None:
                                        + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 5
                                        + [ctypes.c_int] * 4 + [_dp])
     lib.ecocacc_rti_step.restype = ctypes.c_int
-    lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp]
+    lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp, _dp]
     lib.ecocacc_rti_last_iter.restype = ctypes.c_int
     lib.ecocacc_rti_last_iter.argtypes = [vp]
     lib.ecocacc_rti_last_res.restype = None
@@ -234,7 +234,8 @@ def compiled_symbols(fun) -> tuple[object, int, int]:
 
 def _options(opts: dict) -> tuple[int, int, int, int, np.ndarray]:
     o = dict(opts)
-    tol = np.array([float(o.pop(k, 0.0)) for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")])
+    tol = np.array([float(o.pop(k, 0.0)) for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")]
+                   + [float(o.pop("ric_alg", -1))])
     mode = MODES[o.pop("mode", "speed")]
     it = int(o.pop("iter_max", 15))
     ws = int(o.pop("warm_start", 0))
@@ -275,15 +276,17 @@ class RtiStepC:
             raise RuntimeError("creating the C RTI step failed")
         self._h = ctypes.c_void_p(h)
 
-    def bind(self, w, lam, p, v0, w_next, lam_next, info, grad):
-        """A function without arguments: one step on these fixed arrays (``v0`` a 1-element array)."""
+    def bind(self, w, lam, p, v0, w_next, lam_next, info, grad, extra=None):
+        """A function without arguments: one step on these fixed arrays (``v0`` a 1-element array; ``extra``,
+        2 entries: [1 if w_next and lam_next are finite else 0, largest slack of w_next])."""
         fn = self.lib.ecocacc_rti_step
         h = self._h
-        pw, pl, pp, pwn, pln, pi, pg = (_ptr(a) for a in (w, lam, p, w_next, lam_next, info, grad))
-        self._bound = (w, lam, p, v0, w_next, lam_next, info, grad)
+        extra = np.zeros(2) if extra is None else extra
+        pw, pl, pp, pwn, pln, pi, pg, pe = (_ptr(a) for a in (w, lam, p, w_next, lam_next, info, grad, extra))
+        self._bound = (w, lam, p, v0, w_next, lam_next, info, grad, extra)
 
         def step():
-            return fn(h, pw, pl, pp, v0[0], pwn, pln, pi, pg)
+            return fn(h, pw, pl, pp, v0[0], pwn, pln, pi, pg, pe)
 
         return step
 

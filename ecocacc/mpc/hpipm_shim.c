@@ -45,7 +45,7 @@ typedef struct {
 static size_t align64(size_t n) { return (n + 63) & ~(size_t)63; }
 
 /* options: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, warm_start, itref_corr_max (<0: default),
- * tolerances tol[4] = stat, eq, ineq, comp (<= 0: default). Box indices: idxbx/idxbu concatenated over stages. */
+ * tolerances tol[0..3] = stat, eq, ineq, comp (<= 0: default), tol[4] = Riccati algorithm (< 0: default). Box indices: idxbx/idxbu concatenated over stages. */
 void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, const int *nbu, const int *ng,
                            const int *ns, const int *idxbx_all, const int *idxbu_all, int mode, int iter_max, int warm_start,
                            int itref_corr_max, const double *tol) {
@@ -99,6 +99,7 @@ void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, 
         if (tol[1] > 0) { t = tol[1]; d_ocp_qp_ipm_arg_set_tol_eq(&t, &s->arg); }
         if (tol[2] > 0) { t = tol[2]; d_ocp_qp_ipm_arg_set_tol_ineq(&t, &s->arg); }
         if (tol[3] > 0) { t = tol[3]; d_ocp_qp_ipm_arg_set_tol_comp(&t, &s->arg); }
+        if (tol[4] >= 0) { int v = (int)tol[4]; d_ocp_qp_ipm_arg_set_ric_alg(&v, &s->arg); }   /* 0 classical, 1 square root */
     }
     size_t ws_size = d_ocp_qp_ipm_ws_memsize(&s->dim, &s->arg);
     void *ws_mem = malloc(ws_size + 64);
@@ -283,7 +284,7 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
      * = a − σg <= ub, same a) and rows jr+2, jr+3 (σv); HPIPM gets one two-sided row per pair with HPIPM's own
      * slacks sl, su >= 0 (lb − sl <= a <= ub + su, linear cost zl = zu = the slack's) and σ' = sl + su: the same
      * QP (σ' needs to cover one side only, since lb < ub), with 2 inputs and 2 rows less per stage. */
-    r->soft = soft; r->js = js; r->jrow = jrow;
+    r->soft = soft; r->js = js; r->jrow = jrow;   /* js: also where extra[1] looks for the slacks */
     if (soft && (js != nu - 2 || jrow != ng - 4)) { free(r); return NULL; }   /* slacks last, their rows last */
     if (r->nst > NMAX_STAGE || r->ngs > NMAX_STAGE) { free(r); return NULL; }
     if (cfun_init(&r->stage, funs[0], funs[1]) || cfun_init(&r->kkt, funs[2], funs[3])
@@ -374,9 +375,10 @@ static void set_box(rti_t *r, int k, int n, const double *w, double v0c, double 
 }
 
 /* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.
- * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL. Returns HPIPM's status. */
+ * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL, extra = [1 if every entry of
+ * w_next and lam_next is finite else 0, the largest L1 slack of w_next]. Returns HPIPM's status. */
 int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *p, double v0, double *w_next,
-                     double *lam_next, double *info, double *gradL) {
+                     double *lam_next, double *info, double *gradL, double *extra) {
     rti_t *r = h;
     int N = r->N, nx = r->nx, nu = r->nu, nst = r->nst, ngs = r->ngs, nz = r->nz;
     const double *G = p, *VT = p + N + 1;
@@ -585,6 +587,15 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
         }
     }
     info[0] = viol; info[1] = stat; info[2] = dmax; info[3] = cost + cN;
+    double fin = 0.0, smax = -INFINITY;
+    for (int i = 0; i < nz; i++) fin += w_next[i] * 0.0;      /* NaN or inf anywhere: fin is NaN */
+    for (int i = 0; i < r->nga; i++) fin += lam_next[i] * 0.0;
+    for (int k = 0; k < N; k++)
+        for (int i = 0; i < 2; i++) {
+            double v = w_next[k * nst + nx + r->js + i];
+            smax = v > smax ? v : smax;
+        }
+    extra[0] = fin == 0.0 ? 1.0 : 0.0; extra[1] = smax;
     r->t_part[0] = t1 - t0; r->t_part[1] = t2 - t1; r->t_part[2] = t3 - t2; r->t_part[3] = cpu_s() - t3;
     return s->last_status;
 }

@@ -42,7 +42,13 @@ solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry.
 
 All of a step (stage functions mapped over the horizon, the QP, the KKT residual of the
 new iterate) is one CasADi expression graph, and the stage functions are compiled once
-(:mod:`.codecache`), so a step is one call into C.
+(:mod:`.codecache`), so a step is one call into C. By default (``QP_INTERFACE = "direct"``) the
+same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
+functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
+created once per controller, the two L1 slacks as HPIPM's own soft constraints (``HPIPM_SOFT``:
+the same QP with two inputs and two rows less per stage), the multiplier correction and the KKT
+check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
 the largest violation of the rows and bounds (scaled units) and of the stationarity
@@ -364,7 +370,8 @@ class RtiOcp:
             lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
             ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
-                     "hpipm": dict(HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS),
+                     "hpipm": {k: v for k, v in (HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS).items()
+                               if k != "ric_alg"},   # the C step's only (hpipm_direct._options)
                      "error_on_fail": False, "inf": HPIPM_INF_SHIFTED if shift is not None else HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
             qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
@@ -419,6 +426,8 @@ class RtiOcp:
             for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
                 buf.set_res(i, memoryview(a))
         self.direct = False
+        self.step_extra = np.zeros(2)   # C step: [new iterate finite (1/0), its largest slack]
+        self._accepted_slack = None
         if compile_code and QP_INTERFACE == "direct":
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
             lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0]: set in the C step
@@ -457,7 +466,7 @@ class RtiOcp:
                           "using CasADi's hpipm plugin", RuntimeWarning, stacklevel=3)
             return
         bufs = (self._w_in, self._lam_in, self._p, self._v0, self.w_out, self.lam_out, self.info,
-                self.grad_lagrangian)
+                self.grad_lagrangian, self.step_extra)
         if plain is not None and HPIPM_SOFT:
             # HPIPM's speed mode stops at its minimum step on some soft-constrained shifted QPs that it solves with the
             # slacks as inputs (10 of highway1's first 150 steps): that QP is the first retry, then the unshifted one
@@ -520,6 +529,7 @@ class RtiOcp:
                      sigma_v: np.ndarray, lam_dyn: np.ndarray | None = None) -> None:
         """Load a full solution (physical units: v, s of N+1 samples, u (N, nu), slacks of samples 1..N)."""
         w = self.w = np.zeros(self.nz)   # a new array: plans may hold the previous one
+        self._accepted_slack = None
         w[self.iv] = np.asarray(v, float) / self.x_scale[0]
         w[self.is_] = (np.asarray(s, float) - float(s[0])) / self.x_scale[1]
         w[self.iu] = np.asarray(u, float).reshape(self.N, self.nu) / self.u_scale
@@ -597,6 +607,7 @@ class RtiOcp:
         self.w = self.w_out.copy()
         if self.direct:   # the C steps write into fixed arrays
             np.copyto(self.lam, self.lam_out)
+            self._accepted_slack = float(self.step_extra[1])
             return
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
@@ -622,7 +633,15 @@ class RtiOcp:
         return z[:, self.nx + self.nu], z[:, self.nx + self.nu + 1]
 
     def max_slack(self, w=None) -> float:
+        if w is None and self._accepted_slack is not None:   # the C step computed it for the accepted iterate
+            return self._accepted_slack
         return float(self._stages(w)[:, self.nx + self.nu:].max())
+
+    def out_finite(self) -> bool:
+        """Every entry of the last step's new iterate and multipliers finite."""
+        if self.direct:
+            return self.step_extra[0] == 1.0
+        return bool(np.isfinite(self.w_out.sum() + self.lam_out.sum()))
 
     def state(self, k: int, w=None) -> np.ndarray:
         w = self.w if w is None else w
