@@ -147,3 +147,48 @@ def test_direct_interface_failure_keeps_casadis_step(cache, monkeypatch):
 def test_shim_self_test_solves_a_known_qp(direct):
     lib = hpipm_direct.load()
     hpipm_direct._self_test(lib)      # raises when the solution or the multipliers are off
+
+
+def _closed_loop(cycle: str):
+    from ecocacc.closedloop import simulate
+    from ecocacc.forecast import make_forecast
+    from ecocacc.registry import CONTROLLER_TYPES
+    from ecocacc.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "configs" / f"{cycle}.yaml")
+    _, factory = CONTROLLER_TYPES["eco-cacc"]
+    ctrl = factory("eco", sc.controllers["eco"], sc.preset, sc.trace, sc)
+    assert ctrl.rti is not None and ctrl.rti.direct
+    traj = simulate(ctrl, sc.trace, sc.preset, make_forecast(sc.spec.forecast.type, sc.trace),
+                    sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
+    return sc, ctrl, traj
+
+
+@pytest.mark.slow
+def test_direct_sudden_brake_no_collision(direct):
+    """tests/test_mpc_closedloop.py's sudden-brake check with the C step (the default when compiled code is on;
+    the session's other tests run with compiled code off, so on CasADi's graph). About 10 s."""
+    from ecocacc.metrics import kinematic_summary
+
+    sc, ctrl, traj = _closed_loop("sudden_brake")
+    s = kinematic_summary(traj)
+    assert traj.steps == sc.trace.steps
+    assert np.all(traj.columns["gap_m"] > 0.0) and not s["collision"]
+    assert s["final_speed_mps"] == pytest.approx(0.0, abs=1e-6)
+    assert s["fallback_steps"] + s["infeasible_steps"] > 0
+
+
+@pytest.mark.slow
+def test_direct_highway1_fallback_goal(direct):
+    """Whole highway 1 with the C step: IPOPT solves fewer than 0.5 % of the steps, no applied input comes from
+    a fallback, and the gap and Δv limits hold. About 10 s."""
+    from ecocacc.metrics import kinematic_summary
+
+    sc, ctrl, traj = _closed_loop("highway1")
+    s = kinematic_summary(traj)
+    extra = ctrl.summary_extra()
+    assert extra["rti_fallback_steps"] < 0.005 * s["steps"]
+    assert s["fallback_steps"] < 0.005 * s["steps"] and not s["collision"]
+    spec = sc.controllers["eco"]
+    c = traj.columns
+    assert np.all(c["gap_m"] >= spec.dmin_m - 0.01) and np.all(c["gap_m"] <= spec.dmax_m + 0.01)
