@@ -89,19 +89,25 @@ def main(argv=None) -> int:
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
         # rti:noshift = the RTI without its curvature shift; rti:conic = CasADi's conic('hpipm') instead of the C
-        # step; rti:it=8 / rti:mode=speed_abs = HPIPM options of the (shifted) step; variants joined by '+'
+        # step; rti:hard = the C step with the slacks as QP inputs; rti:it=8 / rti:mode=speed_abs = HPIPM options of the (shifted) step; variants joined by '+'
         solver, _, variant = solver.partition(":")
         spec = base_spec.replace(solver=solver, jit=jit, horizon_s=horizon)
         t_build = time.perf_counter()
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
-                                                      "HPIPM_OPTIONS")}
+                                                      "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
                 rti_module.CURVATURE_SHIFT = False
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
+            elif v == "hard":   # the C step with the slacks as QP inputs (no HPIPM soft constraints)
+                rti_module.HPIPM_SOFT = False
+            elif v == "soft":   # the C step with HPIPM's soft constraints for the slacks
+                rti_module.HPIPM_SOFT = True
+            elif v == "prune":  # the C step boxing only the variables with a finite bound
+                rti_module.HPIPM_BOX_ALL = False
             elif v.startswith("it="):
                 opts["iter_max"] = int(v[3:])
             elif v.startswith("mode="):

@@ -86,7 +86,7 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
 
 def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     """150 steps of highway 1 (evaluator power model, N = 100): the C step and CasADi's graph give the same
-    trajectory (energy to 1e-5 relative, speeds to 5 mm/s: HPIPM mostly stops at its iteration limit, where the soft-constraint form of the same QP moves its iterate a little) and the same counters."""
+    trajectory (energy to 1e-5 relative, speeds to 5 mm/s: HPIPM mostly stops at its iteration limit, where a 1e-9 difference of the QP data moves its iterate a little) and the same counters."""
     from ecocacc.closedloop import simulate
     from ecocacc.forecast import make_forecast
     from ecocacc.metrics import kinematic_summary
@@ -112,8 +112,8 @@ def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
                         sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
         out[mode] = (kinematic_summary(traj, controller_model(ctrl))["model_energy_kWh"], ctrl.summary_extra(),
                      traj.columns["ego_speed_mps"])
-    # the C step's soft-constrained QP is retried (with the slacks as inputs) more often than CasADi's: only
-    # the unshifted-retry counter may differ; no step more goes to IPOPT
+    # with HPIPM's soft constraints (rti.HPIPM_SOFT, off by default) the C step is retried more often than
+    # CasADi's: only the unshifted-retry counter may differ; no step more goes to IPOPT
     c_counts, casadi_counts = dict(out["1"][1]), dict(out["0"][1])
     assert c_counts.pop("rti_unshifted_steps") <= 20 and casadi_counts.pop("rti_unshifted_steps") <= 20
     assert c_counts == casadi_counts

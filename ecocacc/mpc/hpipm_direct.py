@@ -202,7 +202,7 @@ def _declare_rti(lib) -> None:
     vp = ctypes.c_void_p
     lib.ecocacc_rti_create.restype = vp
     lib.ecocacc_rti_create.argtypes = ([ctypes.c_int] * 5 + [_ip, _ip, ctypes.c_int, _ip, _ip, _dp, _dp]
-                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 5
+                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 6
                                        + [ctypes.c_int] * 4 + [_dp])
     lib.ecocacc_rti_step.restype = ctypes.c_int
     lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp, _dp]
@@ -255,7 +255,7 @@ class RtiStepC:
     """
 
     def __init__(self, lib, N, nx, nu, ng, hsp, jsp, lbw, ubw, v0_lo, v0_hi, v0_scale, inf, mu, funs, shifted,
-                 options, masks=False, soft=False):
+                 options, masks=False, soft=False, box_all=True):
         self.lib = lib
         self._libs, ptrs = [], []
         for f in funs:
@@ -271,7 +271,8 @@ class RtiStepC:
         h = lib.ecocacc_rti_create(N, nx, nu, ng, len(hr), _ptr(hr, _ip), _ptr(hc, _ip), len(jr), _ptr(jr, _ip),
                                    _ptr(jc, _ip), _ptr(self._keep[4]), _ptr(self._keep[5]), float(v0_lo),
                                    float(v0_hi), float(v0_scale), float(inf), float(mu), self._ptrs, int(shifted),
-                                   int(masks), int(soft), nu - 2, ng - 4, mode, it, ws, itref, _ptr(tol))
+                                   int(masks), int(box_all), int(soft), nu - 2, ng - 4, mode, it, ws, itref,
+                                   _ptr(tol))
         if not h:
             raise RuntimeError("creating the C RTI step failed")
         self._h = ctypes.c_void_p(h)

@@ -272,7 +272,7 @@ static double cpu_s(void) {
 void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
                          const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
                          double v0_hi, double v0_scale, double inf, double mu, void **funs, int shifted,
-                         int use_masks, int soft, int js, int jrow, int mode, int iter_max, int warm_start,
+                         int use_masks, int box_all, int soft, int js, int jrow, int mode, int iter_max, int warm_start,
                          int itref_corr_max, const double *tol) {
     rti_t *r = calloc(1, sizeof(rti_t));
     if (!r) return NULL;
@@ -319,7 +319,8 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
         for (int i = 0; i < nx + (k < N ? nu : 0); i++) {
             int o = k * r->nst + i;
             /* a box on the variables with a finite bound (x0 always: fixed to the measurement) */
-            r->boxed[o] = ((k == 0 && i < nx) || isfinite(lbw[o]) || isfinite(ubw[o]))
+            /* box_all: every variable, infinite bounds at +-inf (as CasADi's plugin gives HPIPM the QP) */
+            r->boxed[o] = (box_all || (k == 0 && i < nx) || isfinite(lbw[o]) || isfinite(ubw[o]))
                           && !(r->soft && i >= nx + r->js && i < nx + r->js + 2);   /* soft: slacks are HPIPM's */
             if (!r->boxed[o]) continue;
             if (i < nx) { ibx[ox++] = i; nbx[k]++; } else { ibu[ou++] = i - nx; nbu[k]++; }

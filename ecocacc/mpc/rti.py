@@ -45,9 +45,8 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 (:mod:`.codecache`), so a step is one call into C. By default (``QP_INTERFACE = "direct"``) the
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
-created once per controller, the two L1 slacks as HPIPM's own soft constraints (``HPIPM_SOFT``:
-the same QP with two inputs and two rows less per stage), the multiplier correction and the KKT
-check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
+soft constraints, ``HPIPM_SOFT``, are an option), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
@@ -83,8 +82,14 @@ CURVATURE_SHIFT = True   # only for one-input models (see _build)
 # "direct": each step is one C call (hpipm_shim.c: the compiled stage functions, the shift, HPIPM with its
 # workspace created once, the KKT check); "conic": the CasADi graph with conic('hpipm') (also the fallback)
 QP_INTERFACE = "direct"
+# DIRECT_NOTE (N = 100; mpc/README.md "The step in C"): the C step solves CasADi's QP as the plugin gives it to
+# HPIPM (HPIPM_BOX_ALL) and agrees with the graph to 2e-10 (step); highway1 step 150 1.7 ms against 1.8-2.7 ms
+# through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
+# stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
+# highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
 HPIPM_MASKS = False  # direct: infinite bounds masked out of the QP instead of ±HPIPM_INF (see HPIPM_NOTE)
-HPIPM_SOFT = True    # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create)
+HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
+HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
@@ -447,7 +452,7 @@ class RtiOcp:
         m = self.model
         common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
                       lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
-                      mu=SHIFT_MU, masks=HPIPM_MASKS, soft=HPIPM_SOFT)
+                      mu=SHIFT_MU, masks=HPIPM_MASKS, soft=HPIPM_SOFT, box_all=HPIPM_BOX_ALL)
         try:
             if self.shifted:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
