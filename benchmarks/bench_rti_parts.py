@@ -93,7 +93,9 @@ def main(argv=None) -> int:
     t_step = cpu_ms(rti._eval)
     print(f"  whole RTI step (one call)       {t_step:7.3f}   ({'C step, hpipm_shim.c' if rti.direct else 'CasADi graph'})")
     if rti.direct:   # the C step's own timers (thread CPU), median over 200 calls, and HPIPM's iterations
-        labels = ("main (shifted, soft)", "unshifted (robust)", "convex (robust)", "shifted, slacks as inputs")
+        soft = rti_module.HPIPM_SOFT
+        labels = ("main (shifted" + (", soft)" if soft else ")"), "unshifted (robust)", "convex (robust)",
+                  "shifted, slacks as inputs")
         bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(),
                 rti.grad_lagrangian.copy())
         for label, c_step in zip(labels, rti._c_steps):
@@ -112,7 +114,7 @@ def main(argv=None) -> int:
         rti._w_in[:], rti._lam_in[:] = w, lam
     if rti.shifted:
         print(f"  whole step retry (unshifted)    {cpu_ms(rti._eval_p):7.3f}"
-              + ("   (C: shifted with the slacks as inputs first)" if rti.direct else ""))
+              + ("   (C: shifted with the slacks as inputs first)" if rti.direct and rti_module.HPIPM_SOFT else ""))
     if rti.direct:   # the same step through CasADi's graph (conic('hpipm'), allocation per call)
         buf, ev = rti.step_fun.buffer()
         outs = [np.zeros(a.size) for a in (rti.w_out, rti.lam_out, rti.info, rti.grad_lagrangian)]
