@@ -42,7 +42,12 @@ solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry.
 
 All of a step (stage functions mapped over the horizon, the QP, the KKT residual of the
 new iterate) is one CasADi expression graph, and the stage functions are compiled once
-(:mod:`.codecache`), so a step is one call into C.
+(:mod:`.codecache`), so a step is one call into C. By default (``QP_INTERFACE = "direct"``) the
+same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
+functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
+created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
+soft constraints, ``HPIPM_SOFT``, are an option), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
 the largest violation of the rows and bounds (scaled units) and of the stationarity
@@ -74,6 +79,17 @@ HPIPM_INF = 1e8     # what HPIPM gets for an infinite bound (scaled units)
 # The curvature shift (SHIFT_NOTE): with it the QP goes to HPIPM's cheaper "speed" mode with these options;
 # the unshifted QP in "robust" mode (HPIPM_OPTIONS) is the retry of a shifted step that fails the KKT check.
 CURVATURE_SHIFT = True   # only for one-input models (see _build)
+# "direct": each step is one C call (hpipm_shim.c: the compiled stage functions, the shift, HPIPM with its
+# workspace created once, the KKT check); "conic": the CasADi graph with conic('hpipm') (also the fallback)
+QP_INTERFACE = "direct"
+# DIRECT_NOTE (N = 100; mpc/README.md "The step in C"): the C step solves CasADi's QP as the plugin gives it to
+# HPIPM (HPIPM_BOX_ALL) and agrees with the graph to 2e-10 (step); highway1 step 150 1.7 ms against 1.8-2.7 ms
+# through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
+# stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
+# highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
+HPIPM_MASKS = False  # direct: infinite bounds masked out of the QP instead of ±HPIPM_INF (see HPIPM_NOTE)
+HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
+HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
@@ -282,6 +298,7 @@ class RtiOcp:
         self.shifted = CURVATURE_SHIFT and self.nu == 1 and STAGE_HESSIAN == "exact"
         shift = self._shift_function() if self.shifted else None
         self.shift_tol_du = SHIFT_TOL_DU
+        raw = {"stage": stage, "kkt": stage_kkt, "term": term, "stage_c": stage_c, "term_c": term_c, "shift": shift}
         if compile_code:
             label = "the Eco-CACC RTI stage functions"
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
@@ -358,7 +375,8 @@ class RtiOcp:
             lbw_m = MX(DMfix(lbw_c)) + DMfix(sel) * v0c
             ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
-                     "hpipm": dict(HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS),
+                     "hpipm": {k: v for k, v in (HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS).items()
+                               if k != "ric_alg"},   # the C step's only (hpipm_direct._options)
                      "error_on_fail": False, "inf": HPIPM_INF_SHIFTED if shift is not None else HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
             qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
@@ -412,6 +430,73 @@ class RtiOcp:
                 buf.set_arg(i, memoryview(a))
             for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
                 buf.set_res(i, memoryview(a))
+        self.direct = False
+        self.step_extra = np.zeros(2)   # C step: [new iterate finite (1/0), its largest slack]
+        self._accepted_slack = None
+        if compile_code and QP_INTERFACE == "direct":
+            lbw_c, ubw_c = lbw.copy(), ubw.copy()
+            lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0]: set in the C step
+            self._build_direct(raw, lbw_c, ubw_c)
+
+    def _build_direct(self, raw: dict, lbw_c: np.ndarray, ubw_c: np.ndarray) -> None:
+        """The step functions as one C call each (:mod:`.hpipm_direct`), the same computation as the CasADi
+        graphs above; on any failure (no compiler or HPIPM headers, uncompiled stage functions, a failed
+        self-test) a one-line warning and the CasADi graphs stay in use."""
+        import warnings
+
+        from . import hpipm_direct as hd
+
+        lib = hd.load()
+        if lib is None:
+            return
+        m = self.model
+        common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
+                      lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
+                      mu=SHIFT_MU, masks=HPIPM_MASKS, soft=HPIPM_SOFT, box_all=HPIPM_BOX_ALL)
+        try:
+            if self.shifted:
+                main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
+                                   funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]],
+                                   options=HPIPM_OPTIONS_SHIFTED)
+                plain = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                    funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
+            else:
+                main = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                   funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
+                plain = None
+            convex = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
+                                 funs=[raw["stage_c"], raw["kkt"], raw["term_c"]], options=HPIPM_OPTIONS)
+        except Exception as exc:  # noqa: BLE001 - any failure: the CasADi graphs
+            warnings.warn(f"ecocacc: direct HPIPM step unavailable ({str(exc).strip().splitlines()[-1][:160]}); "
+                          "using CasADi's hpipm plugin", RuntimeWarning, stacklevel=3)
+            return
+        bufs = (self._w_in, self._lam_in, self._p, self._v0, self.w_out, self.lam_out, self.info,
+                self.grad_lagrangian, self.step_extra)
+        if plain is not None and HPIPM_SOFT:
+            # HPIPM's speed mode stops at its minimum step on some soft-constrained shifted QPs that it solves with the
+            # slacks as inputs (10 of highway1's first 150 steps): that QP is the first retry, then the unshifted one
+            hard = hd.RtiStepC(lib, **dict(common, soft=False), inf=HPIPM_INF_SHIFTED, shifted=True,
+                               funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]],
+                               options=HPIPM_OPTIONS_SHIFTED)
+        else:
+            hard = None
+        self._c_steps = (main, plain, convex, hard)
+        self._c_args = (lib, common, raw)   # diagnostics (benchmarks/bench_rti_parts.py): more C steps alike
+        self._eval = main.bind(*bufs)
+        self._eval_c = convex.bind(*bufs)
+        if plain is not None:
+            self._eval_p = plain.bind(*bufs)
+        if hard is not None:
+            hard_step, plain_step, info, spec = hard.bind(*bufs), self._eval_p, self.info, self.spec
+
+            def retry():   # the shifted QP with the slacks as inputs; if its step fails the check, the unshifted QP
+                status = hard_step()
+                if info[0] <= spec.rti_tol_pr and info[1] <= spec.rti_tol_du and np.isfinite(info).all():
+                    return status
+                return plain_step()
+
+            self._eval_p = retry
+        self.direct = True
 
     def _index_arrays(self) -> None:
         """Index arrays of the layout and of the shift by 1..N stages (computed once)."""
@@ -449,6 +534,7 @@ class RtiOcp:
                      sigma_v: np.ndarray, lam_dyn: np.ndarray | None = None) -> None:
         """Load a full solution (physical units: v, s of N+1 samples, u (N, nu), slacks of samples 1..N)."""
         w = self.w = np.zeros(self.nz)   # a new array: plans may hold the previous one
+        self._accepted_slack = None
         w[self.iv] = np.asarray(v, float) / self.x_scale[0]
         w[self.is_] = (np.asarray(s, float) - float(s[0])) / self.x_scale[1]
         w[self.iu] = np.asarray(u, float).reshape(self.N, self.nu) / self.u_scale
@@ -510,7 +596,8 @@ class RtiOcp:
 
     def retry_plain(self) -> np.ndarray:
         """The same step again (same starting point and data) without the curvature shift, HPIPM in its
-        robust mode on the exact stage blocks (the RTI's step before the shift)."""
+        robust mode on the exact stage blocks (the RTI's step before the shift). With the C step and HPIPM's
+        soft constraints (``HPIPM_SOFT``), first the shifted QP with the slacks as inputs, then that."""
         self._eval_p()
         return self.info
 
@@ -523,6 +610,10 @@ class RtiOcp:
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
         self.w = self.w_out.copy()
+        if self.direct:   # the C steps write into fixed arrays
+            np.copyto(self.lam, self.lam_out)
+            self._accepted_slack = float(self.step_extra[1])
+            return
         self.lam, self.lam_out = self.lam_out, self.lam
         self._buf.set_res(1, memoryview(self.lam_out))
         self._buf_c.set_res(1, memoryview(self.lam_out))
@@ -547,7 +638,15 @@ class RtiOcp:
         return z[:, self.nx + self.nu], z[:, self.nx + self.nu + 1]
 
     def max_slack(self, w=None) -> float:
+        if w is None and self._accepted_slack is not None:   # the C step computed it for the accepted iterate
+            return self._accepted_slack
         return float(self._stages(w)[:, self.nx + self.nu:].max())
+
+    def out_finite(self) -> bool:
+        """Every entry of the last step's new iterate and multipliers finite."""
+        if self.direct:
+            return self.step_extra[0] == 1.0
+        return bool(np.isfinite(self.w_out.sum() + self.lam_out.sum()))
 
     def state(self, k: int, w=None) -> np.ndarray:
         w = self.w if w is None else w
