@@ -39,6 +39,9 @@ VARIANTS: dict[str, dict] = {
     "ipopt-w200": {"solver": "ipopt", "window_s": 200.0, "stride_s": 150.0},
     # windowed at every length (also the 200 s piece)
     "ipopt-w100-always": {"solver": "ipopt", "direct_up_to_s": 0.0},
+    # the method before the window retry and the warm-started, capped whole-trace solve: windows with the
+    # full max_iter and no retry, the whole trace from the stitched primal plan only, up to max_iter
+    "ipopt-before": {"solver": "ipopt", "window_max_iter": None, "warm_duals": False, "polish_max_iter": None},
     "fatrop": {"solver": "fatrop"},                    # structure-exploiting interior point, same NLP and windows
     # one solve of the whole trace from the baseline's trajectory (the previous method; slow on long traces)
     "ipopt-direct": {"solver": "ipopt", "window_s": None},
@@ -150,7 +153,8 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
         work = 0
     dt = time.perf_counter() - t0
     dur = tr.duration_s
-    win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, whole {plan.iterations} it)"
+    win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, "
+           f"{plan.extra.get('window_retries', 0)} retried, whole {plan.iterations} it)"
            if plan is not None and "windows" in plan.extra else "")
     print(f"{cfg:6s} {dur:6.0f} s {where:>11s} {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
           f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  "

@@ -178,6 +178,10 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
     assert win.iterations < direct.iterations
+    # started from the windows' multipliers too, the whole-trace solve needs fewer iterations (measured 9 vs 20)
+    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
+    assert primal.success and win.iterations < primal.iterations
+    assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
     assert win.cost_J == pytest.approx(direct.cost_J, rel=1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
 
@@ -188,7 +192,8 @@ def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkey
     monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
     plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0, direct_up_to_s=0.0)
     assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
-    assert "end_gap_price_J_per_m" not in plan.extra
+    # the end-state prices are the last window's (its plan is the stitched plan's last piece)
+    assert np.isfinite(plan.extra["end_gap_price_J_per_m"]) and np.isfinite(plan.extra["end_speed_price_J_per_mps"])
     assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
     assert 2.0 <= plan.gap_m.min() and plan.gap_m.max() <= 20.0 and np.isfinite(plan.cost_J)
     # the stitched pieces join: the model's step from each planned state with the planned input

@@ -64,9 +64,21 @@ COMPILE_MIN_INTERVALS = 1000
 WINDOW_S = 100.0
 STRIDE_S = 75.0
 DIRECT_UP_TO_S = 300.0
+# a window's first attempt (from the previous plan's overlap) gets this many iterations, then it is retried
+# from the guess (the baseline's run) with the full max_iter (benchmarks/bench_optimum.py: windows that
+# converge take 40-200 iterations)
+WINDOW_MAX_ITER = 250
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
+# the whole-trace solve starts from the windows' multipliers too (IPOPT: udds 765 s 22 iterations instead of
+# 30 from the primal plan alone) and gets at most this many iterations; if it does not converge in them, the
+# stitched plan is tracked (within 0.004 % of the whole-trace optimum on udds 765 s). Before, an unlucky
+# start could take 700 iterations (udds, 518 s).
+POLISH_MAX_ITER = 100
+WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+                     "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                     "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
 
 @dataclass
@@ -85,6 +97,8 @@ class FullInfoPlan:
     message: str = ""
     extra: dict = field(default_factory=dict)
     inputs: np.ndarray | None = None
+    primal_dual: dict | None = None
+    """The solver's x, lam_x, lam_g (stage-ordered, as :func:`solve_once` lays them out), for a warm start."""
 
 
 def _guess_arrays(model, VT, v0_mps, gap0_m, guess):
@@ -171,7 +185,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     end_state: tuple[float, float] | None = None, solver: str = "ipopt",
                     solver_options: dict | None = None, on_iteration=None,
                     window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
-                    direct_up_to_s: float = DIRECT_UP_TO_S) -> FullInfoPlan:
+                    direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
+                    warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
@@ -197,21 +212,37 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                           solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
     t0 = time.perf_counter()
     vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)   # fresh arrays: the windows write into them
+    vb, db, ub = vg.copy(), dg.copy(), ug.copy()                      # the guess itself, for a window's retry
+    args_win = args[:5] + (min(max_iter, window_max_iter or max_iter),) + args[6:]
+    retries = 0
     starts = list(range(0, N, S))
     starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
     win_iters, win_work, win_time, ok_all, max_slack_windows = 0, 0, 0.0, True, 0.0
     va, ga = float(v0_mps), float(gap0_m)
+    last_prices = {}
+    warm = None   # the windows' primal-dual solutions, stitched in the whole trace's layout
     for i, a in enumerate(starts):
         last = i == len(starts) - 1
         b = N if last else min(a + W, N)
         end = end_state if last else (float(vg[b]), float(dg[b]))
         sub = {"speed_mps": vg[a:b + 1], "gap_m": dg[a:b + 1], "inputs": ug[a:b]}
-        plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args, guess=sub, end_state=end, solver=solver,
-                          solver_options=solver_options,
+        plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args_win, guess=sub, end_state=end,
+                          solver=solver, solver_options=solver_options,
                           on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}"))
         win_iters += plan.iterations
         win_work += plan.iterations * (b - a)
         win_time += plan.solve_time_s
+        if not plan.success and a > 0 and window_max_iter:
+            # a start on the previous plan's overlap can stall IPOPT (udds 225-325 s: 1000 iterations from
+            # the plan's 2.005 m gap, 95 from the baseline's trajectory): retry from the guess itself
+            retries += 1
+            sub = {"speed_mps": vb[a:b + 1], "gap_m": db[a:b + 1], "inputs": ub[a:b]}
+            plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args, guess=sub, end_state=end,
+                              solver=solver, solver_options=solver_options,
+                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}, retry"))
+            win_iters += plan.iterations
+            win_work += plan.iterations * (b - a)
+            win_time += plan.solve_time_s
         if not plan.success:
             ok_all = False
             break
@@ -220,17 +251,25 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         # window's guess for its overlap with this one
         keep = (b - a) if last else S
         vg[a:b + 1], dg[a:b + 1], ug[a:b] = plan.speed_mps, plan.gap_m, plan.inputs
+        warm = _stitch_primal_dual(warm, plan.primal_dual, a, b - a, keep, N, last)
+        if last:
+            last_prices = {k: v for k, v in plan.extra.items() if k.startswith("end_")}
         va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
-               "window_interval_iterations": int(win_work),
+               "window_interval_iterations": int(win_work), "window_retries": retries,
                "windows_ok": bool(ok_all)}
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
-        opts = {**WARM_OPTIONS.get(solver, {}), **(solver_options or {})}
+        use_duals = warm_duals and solver == "ipopt" and warm is not None
+        opts = {**({"max_iter": min(max_iter, polish_max_iter)} if polish_max_iter else {}),
+                **WARM_OPTIONS.get(solver, {}), **(WARM_DUAL_OPTIONS if use_duals else {}), **(solver_options or {})}
+        if not use_duals:
+            warm = None
     else:
-        start, opts = guess, solver_options
+        start, opts, warm = guess, solver_options, None
     plan = solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=start, end_state=end_state, solver=solver,
-                      solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"))
+                      solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"),
+                      warm=None if warm is None else {k: warm[k] for k in ("x", "lam_x", "lam_g")})
     if ok_all and not plan.success:
         # the stitched plan is feasible (each piece a converged window, joined where the next one
         # started) and near the optimum: better to track it than to drive the fallback law
@@ -241,12 +280,53 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         plan = FullInfoPlan(True, f"Stitched_Windows (whole trace: {failed.status})", failed.iterations,
                             failed.solve_time_s, cost, vg, dg, torque, brake, max_slack_windows,
                             failed.message, inputs=ug,
-                            extra={k: v for k, v in failed.extra.items() if not k.startswith("end_")})
+                            extra={**{k: v for k, v in failed.extra.items() if not k.startswith("end_")},
+                                   # the end-state prices of the last window: the stitched plan's
+                                   # last piece is that window's plan
+                                   **last_prices})
     plan.extra.update(windows)
     plan.solve_time_s = time.perf_counter() - t0
     plan.message += (f"; started from {len(starts)} windows of {window_s:g} s ({win_iters} iterations, "
                      f"{win_time:.1f} s)" if ok_all else f"; a window failed ({windows}), started from the guess")
     return plan
+
+
+def _row0(k: int, nr: int) -> int:
+    """First constraint row of stage k in :func:`solve_once`'s layout (stage 0 has two initial-state rows more)."""
+    return 0 if k == 0 else nr + 2 + (k - 1) * nr
+
+
+def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep: int, N: int,
+                        last: bool) -> dict | None:
+    """Copy stages [0, keep) of a window's primal-dual solution (window of n intervals from stage a)
+    into the whole trace's vectors (``warm``, made on the first call); the last window also gives the
+    terminal stage and the end rows. None when a window has no primal-dual record."""
+    if pd is None:
+        return None
+    nw, nr = pd["nw"], pd["nr"]
+    if warm is None:
+        if a != 0:
+            return None
+        ng = _row0(N, nr) + 4 + (2 if pd["end_rows"] else 0)
+        warm = {"x": np.zeros(nw * N + 4), "lam_x": np.zeros(nw * N + 4), "lam_g": np.zeros(ng)}
+    x, lx, lg = pd["x"], pd["lam_x"], pd["lam_g"]
+    warm["x"][a * nw:(a + keep) * nw] = x[:keep * nw]
+    warm["lam_x"][a * nw:(a + keep) * nw] = lx[:keep * nw]
+    r = _row0(a, nr)
+    warm["lam_g"][r:r + nr] = lg[:nr]
+    if a == 0:
+        warm["lam_g"][nr:nr + 2] = lg[nr:nr + 2]
+    if keep > 1:
+        warm["lam_g"][_row0(a + 1, nr):_row0(a + keep, nr)] = lg[nr + 2:nr + 2 + (keep - 1) * nr]
+    if last:
+        warm["x"][nw * N:] = x[nw * n:]
+        warm["lam_x"][nw * N:] = lx[nw * n:]
+        t, tl = _row0(N, nr), _row0(n, nr)
+        m = len(warm["lam_g"]) - t
+        if len(lg) - tl != m:
+            return None
+        warm["lam_g"][t:] = lg[tl:]
+    return warm
 
 
 _COMPILED: dict = {}
@@ -288,7 +368,7 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                linear_solver: str = "mumps", guess: dict | None = None,
                end_state: tuple[float, float] | None = None, solver: str = "ipopt",
                solver_options: dict | None = None, on_iteration=None,
-               compile_functions: bool = True) -> FullInfoPlan:
+               compile_functions: bool = True, warm: dict | None = None) -> FullInfoPlan:
     """Solve the whole-trace NLP with ``model`` (a ControllerModel); never raises on solver failure.
 
     ``end_state``: (final speed m/s, final gap m) imposed as equalities, or None (free end).
@@ -302,6 +382,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     next iteration and is raised here, never returned as a result.
     ``compile_functions``: with IPOPT and at least ``COMPILE_MIN_INTERVALS`` intervals, use the
     compiled derivative functions (:func:`_compiled_derivatives`; off when the cache is off).
+    ``warm``: a primal-dual start {x, lam_x, lam_g} in this NLP's layout (:func:`solve_full_info`
+    stitches it from the windows); x then replaces the guess (its slacks included) and the
+    multipliers are passed to the solver (IPOPT uses them with ``warm_start_init_point``).
     """
     import casadi as ca
 
@@ -407,6 +490,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     Wg[0], Wg[1] = vg[:-1] / vs_, dg[:-1] / D_SCALE
     Wg[2:2 + nu] = (ug / us_).T
     x0 = np.concatenate([Wg.ravel(order="F"), [vg[-1] / vs_, dg[-1] / D_SCALE, 0.0, 0.0]])
+    if warm is not None:
+        x0 = np.asarray(warm["x"], float).copy()
     x0 = np.clip(x0, lbx, ubx)
 
     plugin, opts = solver_setup(solver, max_iter, tol, linear_solver, layout, solver_options)
@@ -430,7 +515,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
             opts = {**opts, **hit[1]}
         solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
         t_build = time.perf_counter() - t_build0
-        res = solver_fn(x0=x0, p=p_val, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        duals = {} if warm is None else {"lam_x0": warm["lam_x"], "lam_g0": warm["lam_g"]}
+        res = solver_fn(x0=x0, p=p_val, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **duals)
     except RuntimeError as exc:  # a plugin that raises instead of reporting (error_on_fail is False)
         fail = str(exc)
         t_build = time.perf_counter() - t_build0
@@ -470,7 +556,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     return FullInfoPlan(ok, status, iters, elapsed, cost, vs, gs, torque, brake, max_slack,
                         f"{plugin} {status}, {iters} iterations, {elapsed:.1f} s "
                         f"(build {t_build:.1f} s), {N} intervals, {len(xs)} variables",
-                        extra=extra, inputs=us)
+                        extra=extra, inputs=us,
+                        primal_dual={"x": xs, "lam_x": np.asarray(res["lam_x"]).ravel(), "lam_g": lam,
+                                     "nw": nw, "nr": nr, "end_rows": end_state is not None})
 
 
 class _IterationMonitor:
