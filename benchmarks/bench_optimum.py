@@ -42,6 +42,8 @@ VARIANTS: dict[str, dict] = {
     # the method before the window retry and the warm-started, capped whole-trace solve: windows with the
     # full max_iter and no retry, the whole trace from the stitched primal plan only, up to max_iter
     "ipopt-before": {"solver": "ipopt", "window_max_iter": None, "warm_duals": False, "polish_max_iter": None},
+    # every window started from the baseline's run (not from the previous plan's overlap)
+    "ipopt-wguess-base": {"solver": "ipopt", "window_guess": "baseline"},
     "fatrop": {"solver": "fatrop"},                    # structure-exploiting interior point, same NLP and windows
     # one solve of the whole trace from the baseline's trajectory (the previous method; slow on long traces)
     "ipopt-direct": {"solver": "ipopt", "window_s": None},

@@ -186,6 +186,17 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
 
 
+def test_a_window_that_stalls_is_retried_from_the_guess(stop_and_go):
+    """A window that IPOPT does not solve in ``window_max_iter`` iterations is solved again from the guess
+    with the whole ``max_iter`` (udds 225-325 s stalled from the previous plan's overlap), instead of
+    sending the whole trace back to one solve from the guess."""
+    plan = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, window_max_iter=3)
+    assert plan.success and plan.extra["windows_ok"] and plan.extra["window_retries"] == 2, plan.message
+    ref = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
+    assert ref.extra["window_retries"] == 0
+    assert plan.cost_J == pytest.approx(ref.cost_J, rel=1e-5)
+
+
 def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkeypatch):
     from ecocacc.optimum import nlp
 

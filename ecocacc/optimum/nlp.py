@@ -38,6 +38,13 @@ trace longer than 300 s is first solved in overlapping windows of 100 s (each st
 previous plan was 75 s in, ending in the baseline's state), and the whole-trace
 NLP then starts from the stitched plan with a small barrier parameter: 20-40
 iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
+Robustness: a window that IPOPT does not solve in ``WINDOW_MAX_ITER`` iterations from the previous
+plan's overlap is retried from the baseline's run (a start on the plan's gap at its lower bound
+stalled IPOPT for 1000 iterations on udds 225-325 s; before, one failed window sent the whole trace
+back to one solve from the baseline, 717 iterations and 500 s on udds). The whole-trace solve
+starts from the windows' primal-dual solution (``warm_start_init_point``) and is capped at
+``POLISH_MAX_ITER``; if it does not converge, the stitched plan is tracked (feasible, within a few
+1e-5 of the whole-trace optimum) with the last window's end-state prices.
 
 IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
 compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
@@ -186,7 +193,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     solver_options: dict | None = None, on_iteration=None,
                     window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
                     direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
-                    warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER) -> FullInfoPlan:
+                    warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER,
+                    window_guess: str = "plan") -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
@@ -196,6 +204,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
     close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
     and only has to settle the junctions, so its iterations do not grow with the trace.
+    ``window_max_iter``: a window's first attempt gets this many iterations, then it is retried from
+    ``guess`` (None: no retry). ``window_guess``: "plan" (default) starts a window from the previous
+    plan on its overlap, "baseline" from ``guess`` everywhere. ``warm_duals``: the whole-trace IPOPT
+    solve also starts from the windows' multipliers; ``polish_max_iter`` caps its iterations.
     If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
     fails after all windows converged, the stitched plan is returned (status
     ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
@@ -225,14 +237,15 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         last = i == len(starts) - 1
         b = N if last else min(a + W, N)
         end = end_state if last else (float(vg[b]), float(dg[b]))
-        sub = {"speed_mps": vg[a:b + 1], "gap_m": dg[a:b + 1], "inputs": ug[a:b]}
+        src = (vg, dg, ug) if window_guess == "plan" else (vb, db, ub)
+        sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
         plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args_win, guess=sub, end_state=end,
                           solver=solver, solver_options=solver_options,
                           on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}"))
         win_iters += plan.iterations
         win_work += plan.iterations * (b - a)
         win_time += plan.solve_time_s
-        if not plan.success and a > 0 and window_max_iter:
+        if not plan.success and window_max_iter and window_max_iter < max_iter:
             # a start on the previous plan's overlap can stall IPOPT (udds 225-325 s: 1000 iterations from
             # the plan's 2.005 m gap, 95 from the baseline's trajectory): retry from the guess itself
             retries += 1
