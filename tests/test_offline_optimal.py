@@ -369,6 +369,9 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
     opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
     base = res.scenario.baseline
     for o in opt:
+        print(f"{config} {o}: plan {s[o].get('optimum_plan_status')}, {s[o].get('optimum_plan_iterations')} "
+              f"iterations after {s[o].get('optimum_plan_window_iterations', 0)} in windows, "
+              f"{s[o].get('optimum_plan_solve_time_s', float('nan')):.1f} s; {1e3 * s[o]['energy_kWh']:.2f} Wh")
         assert s[o]["fallback_steps"] == 0
         assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
         assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
