@@ -178,8 +178,23 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
     assert win.iterations < direct.iterations
+    # started from the windows' multipliers too, the whole-trace solve needs fewer iterations (measured 9 vs 20)
+    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
+    assert primal.success and win.iterations < primal.iterations
+    assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
     assert win.cost_J == pytest.approx(direct.cost_J, rel=1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+
+
+def test_a_window_that_stalls_is_retried_from_the_guess(stop_and_go):
+    """A window that IPOPT does not solve in ``window_max_iter`` iterations is solved again from the guess
+    with the whole ``max_iter`` (udds 225-325 s stalled from the previous plan's overlap), instead of
+    sending the whole trace back to one solve from the guess."""
+    plan = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, window_max_iter=3)
+    assert plan.success and plan.extra["windows_ok"] and plan.extra["window_retries"] == 2, plan.message
+    ref = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
+    assert ref.extra["window_retries"] == 0
+    assert plan.cost_J == pytest.approx(ref.cost_J, rel=1e-5)
 
 
 def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkeypatch):
@@ -188,7 +203,8 @@ def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkey
     monkeypatch.setitem(nlp.WARM_OPTIONS, "ipopt", {"max_iter": 1})
     plan = _nlp(stop_and_go, window_s=15.0, stride_s=10.0, direct_up_to_s=0.0)
     assert plan.success and plan.status.startswith("Stitched_Windows (whole trace: Maximum_Iterations"), plan.status
-    assert "end_gap_price_J_per_m" not in plan.extra
+    # the end-state prices are the last window's (its plan is the stitched plan's last piece)
+    assert np.isfinite(plan.extra["end_gap_price_J_per_m"]) and np.isfinite(plan.extra["end_speed_price_J_per_mps"])
     assert plan.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and plan.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
     assert 2.0 <= plan.gap_m.min() and plan.gap_m.max() <= 20.0 and np.isfinite(plan.cost_J)
     # the stitched pieces join: the model's step from each planned state with the planned input
@@ -353,6 +369,9 @@ def test_optimum_is_a_bound_at_equal_end_state(config, bundled_runs):
     opt = [n for n, r in s.items() if r["type"] == "offline-optimal"]
     base = res.scenario.baseline
     for o in opt:
+        print(f"{config} {o}: plan {s[o].get('optimum_plan_status')}, {s[o].get('optimum_plan_iterations')} "
+              f"iterations after {s[o].get('optimum_plan_window_iterations', 0)} in windows, "
+              f"{s[o].get('optimum_plan_solve_time_s', float('nan')):.1f} s; {1e3 * s[o]['energy_kWh']:.2f} Wh")
         assert s[o]["fallback_steps"] == 0
         assert s[o]["final_gap_m"] == pytest.approx(s[base]["final_gap_m"], abs=0.02)
         assert s[o]["final_speed_mps"] == pytest.approx(s[base]["final_speed_mps"], abs=0.02)
