@@ -238,24 +238,23 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         b = N if last else min(a + W, N)
         end = end_state if last else (float(vg[b]), float(dg[b]))
         src = (vg, dg, ug) if window_guess == "plan" else (vb, db, ub)
-        sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
-        plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args_win, guess=sub, end_state=end,
-                          solver=solver, solver_options=solver_options,
-                          on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}"))
-        win_iters += plan.iterations
-        win_work += plan.iterations * (b - a)
-        win_time += plan.solve_time_s
+        def solve_window(src, solver_args, label):
+            nonlocal win_iters, win_work, win_time
+            sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
+            plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
+                              solver=solver, solver_options=solver_options,
+                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"))
+            win_iters += plan.iterations
+            win_work += plan.iterations * (b - a)
+            win_time += plan.solve_time_s
+            return plan
+
+        plan = solve_window(src, args_win, "")
         if not plan.success and window_max_iter and window_max_iter < max_iter:
             # a start on the previous plan's overlap can stall IPOPT (udds 225-325 s: 1000 iterations from
             # the plan's 2.005 m gap, 95 from the baseline's trajectory): retry from the guess itself
             retries += 1
-            sub = {"speed_mps": vb[a:b + 1], "gap_m": db[a:b + 1], "inputs": ub[a:b]}
-            plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *args, guess=sub, end_state=end,
-                              solver=solver, solver_options=solver_options,
-                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}, retry"))
-            win_iters += plan.iterations
-            win_work += plan.iterations * (b - a)
-            win_time += plan.solve_time_s
+            plan = solve_window((vb, db, ub), args, ", retry")
         if not plan.success:
             ok_all = False
             break
