@@ -255,54 +255,6 @@ def force_root(residual, mass_kg: float, ts_s: float, lo_N: float, hi_N: float) 
         return hi_N, "saturated"
     if residual(lo_N) >= 0:
         return lo_N, "saturated"
+    from scipy.optimize import brentq
+
     return brentq(residual, lo_N, hi_N, xtol=1e-9, rtol=1e-12), "ok"
-
-
-def brentq(f, xa: float, xb: float, xtol: float = 2e-12, rtol: float = 8.881784197001252e-16,
-           maxiter: int = 100) -> float:
-    """A root of ``f`` in [xa, xb] (signs differ at the ends): scipy's ``optimize.brentq``, step for step.
-
-    The same algorithm as scipy's C code (Brent 1973 as in scipy/optimize/Zeros/brentq.c: inverse
-    quadratic or secant steps kept inside the bracket, bisection otherwise, converged when half the
-    bracket is below (xtol + rtol·|x|)/2), written out here so that a run does not import scipy for
-    the few steps where the secant of :func:`force_root` gives up; the same floating-point
-    operations, so the same root to the last bit (tests/test_physics.py). ValueError when the signs
-    at the ends agree, RuntimeError after ``maxiter`` iterations (as scipy).
-    """
-    xpre, xcur = float(xa), float(xb)
-    xblk = fblk = spre = scur = 0.0
-    fpre, fcur = float(f(xpre)), float(f(xcur))
-    if fpre == 0:
-        return xpre
-    if fcur == 0:
-        return xcur
-    if math.copysign(1.0, fpre) == math.copysign(1.0, fcur):
-        raise ValueError("f(a) and f(b) must have different signs")
-    for _ in range(maxiter):
-        if fpre != 0 and fcur != 0 and math.copysign(1.0, fpre) != math.copysign(1.0, fcur):
-            xblk, fblk = xpre, fpre
-            spre = scur = xcur - xpre
-        if abs(fblk) < abs(fcur):
-            xpre, xcur, xblk = xcur, xblk, xcur
-            fpre, fcur, fblk = fcur, fblk, fcur
-        delta = (xtol + rtol * abs(xcur)) / 2
-        sbis = (xblk - xcur) / 2
-        if fcur == 0 or abs(sbis) < delta:
-            return xcur
-        if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:  # interpolate
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)
-            else:             # extrapolate
-                dpre = (fpre - fcur) / (xpre - xcur)
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
-                spre, scur = scur, stry   # good short step
-            else:
-                spre = scur = sbis        # bisect
-        else:
-            spre = scur = sbis            # bisect
-        xpre, fpre = xcur, fcur
-        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
-        fcur = float(f(xcur))
-    raise RuntimeError(f"brentq: no convergence in {maxiter} iterations")

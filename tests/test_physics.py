@@ -185,24 +185,3 @@ def test_presets_validate_and_name_fields():
         vehicle_from_spec({"wings": 2})
     with pytest.raises(ParameterError, match="accepted presets"):
         vehicle_from_spec("tesla")
-
-
-def test_brentq_is_scipys_brentq_to_the_last_bit():
-    from scipy.optimize import brentq as scipy_brentq
-
-    from ecocacc.plant import brentq
-
-    plant = Plant(P, 0.1)
-    target = TargetMotion(12.0, 3.0, 2.0)
-
-    def stop_residual(force):  # flat where the car stops inside the step (the case force_root hands to Brent)
-        return plant.end_speed(0.0, 0.05, force / 3.3333333333333335, 0.0, target) - 1e-7
-
-    cases = [(lambda x: x ** 3 - 2 * x - 5, -1.0, 4.0), (lambda x: math.exp(x) - 3, -2.0, 5.0),
-             (lambda x: math.atan(x - 0.3), -5.0, 7.0), (lambda x: max(x - 1.0, -1e-7), -3.0, 2.0),
-             (lambda x: (x - 0.7) * (1 + x * x), -1.0, 3.0), (stop_residual, -2000.0, 2000.0)]
-    for f, a, b in cases:
-        for xtol in (1e-12, 1e-9, 1e-4):
-            assert brentq(f, a, b, xtol=xtol, rtol=1e-12) == scipy_brentq(f, a, b, xtol=xtol, rtol=1e-12)
-    with pytest.raises(ValueError):
-        brentq(lambda x: x * x + 1, -1.0, 1.0)

@@ -283,25 +283,3 @@ def test_stored_map_is_what_the_script_makes():
     for g, arr in stored.groups.items():
         new = fresh.sort_values(["torque_Nm", "speed_radps"])[g].to_numpy().reshape(shape)
         assert np.allclose(arr, new, rtol=1e-8, atol=1e-9), g
-
-
-def test_bilinear_is_scipys_linear_grid_interpolation():
-    """The motor map's numpy interpolation gives scipy's RegularGridInterpolator values (linear, extrapolated)."""
-    from scipy.interpolate import RegularGridInterpolator
-
-    from ecocacc.qss.motor import Bilinear
-
-    m = read_map(qss_params_for(preset("thesis")).motor.map_path())
-    rng = np.random.default_rng(0)
-    hi_t, hi_w = m.torque_Nm[-1], m.speed_radps[-1]
-    pts = np.column_stack([rng.uniform(-0.2 * hi_t, 1.3 * hi_t, 20_000), rng.uniform(-0.2 * hi_w, 1.3 * hi_w, 20_000)])
-    pts[:200, 0] = rng.choice(m.torque_Nm, 200)          # on grid lines, and the corners
-    pts[200:400, 1] = rng.choice(m.speed_radps, 200)
-    pts[400:404] = [[0, 0], [hi_t, hi_w], [0, hi_w], [hi_t, 0]]
-    for name, values in m.groups.items():
-        ref = RegularGridInterpolator((m.torque_Nm, m.speed_radps), values.copy(), method="linear",
-                                      bounds_error=False, fill_value=None)(pts)
-        got = Bilinear(m.torque_Nm, m.speed_radps, values)(pts)
-        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-9, err_msg=name)
-        assert np.array_equal(got[400:404], values[[0, -1, 0, -1], [0, -1, -1, 0]])  # exact at the corners
-    assert np.isnan(Bilinear(m.torque_Nm, m.speed_radps, m.groups["copper_W"])([[np.nan, 1.0]])).all()

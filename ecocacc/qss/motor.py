@@ -15,9 +15,8 @@ when the base speeds agree this is exactly the thesis's torque scaling; a
 differing base speed is the view of the same motor through a lossless gear
 (the thesis's wheel-equivalent motor, DESIGN §5).
 
-Interpolation: bilinear (:class:`Bilinear`: what scipy's ``RegularGridInterpolator``
-with ``method="linear"`` and linear extrapolation computes, operation for operation, in numpy,
-so that a run does not import scipy) in the loss power, not in the efficiency: at the grid points both carry the same
+Interpolation: bilinear (scipy ``RegularGridInterpolator``, imported when a map's
+interpolators are first built) in the loss power, not in the efficiency: at the grid points both carry the same
 information (η = Tω/(Tω + loss)), but η → 0 at zero torque or speed, where
 Tω/η is 0/0; the loss is smooth there. Motoring: P_e = T·ω + loss(T, ω)
 = T·ω/η (eq. 4.15). Generating (``MotorParams.generating_model``): by
@@ -64,39 +63,14 @@ class MotorMap:
     max_speed_radps: float
 
     def interpolators(self):
-        return {g: Bilinear(self.torque_Nm, self.speed_radps, a) for g, a in self.groups.items()}
+        # scipy's, not a numpy copy of it: a numpy bilinear equal to 1e-13 moved the controller model's fit
+        # enough that the cold first IPOPT solve of configs/terminal_costs.yaml's eco_none went from 86
+        # iterations to its limit of 300 (a first step without a plan; tests/test_mpc_closedloop.py)
+        from scipy.interpolate import RegularGridInterpolator
 
-
-class Bilinear:
-    """Bilinear interpolation of ``values[i, j]`` on the grid ``(x[i], y[j])``, linear extrapolation outside.
-
-    The result of scipy's ``RegularGridInterpolator((x, y), values, method="linear",
-    bounds_error=False, fill_value=None)``, computed the same way (the cell [x_i, x_i+1) holding
-    the point, the last cell closed on the right, the edge cells extended beyond the grid; each
-    corner times the product of its weights, summed in scipy's order), in numpy, without importing
-    scipy: the same values to rounding (1e-13 relative; scipy's own compiled and generic paths
-    differ by as much, tests/test_qss.py). NaN gives NaN.
-    """
-
-    def __init__(self, x: np.ndarray, y: np.ndarray, values: np.ndarray):
-        self.x, self.y = np.asarray(x, float), np.asarray(y, float)
-        self.values = np.asarray(values, float)
-        if self.values.shape != (len(self.x), len(self.y)) or len(self.x) < 2 or len(self.y) < 2:
-            raise ValueError("Bilinear needs values of shape (len(x), len(y)), at least 2 x 2")
-
-    @staticmethod
-    def _cell(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        i = np.clip(np.searchsorted(grid, u, side="right") - 1, 0, len(grid) - 2)
-        return i, (u - grid[i]) / (grid[i + 1] - grid[i])
-
-    def __call__(self, points) -> np.ndarray:
-        """Values at ``points`` (shape (n, 2): x, y)."""
-        pts = np.asarray(points, float).reshape(-1, 2)
-        i, a = self._cell(self.x, pts[:, 0])
-        j, b = self._cell(self.y, pts[:, 1])
-        v = self.values
-        return (v[i, j] * ((1 - a) * (1 - b)) + v[i, j + 1] * ((1 - a) * b)
-                + v[i + 1, j] * (a * (1 - b)) + v[i + 1, j + 1] * (a * b))
+        return {g: RegularGridInterpolator((self.torque_Nm, self.speed_radps), a, method="linear",
+                                           bounds_error=False, fill_value=None)
+                for g, a in self.groups.items()}
 
 
 def read_map(path: str | Path) -> MotorMap:
