@@ -287,7 +287,10 @@ class RtiStepC:
         self._bound = (w, lam, p, v0, w_next, lam_next, info, grad, extra)
 
         def step():
-            return fn(h, pw, pl, pp, v0[0], pwn, pln, pi, pg, pe)
+            status = fn(h, pw, pl, pp, v0[0], pwn, pln, pi, pg, pe)
+            if status < 0:   # a stage function failed: info still holds the previous step's figures
+                raise RuntimeError("the C RTI step's stage functions failed")
+            return status
 
         return step
 
