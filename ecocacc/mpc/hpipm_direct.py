@@ -28,10 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .codecache import cache_dir
+from .codecache import CFLAGS, cache_dir
 
 SOURCE = Path(__file__).with_name("hpipm_shim.c")
-CFLAGS = ("-O2", "-fPIC", "-shared")
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 
 _LIB = None          # the loaded shim (ctypes.CDLL), False after a failure
@@ -70,10 +69,6 @@ def _declare(lib) -> None:
     lib.ecocacc_hpipm_data_size.argtypes = [ctypes.c_void_p]
     lib.ecocacc_hpipm_solve.restype = ctypes.c_int
     lib.ecocacc_hpipm_solve.argtypes = [ctypes.c_void_p, _dp, _dp, _dp, _dp]
-    lib.ecocacc_hpipm_last_iter.restype = ctypes.c_int
-    lib.ecocacc_hpipm_last_iter.argtypes = [ctypes.c_void_p]
-    lib.ecocacc_hpipm_last_res.restype = None
-    lib.ecocacc_hpipm_last_res.argtypes = [ctypes.c_void_p, _dp]
     lib.ecocacc_hpipm_free.restype = None
     lib.ecocacc_hpipm_free.argtypes = [ctypes.c_void_p]
 
@@ -148,30 +143,9 @@ class HpipmQP:
         self.data_size = lib.ecocacc_hpipm_data_size(self._h)
         self.nw = int(sum(self._nx) + sum(self._nu))
         self.na = int(sum(self._nx[1:]) + sum(self._ng))
-        self._res = np.zeros(4)
-
-    def bind(self, data: np.ndarray, dw: np.ndarray, lam_a: np.ndarray, lam_x: np.ndarray):
-        """A solve function without arguments on fixed arrays (no per-call conversions)."""
-        assert data.size == self.data_size and dw.size == self.nw and lam_x.size == self.nw
-        assert lam_a.size == self.na
-        for a in (data, dw, lam_a, lam_x):
-            assert a.dtype == np.float64 and a.flags.c_contiguous
-        fn = self.lib.ecocacc_hpipm_solve
-        args = (self._h, _ptr(data), _ptr(dw), _ptr(lam_a), _ptr(lam_x))
-        self._keep = (data, dw, lam_a, lam_x)
-        return lambda: fn(*args)
 
     def solve(self, data, dw, lam_a, lam_x) -> int:
         return self.lib.ecocacc_hpipm_solve(self._h, _ptr(data), _ptr(dw), _ptr(lam_a), _ptr(lam_x))
-
-    @property
-    def iterations(self) -> int:
-        return int(self.lib.ecocacc_hpipm_last_iter(self._h))
-
-    @property
-    def residuals(self) -> np.ndarray:
-        self.lib.ecocacc_hpipm_last_res(self._h, _ptr(self._res))
-        return self._res.copy()
 
     def __del__(self):
         h = getattr(self, "_h", None)
@@ -208,8 +182,6 @@ def _declare_rti(lib) -> None:
     lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp, _dp]
     lib.ecocacc_rti_last_iter.restype = ctypes.c_int
     lib.ecocacc_rti_last_iter.argtypes = [vp]
-    lib.ecocacc_rti_last_res.restype = None
-    lib.ecocacc_rti_last_res.argtypes = [vp, _dp]
     lib.ecocacc_rti_last_times.restype = None
     lib.ecocacc_rti_last_times.argtypes = [vp, _dp]
     lib.ecocacc_rti_free.restype = None
@@ -297,13 +269,6 @@ class RtiStepC:
     @property
     def iterations(self) -> int:
         return int(self.lib.ecocacc_rti_last_iter(self._h))
-
-    @property
-    def residuals(self) -> np.ndarray:
-        """HPIPM's residuals after the last solve: stationarity, equalities, inequalities, complementarity."""
-        r = np.zeros(4)
-        self.lib.ecocacc_rti_last_res(self._h, _ptr(r))
-        return r
 
     @property
     def part_times(self) -> np.ndarray:

@@ -481,7 +481,6 @@ class RtiOcp:
         else:
             hard = None
         self._c_steps = (main, plain, convex, hard)
-        self._c_args = (lib, common, raw)   # diagnostics (benchmarks/bench_rti_parts.py): more C steps alike
         self._eval = main.bind(*bufs)
         self._eval_c = convex.bind(*bufs)
         if plain is not None:
