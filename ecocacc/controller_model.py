@@ -39,6 +39,7 @@ from .params import PowerModelParams, VehicleParams, VehiclePreset
 from .powertrain import motor_power_model_W
 from .vehicle import (
     aero_drag_force_N,
+    drag_coefficient,
     linear_drag_fit,
     motor_speed_radps,
     rk4_step,
@@ -371,6 +372,58 @@ def evaluator_power_table(preset: VehiclePreset, qss_params=None):
     return vg, fg, chem, edge
 
 
+DRIVE_EDGE_GAP_M = 1e-3      # the drive edge is read at the smallest drag (slipstream at a vanishing gap)
+DRIVE_EDGE_BISECTIONS = 30     # bracket 1.2·Tmax·gr/rw / 2^30: below 1e-5 N
+
+
+def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[float, float]:
+    """The motoring envelope ``(F_max_N, P_max_W)`` of the evaluator-consistent model, read from the evaluator.
+
+    The evaluator checks the motor torque at the shaft, ``T = F·rw/(gr·η) + drag torque + J_rotor·ω̇``
+    (:func:`ecocacc.qss.evaluate`), against ``min(Tmax, Pmax/ω)``; the controller model bounds the
+    wheel force ``F ≤ F_max`` and ``F·v ≤ P_max``. Per speed on the table's grid (and the corner
+    speed), the largest F the evaluator accepts is found by bisection on the evaluator itself, at
+    the largest acceleration that force can give (``a = (F − drag − rolling)/m``, the model's
+    dynamics, with the drag of a vanishing gap; the evaluator adds the wheels' inertia to its
+    demand) and at the start of a trip (the cold parasitic drag). ``F_max`` is the smallest of these edges below
+    the corner speed ``Pmax/(Tmax·gr/rw)``, ``P_max`` the smallest edge × speed above it, so both
+    rows together stay inside the evaluator's envelope at every grid speed (checked). Without this,
+    the model's ``η·Tmax·gr/rw`` let a plan at full torque need the rotor's inertia torque on top
+    (udds: 6 steps at 715.5 N·m against 700, flagged implausible by the evaluator).
+    """
+    from .qss import evaluate, qss_params_for
+
+    q = qss_params or qss_params_for(preset)
+    p = preset.vehicle
+    f_drive = p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
+    corner = p.motor_power_max_W / f_drive
+    vg = np.arange(EVAL_SPEED_STEP_MPS, p.max_speed_mps * (1 - 1e-9), EVAL_SPEED_STEP_MPS)
+    vg = np.unique(np.concatenate([[1e-3, corner], vg]))   # each row's edge is smallest at the corner's side
+    resist = (aero_drag_force_N(vg, drag_coefficient(DRIVE_EDGE_GAP_M, p), p) + rolling_resistance_N(p)
+              + q.vehicle.linear_road_load_N_per_mps * vg)
+    dt = EVAL_TABLE_DT_S
+    gaps = np.full(2 * len(vg), DRIVE_EDGE_GAP_M)
+
+    def over(force):
+        a = (force - resist) / p.mass_kg    # the model's (and the plant's) dynamics
+        trace = np.stack([np.maximum(vg - 0.5 * a * dt, 0.0), vg + 0.5 * a * dt], axis=1).ravel()
+        return np.asarray(evaluate(trace, gaps, dt, preset, q).steps["over_torque"][0::2], bool)
+
+    lo, hi = np.zeros(len(vg)), np.full(len(vg), 1.2 * f_drive)
+    if over(lo).any() or not over(hi).all():
+        raise ValueError("the evaluator's motor envelope is not bracketed by [0, 1.2·Tmax·gr/rw]")
+    for _ in range(DRIVE_EDGE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        bad = over(mid)
+        hi = np.where(bad, mid, hi)
+        lo = np.where(bad, lo, mid)
+    f_max = float(np.min(lo[vg <= corner]))
+    p_max = float(np.min((lo * vg)[vg >= corner]))
+    if np.any(np.minimum(f_max, p_max / vg) > lo * (1 + 1e-12)):
+        raise ValueError("the drive envelope rows do not fit inside the evaluator's envelope")
+    return f_max, p_max
+
+
 def _smooth_in_force(P: np.ndarray, step_N: float, sigma_N: float) -> np.ndarray:
     """Gaussian smoothing along the force axis (edges extended linearly): keeps linear pieces exact
     and convexity, rounds the kinks (efficiency switch, regeneration edge) over ~±2σ."""
@@ -388,7 +441,8 @@ _TABLES: dict[str, Any] = {}
 
 
 def _evaluator_surface(preset: VehiclePreset, qss_params):
-    """(speed knots, force knots, smoothed P on them, edge(v) knots, CasADi B-spline) — cached."""
+    """(speed knots, force knots, smoothed P on them, edge(v) knots, CasADi B-spline, qss params,
+    drive envelope (F_max, P_max)) — cached."""
     from .qss import qss_params_for
 
     q = qss_params or qss_params_for(preset)
@@ -401,7 +455,7 @@ def _evaluator_surface(preset: VehiclePreset, qss_params):
         fk = _force_knots(fg[0], fg[-1])
         P = np.stack([np.interp(fk, fg, row) for row in sm])
         spline = ca.interpolant("P_batt_W", "bspline", [vg, fk], P.ravel(order="F"))
-        _TABLES[key] = (vg, fk, P, edge, spline, q)
+        _TABLES[key] = (vg, fk, P, edge, spline, q, evaluator_drive_envelope(preset, q))
     return _TABLES[key]
 
 
@@ -423,14 +477,15 @@ class EvaluatorModel(ControllerModel):
     :func:`evaluator_power_table` (the evaluator's chain up to the battery's electrochemical
     power at the nominal SOC), smoothed over ±2·30 N in force. Friction braking beyond the
     regeneration edge gets a flat P: it recovers nothing, so it costs the kinetic energy it
-    throws away. Envelope: F_in ≤ η·Tmax·gr/rw, F_in·v_k ≤ η·Pmax (the motor envelope
-    behind the transmission, as the evaluator checks it) and the brake limit.
+    throws away. Envelope: F_in ≤ F_max, F_in·v_k ≤ P_max (about η·Tmax·gr/rw and η·Pmax: the
+    motor envelope behind the transmission with the rotor's inertia torque, read from the
+    evaluator by :func:`evaluator_drive_envelope`) and the brake limit.
     """
 
     def __init__(self, preset: VehiclePreset, ts_s: float, dmin_m: float, dmax_m: float, qss_params=None):
         super().__init__(preset.vehicle, float(ts_s), float(dmin_m), float(dmax_m), "evaluator")
         p = preset.vehicle
-        vg, fk, P, edge, spline, q = _evaluator_surface(preset, qss_params)
+        vg, fk, P, edge, spline, q, (f_max, p_max) = _evaluator_surface(preset, qss_params)
         self._vg, self._fk, self._P, self._edge, self._spline, self.qss = vg, fk, P, edge, spline, q
         from .qss.transmission import efficiency
 
@@ -443,12 +498,13 @@ class EvaluatorModel(ControllerModel):
         self.input_names = ("wheel_force_N",)
         self.u_scale = np.array([f_drive])
         self.lbu = np.array([-(f_drive + p.brake_force_max_N)])
-        self.ubu = np.array([eta * f_drive])
+        self.ubu = np.array([f_max])          # ≈ η·Tmax·gr/rw less the rotor's inertia torque (2.3 % on thesis)
         self.lbh = np.array([-np.inf, -p.motor_power_max_W])
-        self.ubh = np.array([eta * p.motor_power_max_W, np.inf])
+        self.ubh = np.array([p_max, np.inf])   # ≈ η·Pmax, likewise
         self.h_scale = np.array([p.motor_power_max_W, p.motor_power_max_W])
         self.info = {"table": f"{len(vg)} speeds × {len(fk)} forces (B-spline), evaluator params: {q.source}",
-                     "smoothing_N": EVAL_SMOOTH_N, "transmission_efficiency": eta}
+                     "smoothing_N": EVAL_SMOOTH_N, "transmission_efficiency": eta,
+                     "drive_force_max_N": f_max, "drive_power_max_W": p_max}
 
     def drag_cd(self, gap):
         from .vehicle import drag_coefficient

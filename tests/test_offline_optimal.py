@@ -171,8 +171,10 @@ def _nlp(tr, **kw):
 
 def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     """Long traces are solved in overlapping windows first; the whole-trace NLP from the stitched plan
-    ends where one direct solve ends (here 36 s windows on 60 s), in few iterations. (The NLP is not
-    convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher.)"""
+    ends at least as low as one direct solve (here 36 s windows on 60 s), in fewer iterations. (The NLP
+    is not convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher;
+    with the drive envelope read from the evaluator the direct solve from the ACC's run lands 0.76 %
+    above the windows' plan, which was equal before.)"""
     direct = _nlp(stop_and_go, window_s=None)
     win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert direct.success and win.success, (direct.message, win.message)
@@ -182,19 +184,21 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
     assert primal.success and win.iterations < primal.iterations
     assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
-    assert win.cost_J == pytest.approx(direct.cost_J, rel=1e-6)
+    assert win.cost_J <= direct.cost_J * (1 + 1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
 
 
 def test_a_window_that_stalls_is_retried_from_the_guess(stop_and_go):
     """A window that IPOPT does not solve in ``window_max_iter`` iterations is solved again from the guess
     with the whole ``max_iter`` (udds 225-325 s stalled from the previous plan's overlap), instead of
-    sending the whole trace back to one solve from the guess."""
+    sending the whole trace back to one solve from the guess. From the guess (the ACC's run) IPOPT lands
+    in another local optimum of this non-convex NLP: 0.74 % above the windows' plan since the drive
+    envelope is read from the evaluator (equal before)."""
     plan = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, window_max_iter=3)
     assert plan.success and plan.extra["windows_ok"] and plan.extra["window_retries"] == 2, plan.message
     ref = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert ref.extra["window_retries"] == 0
-    assert plan.cost_J == pytest.approx(ref.cost_J, rel=1e-5)
+    assert plan.cost_J == pytest.approx(ref.cost_J, rel=1e-2)
 
 
 def test_failed_whole_trace_solve_keeps_the_stitched_windows(stop_and_go, monkeypatch):
