@@ -146,6 +146,26 @@ def test_ocp_model_matches_plant_and_cost_matches_metric():
     assert np.max(np.abs(sol.torque_Nm * w[:-1])) <= NO_SLIP.motor_power_max_W * (1 + 1e-6)
 
 
+@pytest.mark.parametrize("power_model, terminal", [("evaluator", ["kinetic", "distance"]), ("thesis", []),
+                                                   ("fitted", ["kinetic"]), ({"b1": 1.1, "b2": 0.05}, ["distance"])])
+def test_ocp_stage_function_builds_the_same_nlp(monkeypatch, power_model, terminal):
+    """The NLP assembled from the model's stage as one SX function (ocp.STAGE_FUNCTION) is the graph of calling
+    the model on every stage, node for node (so the solver computes bit for bit the same)."""
+    import casadi as ca
+
+    import ecocacc.mpc.ocp as ocp_mod
+    from ecocacc.controller_model import build_controller_model
+
+    spec = EcoCACCSpec(horizon_s=1.0, terminal_costs=terminal, power_model=power_model)
+    blobs = []
+    for on in (True, False):
+        monkeypatch.setattr(ocp_mod, "STAGE_FUNCTION", on)
+        model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+        nlp = EcoOcp(spec, model)._warm_args[1]
+        blobs.append(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]).serialize())
+    assert blobs[0] == blobs[1]
+
+
 # ---------------------------------------------------------------- terminal costs (thesis §6.5)
 def test_plan_without_terminal_costs_slows_and_falls_back_to_dmax(plans):
     sol, gap = plans["none"]

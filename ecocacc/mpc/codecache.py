@@ -45,12 +45,21 @@ def cache_dir() -> Path | None:
 
 
 def structure_hash(fun: ca.Function) -> str:
+    flags = " ".join(CFLAGS)
+    memo = getattr(fun, "_ecocacc_structure_hash", None)   # a Function never changes: hashed once per object
+    if memo is not None and memo[0] == flags:              # (compiled() and hpipm_direct both look it up)
+        return memo[1]
     h = hashlib.sha256()
     h.update(ca.__version__.encode())
-    h.update(" ".join(CFLAGS).encode())
+    h.update(flags.encode())
     blob = fun.serialize()          # once: it is ~0.25 s for the optimum's long-trace functions
     h.update(blob.encode() if isinstance(blob, str) else bytes(blob))
-    return h.hexdigest()[:20]
+    key = h.hexdigest()[:20]
+    try:
+        fun._ecocacc_structure_hash = (flags, key)
+    except AttributeError:   # not a Python-level object that takes attributes: hashed again next time
+        pass
+    return key
 
 
 def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function:

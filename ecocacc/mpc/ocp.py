@@ -61,6 +61,10 @@ from ..params import PowerModelParams
 from .spec import EcoCACCSpec
 
 COST_SCALE = 1.0e4  # J per unit of the scaled objective
+# The model's stage (step, stage energy, path rows) built once as an SX function and called on every stage's
+# symbols: the same expression graph as calling the model on each stage (tests/test_mpc.py compares the
+# serialised NLPs), in 0.06 s instead of 0.9 s of Python-level SX arithmetic per build (N = 100).
+STAGE_FUNCTION = True
 
 SUCCESS_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "SUCCESS", "Success"}
 
@@ -196,6 +200,8 @@ class EcoOcp:
         w_v = spec.dv_penalty_J_per_mps / COST_SCALE
         xs, us = model.x_scale, model.u_scale
 
+        stage_of = self._stage_function(model, nh) if STAGE_FUNCTION else None
+
         vh = new_var("v0", "v")
         sh = new_var("s0", "s")
         for k in range(N + 1):
@@ -210,8 +216,11 @@ class EcoOcp:
                 u = ca.vertcat(*[new_var(f"u{j}_{k}", ukeys[j]) * us[j] for j in range(nu)])
                 n_u += nu
                 pk = ca.vertcat(g_par[k], vt_par[k], vt_par[k + 1])
-                x1 = model.step(x, u, pk)
-                cost = cost + model.stage_energy(x, u, pk) / COST_SCALE
+                if stage_of is not None:
+                    x1, e_k, *h_k = stage_of(x, u, pk)
+                else:
+                    x1, e_k = model.step(x, u, pk), model.stage_energy(x, u, pk)
+                cost = cost + e_k / COST_SCALE
                 vh_next = new_var(f"v{k + 1}", "v")
                 sh_next = new_var(f"s{k + 1}", "s")
                 # gap-closing constraints first (fatrop stage layout), then path rows of stage k
@@ -219,7 +228,7 @@ class EcoOcp:
                 new_row(sh_next - x1[1] / xs[1], "dyn_s")
             n_path = 0
             if k < N and nh:
-                h = model.path(x, u, pk)
+                h = h_k[0] if stage_of is not None else model.path(x, u, pk)
                 for j in range(nh):
                     new_row(h[j] / model.h_scale[j], "pw")
                 n_path += nh
@@ -285,6 +294,15 @@ class EcoOcp:
         ubg[self.gidx["dlo"]] = np.inf
         lbg[self.gidx["dhi"]] = -np.inf
         self._lbg, self._ubg = lbg, ubg
+
+    @staticmethod
+    def _stage_function(model, nh: int) -> ca.Function:
+        """SX function (x, u, p) -> (x_{k+1}, stage energy[, path rows]) of the model (STAGE_FUNCTION)."""
+        x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", model.nu), ca.SX.sym("p", 3)
+        outs = [model.step(x, u, p), model.stage_energy(x, u, p)]
+        if nh:
+            outs.append(ca.vertcat(model.path(x, u, p)))
+        return ca.Function("ecocacc_ocp_stage", [x, u, p], outs)
 
     def inputs(self, z: np.ndarray) -> np.ndarray:
         """The plan's inputs (N × nu, physical units) from a decision vector."""
