@@ -506,8 +506,11 @@ class EvaluatorModel(ControllerModel):
     def command(self, x0, u0):
         p = self.vehicle
         f = float(u0[0])
-        edge = float(self.regen_edge_N(max(float(x0[0]), 0.0)))
-        f_motor = max(f, min(edge, 0.0))
+        if f >= 0.0:   # max(f, min(edge, 0)) is f whatever the edge: no interpolation (every RTI step calls this)
+            f_motor = f
+        else:
+            edge = float(self.regen_edge_N(max(float(x0[0]), 0.0)))
+            f_motor = max(f, min(edge, 0.0))
         return f_motor * p.wheel_radius_m / p.gear_ratio, max(f_motor - f, 0.0)
 
     def commands(self, v, u):

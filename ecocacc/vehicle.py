@@ -111,7 +111,14 @@ def motor_torque_limit_Nm(motor_speed_radps, p: VehicleParams):
     """Motor torque envelope: Tmax up to base speed, then Pmax/ω (numpy).
 
     Symmetric for regeneration (thesis eq. 4.5). Zero above the speed limit.
+    A Python float gives a float (the same IEEE operations, so the same value: the plant and the
+    emergency monitor ask for one speed per step, where numpy's scalar overhead is most of the cost).
     """
+    if type(motor_speed_radps) is float:
+        w = abs(motor_speed_radps)
+        if not w <= p.motor_speed_max_radps:   # above the limit, or NaN: np.where's 0.0
+            return 0.0
+        return min(p.motor_torque_max_Nm, p.motor_power_max_W / max(w, 1e-12))
     w = np.abs(np.asarray(motor_speed_radps, dtype=float))
     with np.errstate(divide="ignore"):
         lim = np.minimum(p.motor_torque_max_Nm, p.motor_power_max_W / np.maximum(w, 1e-12))

@@ -74,6 +74,18 @@ def test_torque_envelope():
     assert motor_torque_limit_Nm(P.motor_speed_max_radps + 1, P) == 0.0
 
 
+def test_torque_envelope_of_a_float_is_the_arrays_bit_for_bit():
+    """The float path (the plant's and the monitor's per-step call) gives numpy's value to the last bit."""
+    rng = np.random.default_rng(1)
+    w = np.concatenate([rng.uniform(-1.3, 1.3, 2000) * P.motor_speed_max_radps, [0.0, -0.0, 1e-13, 1e-12,
+                        P.motor_speed_max_radps, -P.motor_speed_max_radps, np.nextafter(P.motor_speed_max_radps, 1e9),
+                        P.motor_power_max_W / P.motor_torque_max_Nm, np.inf, -np.inf, np.nan]])
+    want = motor_torque_limit_Nm(w, P)
+    got = np.array([motor_torque_limit_Nm(float(x), P) for x in w])
+    assert all(type(motor_torque_limit_Nm(float(x), P)) is float for x in w[:5])
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
 def test_constant_speed_cruise_needs_exactly_road_load():
     plant = Plant(P, 0.1)
     v, gap = 22.0, 12.0

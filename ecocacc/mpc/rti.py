@@ -511,6 +511,8 @@ class RtiOcp:
         self._v_to_s = self.x_scale[0] * self.ts / self.x_scale[1]   # scaled distance per scaled speed and step
         self._shifted = False
         self._shift_w, self._shift_lam, self._tail = {}, {}, {}
+        self._iv_last = int(self.iv[-1])           # the terminal speed's index (shift)
+        self._tail_buf = np.zeros(N + 1)
 
     def _shift_index(self, by: int):
         """Gather indices of the shift by ``by`` stages: state k <- old state min(k+by, N), inputs and
@@ -550,11 +552,13 @@ class RtiOcp:
         positions re-referenced to the ego now and extrapolated at the old terminal speed)."""
         by = int(min(max(by, 1), self.N))
         iw, il, tail = self._shift_index(by)
-        w_in = self._w_in
-        np.take(self.w, iw, out=w_in)
-        np.take(self.lam, il, out=self._lam_in)
+        w_in, w = self._w_in, self.w
+        # ndarray.take with mode "clip" (the indices are in range): numpy's buffered copy for "raise" and its
+        # function dispatch are most of the cost of this per-step shift; the same values are gathered
+        w.take(iw, out=w_in, mode="clip")
+        self.lam.take(il, out=self._lam_in, mode="clip")
         s = w_in[1::self.nst]                        # a view: s_0 .. s_N (scaled)
-        s += tail * (self.w[self.iv[-1]] * self._v_to_s)
+        s += np.multiply(tail, w[self._iv_last] * self._v_to_s, out=self._tail_buf)
         s -= s[0]
         self._shifted = True
 
