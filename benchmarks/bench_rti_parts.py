@@ -78,6 +78,7 @@ def main(argv=None) -> int:
     P = np.vstack([p[:N], p[N + 1:2 * N + 1], p[N + 2:]])
     sargs = [Z[:nx], Z[nx:], X1, P, p[1:N + 1][None, :], lam.reshape(N, ngs).T]
     stage_map, kkt_map = rti.stage_fun.map(N, "serial"), rti.stage_kkt_fun.map(N, "serial")
+    rti.step_fun   # the CasADi graphs (and their QP parts) are built on first use
     parts = rti._qp_parts
     plain = "ecocacc_rti_step_plain" if "ecocacc_rti_step_plain" in parts else "ecocacc_rti_step"
     qpdata, qpsol, qp_opts = parts[plain]                 # the unshifted QP

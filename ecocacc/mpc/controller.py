@@ -206,7 +206,7 @@ class EcoCACC:
         spec = self.spec
         self._rti_failed_from = None
         ok = self._rti_ok(viol, stat)
-        if rti.step_fun_plain is not None and not (ok and stat <= rti.shift_tol_du):
+        if rti.shifted and not (ok and stat <= rti.shift_tol_du):
             # the shifted QP (rti.py SHIFT_NOTE) was not solved accurately: the same step unshifted, robust mode
             viol, stat = self._rti_try(rti.retry_plain)
             ok = self._rti_ok(viol, stat)
@@ -218,13 +218,13 @@ class EcoCACC:
             failed_from, failed_lam = rti.shifted_primal(), rti.shifted_duals()
             viol, stat = self._rti_try(rti.iterate_again)
             ok = self._rti_ok(viol, stat)
-            if not ok and rti.step_fun_plain is not None:
+            if not ok and rti.shifted:
                 viol, stat = self._rti_try(rti.retry_plain)
                 ok = self._rti_ok(viol, stat)
             self.rti_second_iterations += 1
             if not ok:   # the convex retry below is of the first step again
                 rti._w_in[:], rti._lam_in[:] = failed_from, failed_lam
-        if not ok and rti.step_fun_convex is not None:
+        if not ok:
             # the same step with every stage Hessian made positive definite (a convex QP), then IPOPT
             viol, stat = self._rti_try(rti.retry_convex)
             ok = self._rti_ok(viol, stat)

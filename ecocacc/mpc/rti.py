@@ -408,15 +408,16 @@ class RtiOcp:
             return ca.Function(name, [W, LAM, PAR, V0], [Wn, LAMn, info, gradL],
                                ["w", "lam", "p", "v0"], ["w_next", "lam_next", "info", "gradL"])
 
-        kkt_map = stage_kkt.map(N, "serial")
-        self.step_fun = make_step(stage, term, kkt_map, "ecocacc_rti_step", shift)
-        self.step_fun_convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl")
-        # with the shift, the same step unshifted in HPIPM's robust mode is the first retry
-        self.step_fun_plain = make_step(stage, term, kkt_map, "ecocacc_rti_step_plain") if shift is not None else None
-        self._buf_p, self._eval_p = self.step_fun_plain.buffer() if shift is not None else (None, None)
-        # zero-copy evaluation: preallocated arguments and results
-        self._buf, self._eval = self.step_fun.buffer()
-        self._buf_c, self._eval_c = self.step_fun_convex.buffer()
+        def graphs():   # built on first use (_graph_steps): with the C step only tests and benchmarks need them
+            kkt_map = stage_kkt.map(N, "serial")
+            main = make_step(stage, term, kkt_map, "ecocacc_rti_step", shift)
+            convex = make_step(stage_c, term_c, kkt_map, "ecocacc_rti_step_ldl")
+            # with the shift, the same step unshifted in HPIPM's robust mode is the first retry
+            plain = make_step(stage, term, kkt_map, "ecocacc_rti_step_plain") if shift is not None else None
+            return main, convex, plain
+
+        self._make_graphs, self._graphs = graphs, None
+        self._buf = self._buf_c = self._buf_p = self._eval = self._eval_c = self._eval_p = None
         self._p = np.zeros(2 * N + 2)
         self._v0 = np.zeros(1)
         self._w_in = np.zeros(self.nz)
@@ -425,11 +426,6 @@ class RtiOcp:
         self.lam_out = np.zeros(self.ng)
         self.info = np.zeros(4)
         self.grad_lagrangian = np.zeros(self.nz)   # stationarity residual per variable (diagnostics)
-        for buf in (b for b in (self._buf, self._buf_c, self._buf_p) if b is not None):
-            for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
-                buf.set_arg(i, memoryview(a))
-            for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
-                buf.set_res(i, memoryview(a))
         self.direct = False
         self.step_extra = np.zeros(2)   # C step: [new iterate finite (1/0), its largest slack]
         self._accepted_slack = None
@@ -437,6 +433,31 @@ class RtiOcp:
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
             lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0]: set in the C step
             self._build_direct(raw, lbw_c, ubw_c)
+        if not self.direct:   # the CasADi graphs are the steps
+            self._graph_steps()
+
+    def _graph_steps(self) -> tuple:
+        """The CasADi graphs of the steps (main, convex, plain: None without the shift), built on first use
+        (0.15 s that a run with the C step does not need), with zero-copy buffers on the step's arrays; they
+        become the steps (``_eval``...) when the C step is not in use."""
+        if self._graphs is None:
+            main, convex, plain = self._graphs = self._make_graphs()
+            # zero-copy evaluation: preallocated arguments and results
+            self._buf_p, eval_p = plain.buffer() if plain is not None else (None, None)
+            self._buf, eval_main = main.buffer()
+            self._buf_c, eval_c = convex.buffer()
+            for buf in (b for b in (self._buf, self._buf_c, self._buf_p) if b is not None):
+                for i, a in enumerate((self._w_in, self._lam_in, self._p, self._v0)):
+                    buf.set_arg(i, memoryview(a))
+                for i, a in enumerate((self.w_out, self.lam_out, self.info, self.grad_lagrangian)):
+                    buf.set_res(i, memoryview(a))
+            if not self.direct:
+                self._eval, self._eval_c, self._eval_p = eval_main, eval_c, eval_p
+        return self._graphs
+
+    step_fun = property(lambda self: self._graph_steps()[0], doc="The RTI step as a CasADi graph.")
+    step_fun_convex = property(lambda self: self._graph_steps()[1], doc="The step with convexified stage blocks.")
+    step_fun_plain = property(lambda self: self._graph_steps()[2], doc="The step without the shift (None: no shift).")
 
     def _build_direct(self, raw: dict, lbw_c: np.ndarray, ubw_c: np.ndarray) -> None:
         """The step functions as one C call each (:mod:`.hpipm_direct`), the same computation as the CasADi
