@@ -387,6 +387,67 @@ def _smooth_in_force(P: np.ndarray, step_N: float, sigma_N: float) -> np.ndarray
 _TABLES: dict[str, Any] = {}
 
 
+def _surface_file(key: str, q):
+    """Where the code cache (:func:`ecocacc.mpc.codecache.cache_dir`) keeps the smoothed evaluator surface of
+    ``key``, or None (cache off). The name hashes everything the table is computed from: the vehicle and
+    evaluator parameters, the motor map file, the source of the modules that compute it and the numpy and
+    scipy versions, so any change computes it anew (0.9 s, every Eco-CACC build with the evaluator model; 0.03 s from the cache)."""
+    import hashlib
+    from importlib.metadata import version
+    from pathlib import Path
+
+    from .mpc.codecache import cache_dir
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256(key.encode())
+    for pkg in ("numpy", "scipy"):
+        h.update(version(pkg).encode())
+    sources = [root / f for f in ("controller_model.py", "vehicle.py", "params.py", "powertrain.py", "errors.py")]
+    for f in sorted(sources + list((root / "qss").glob("*.py"))) + [q.motor.map_path()]:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return folder / f"evaluator_surface_{h.hexdigest()[:20]}.npz"
+
+
+def _stored_surface(key: str, q):
+    """(vg, fk, P, edge, B-spline) from the cache, or None (not there, cache off, unreadable). The B-spline is
+    CasADi's serialisation of the one built from (vg, fk, P): its fit is 0.4 s, its deserialisation 4 ms."""
+    try:
+        path = _surface_file(key, q)
+        if path is None or not path.exists():
+            return None
+        with np.load(path) as z:
+            spline = ca.Function.deserialize(z["spline"].tobytes().decode("ascii"))
+            return z["vg"], z["fk"], z["P"], z["edge"], spline
+    except Exception:  # noqa: BLE001 - a cache is an optimisation: compute the surface
+        return None
+
+
+def _store_surface(key: str, q, arrays, spline) -> None:
+    import os
+    import tempfile
+
+    try:
+        path = _surface_file(key, q)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **dict(zip(("vg", "fk", "P", "edge"), arrays)),
+                         spline=np.frombuffer(spline.serialize().encode("ascii"), dtype=np.uint8))
+            os.replace(tmp, path)   # atomic: a concurrent process sees the whole file or none
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except Exception:  # noqa: BLE001 - read-only folder, full disk: the next run computes it again
+        pass
+
+
 def _evaluator_surface(preset: VehiclePreset, qss_params):
     """(speed knots, force knots, smoothed P on them, edge(v) knots, CasADi B-spline) — cached."""
     from .qss import qss_params_for
@@ -394,13 +455,18 @@ def _evaluator_surface(preset: VehiclePreset, qss_params):
     q = qss_params or qss_params_for(preset)
     key = preset.vehicle.model_dump_json() + q.model_dump_json()
     if key not in _TABLES:
-        vg, fg, chem, edge = evaluator_power_table(preset, q)
-        vg = vg.copy()
-        vg[0] = 0.0   # the row of v̄ = 1 mm/s (standstill corrected) is the knot v = 0: no kink at the clip
-        sm = _smooth_in_force(chem, EVAL_FORCE_STEP_N, EVAL_SMOOTH_N)
-        fk = _force_knots(fg[0], fg[-1])
-        P = np.stack([np.interp(fk, fg, row) for row in sm])
-        spline = ca.interpolant("P_batt_W", "bspline", [vg, fk], P.ravel(order="F"))
+        stored = _stored_surface(key, q)
+        if stored is not None:   # the same arrays and the same B-spline (its coefficients) as computed below
+            vg, fk, P, edge, spline = stored
+        else:
+            vg, fg, chem, edge = evaluator_power_table(preset, q)
+            vg = vg.copy()
+            vg[0] = 0.0   # the row of v̄ = 1 mm/s (standstill corrected) is the knot v = 0: no kink at the clip
+            sm = _smooth_in_force(chem, EVAL_FORCE_STEP_N, EVAL_SMOOTH_N)
+            fk = _force_knots(fg[0], fg[-1])
+            P = np.stack([np.interp(fk, fg, row) for row in sm])
+            spline = ca.interpolant("P_batt_W", "bspline", [vg, fk], P.ravel(order="F"))
+            _store_surface(key, q, (vg, fk, P, edge), spline)
         _TABLES[key] = (vg, fk, P, edge, spline, q)
     return _TABLES[key]
 

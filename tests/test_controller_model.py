@@ -166,3 +166,32 @@ def test_evaluator_power_is_smooth_through_standstill():
         assert float(model.power_W(-d, f)) == pytest.approx(float(model.power_W(d, f)), abs=1e-9)
     # at rest with no force: the evaluator's standstill power (auxiliaries only, inverter off)
     assert float(model.power_W(0.0, 0.0)) == pytest.approx(float(model._P[0][np.argmin(np.abs(model._fk))]), rel=0.02)
+
+
+def test_evaluator_surface_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
+    """The smoothed evaluator surface and its B-spline, stored in the code cache by one build, are read back
+    by the next (another process's) build as the same arrays and a B-spline giving the same values to the
+    bit; with the cache off nothing is stored."""
+    import casadi as ca
+
+    import ecocacc.controller_model as cm
+
+    pr = preset("thesis")
+    monkeypatch.setattr(cm, "_TABLES", {})
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path))
+    vg, fk, P, edge, spline, _ = cm._evaluator_surface(pr, None)
+    assert len(list(tmp_path.glob("evaluator_surface_*.npz"))) == 1
+    monkeypatch.setattr(cm, "_TABLES", {})
+    vg2, fk2, P2, edge2, spline2, _ = cm._evaluator_surface(pr, None)
+    assert spline2 is not spline
+    for a, b in ((vg, vg2), (fk, fk2), (P, P2), (edge, edge2)):
+        assert np.array_equal(a, b)
+    rng = np.random.default_rng(0)
+    X = np.vstack([rng.uniform(0.0, vg[-1], 500), rng.uniform(fk[0], fk[-1], 500)])
+    assert np.array_equal(np.array(spline(X)), np.array(spline2(X)))
+    x = ca.SX.sym("x", 2)
+    d1, d2 = (ca.Function("d", [x], [ca.hessian(s(x), x)[0]])(X[:, 3]) for s in (spline, spline2))
+    assert np.array_equal(np.array(d1), np.array(d2))
+    monkeypatch.setattr(cm, "_TABLES", {})
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", "off")
+    assert cm._surface_file("k", qss_params_for(pr)) is None
