@@ -8,7 +8,8 @@ mapped over the horizon, and the HPIPM QP alone (with the step's QP data), for t
 HPIPM options and a few alternatives (iterations, mode), each with its distance to a tightly solved
 QP (‖Δx‖∞, scaled units); with the curvature shift (rti.py SHIFT_NOTE) the unshifted retry step and
 the shifted QP as well (same solution, so the same reference). Last, the controller step's thread-CPU
-median over the run's RTI steps, whose difference to the compiled call is the Python around it.
+median over the run's RTI steps, whose difference to the compiled call is the Python around it, and the same paired per
+step (each step's thread CPU minus that of its own C call, timed in the closed loop).
 
     PYTHONPATH=. python benchmarks/bench_rti_parts.py [configs/highway1.yaml] [--steps 150]
 """
@@ -58,19 +59,32 @@ def main(argv=None) -> int:
     trace = _truncate(sc.trace, args.steps)
     _, factory = CONTROLLER_TYPES["eco-cacc"]
     ctrl = factory(name, sc.controllers[name].replace(solver="rti"), sc.preset, trace, sc)
-    cpu_steps = []
+    cpu_steps, cpu_calls, paired = [], [], []
     step = ctrl.step
+    c_call = ctrl.rti._eval
+
+    def timed_call():   # the step's main C call (or graph call), thread CPU, to pair with its controller step
+        c0 = time.thread_time()
+        try:
+            return c_call()
+        finally:
+            cpu_calls.append(time.thread_time() - c0)
 
     def timed_step(t, obs):
+        cpu_calls.clear()
         cmd = step(t, obs)
         if cmd.extra.get("solver_status") == "rti":
             cpu_steps.append(cmd.extra["cpu_time_s"])
+            if len(cpu_calls) == 1:   # steps with a retry excluded
+                paired.append(cmd.extra["cpu_time_s"] - cpu_calls[0])
         return cmd
 
     ctrl.step = timed_step
+    ctrl.rti._eval = timed_call
     simulate(ctrl, trace, sc.preset, make_forecast(sc.spec.forecast.type, trace), sc.spec.target.initial_gap_m,
              sc.spec.ego.initial_speed_mps)
     rti = ctrl.rti
+    rti._eval = c_call
     N, nst, nx, ngs = rti.N, rti.nst, rti.nx, rti.ngs
     w, lam, p, v0 = rti._w_in.copy(), rti._lam_in.copy(), rti._p.copy(), float(rti._v0[0])
     Z = w[:N * nst].reshape(N, nst).T
@@ -147,6 +161,9 @@ def main(argv=None) -> int:
     c = 1e3 * np.asarray(cpu_steps)
     print(f"  controller step in the closed loop (RTI steps): thread-CPU median {np.median(c):.3f}, so Python "
           f"and the safety monitor around the call ~{np.median(c) - t_step:.3f}")
+    pc = 1e3 * np.asarray(paired)
+    print(f"  the same paired per step (controller step minus its C call, {len(pc)} steps without a retry): median "
+          f"{np.median(pc):.3f}, mean {np.mean(pc):.3f}")
     load1 = os.getloadavg()
     print(f"load average before {load0[0]:.2f}, after {load1[0]:.2f} on {os.cpu_count()} CPUs")
     return 0
