@@ -274,7 +274,9 @@ class RtiOcp:
         E0 = Mr[:nx, :nx] - ca.mtimes(Mxu, Mxu.T) / ca.fmax(Muu, SHIFT_UU_MIN) - SHIFT_MU * SX.eye(nx)   # nu = 1
         E0 = ca.fmin(ca.fmax(0.5 * (E0 + E0.T), -SHIFT_E_MAX), SHIFT_E_MAX)   # any E is exact; bounded: no overflow
         Mn = ca.project(M - ca.diagcat(E0, SX(nst - nx, nst - nx)), self._hsp_stage)
-        dg = ca.mtimes(Jd.T, ca.mtimes(E1, -lba[:nx]))
+        # dense: the C step (hpipm_shim.c) reads nst entries; sparse, the slacks' structural zeros were never written
+        # and it added whatever was on its stack to their gradients
+        dg = ca.densify(ca.mtimes(Jd.T, ca.mtimes(E1, -lba[:nx])))
         return ca.Function("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
                            ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"])
 
