@@ -31,6 +31,7 @@ import numpy as np
 from .codecache import CFLAGS, cache_dir
 
 SOURCE = Path(__file__).with_name("hpipm_shim.c")
+SOURCES = (SOURCE, Path(__file__).with_name("riccati_ipm.c"))   # the shim #includes the Riccati IPM
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 
 _LIB = None          # the loaded shim (ctypes.CDLL), False after a failure
@@ -88,7 +89,8 @@ def load():
 
         cdir = _casadi_dir()
         h = hashlib.sha256()
-        h.update(SOURCE.read_bytes())
+        for src in SOURCES:
+            h.update(src.read_bytes())
         h.update(casadi.__version__.encode())
         h.update(str(cdir).encode())
         h.update(" ".join(CFLAGS).encode())
@@ -176,12 +178,18 @@ def _declare_rti(lib) -> None:
     vp = ctypes.c_void_p
     lib.ecocacc_rti_create.restype = vp
     lib.ecocacc_rti_create.argtypes = ([ctypes.c_int] * 5 + [_ip, _ip, ctypes.c_int, _ip, _ip, _dp, _dp]
-                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 6
+                                       + [ctypes.c_double] * 5 + [ctypes.POINTER(vp)] + [ctypes.c_int] * 5
                                        + [ctypes.c_int] * 4 + [_dp])
     lib.ecocacc_rti_step.restype = ctypes.c_int
     lib.ecocacc_rti_step.argtypes = [vp, _dp, _dp, _dp, ctypes.c_double, _dp, _dp, _dp, _dp, _dp]
     lib.ecocacc_rti_last_iter.restype = ctypes.c_int
     lib.ecocacc_rti_last_iter.argtypes = [vp]
+    lib.ecocacc_rti_set_ipm.restype = ctypes.c_int
+    lib.ecocacc_rti_set_ipm.argtypes = [vp, ctypes.c_int, _dp]
+    lib.ecocacc_rti_ipm_stats.restype = None
+    lib.ecocacc_rti_ipm_stats.argtypes = [vp, _dp]
+    lib.ecocacc_rti_ipm_history.restype = ctypes.c_int
+    lib.ecocacc_rti_ipm_history.argtypes = [vp, _dp, ctypes.c_int]
     lib.ecocacc_rti_last_times.restype = None
     lib.ecocacc_rti_last_times.argtypes = [vp, _dp]
     lib.ecocacc_rti_free.restype = None
@@ -227,7 +235,7 @@ class RtiStepC:
     """
 
     def __init__(self, lib, N, nx, nu, ng, hsp, jsp, lbw, ubw, v0_lo, v0_hi, v0_scale, inf, mu, funs, shifted,
-                 options, masks=False, soft=False, box_all=True):
+                 options, soft=False, box_all=True):
         self.lib = lib
         self._libs, ptrs = [], []
         for f in funs:
@@ -243,7 +251,7 @@ class RtiStepC:
         h = lib.ecocacc_rti_create(N, nx, nu, ng, len(hr), _ptr(hr, _ip), _ptr(hc, _ip), len(jr), _ptr(jr, _ip),
                                    _ptr(jc, _ip), _ptr(self._keep[4]), _ptr(self._keep[5]), float(v0_lo),
                                    float(v0_hi), float(v0_scale), float(inf), float(mu), self._ptrs, int(shifted),
-                                   int(masks), int(box_all), int(soft), nu - 2, ng - 4, mode, it, ws, itref,
+                                   int(box_all), int(soft), nu - 2, ng - 4, mode, it, ws, itref,
                                    _ptr(tol))
         if not h:
             raise RuntimeError("creating the C RTI step failed")
@@ -265,6 +273,31 @@ class RtiStepC:
             return status
 
         return step
+
+    def use_ipm(self, iter_max: int, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
+                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf) -> bool:
+        """Solve this step's QP by the Riccati IPM of riccati_ipm.c (HPIPM in the same call when it fails, or when
+        the new iterate's stationarity or violation is above accept_stat / accept_viol); False where it does not
+        apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
+        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol], dtype=float)
+        return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
+
+    @property
+    def ipm_stats(self) -> dict:
+        """The Riccati IPM's counters and its last solve (all 0 when it is not used)."""
+        a = np.zeros(14)
+        self.lib.ecocacc_rti_ipm_stats(self._h, _ptr(a))
+        return {"solved": int(a[0]), "to_hpipm": int(a[1]), "last_status": int(a[2]), "last_iterations": int(a[3]),
+                "last_by_ipm": bool(a[4]), "last_residuals": a[5:9].copy(),
+                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13])}
+
+    @property
+    def ipm_history(self) -> np.ndarray:
+        """The IPM's last solve, one row per iteration: residuals (stationarity, equality, inequality,
+        complementarity), σ, step length (diagnostics, benchmarks/bench_rti_parts.py)."""
+        a = np.zeros((64, 6))
+        n = self.lib.ecocacc_rti_ipm_history(self._h, _ptr(a), 64)
+        return a[:n]
 
     @property
     def iterations(self) -> int:

@@ -26,6 +26,8 @@
 
 #define NMAX_STAGE 64   /* largest nx, nu, nb or ng of a stage (stack buffers) */
 
+#include "riccati_ipm.c"  /* the structure-exploiting IPM for the shifted QP (rti.py RICCATI_NOTE) */
+
 typedef struct {
     int N;
     int *nx, *nu, *nbx, *nbu, *ng, *ns;
@@ -247,6 +249,9 @@ static int cfun_init(cfun_t *c, void *f, void *work) {
 
 static void cfun_free(cfun_t *c) { free(c->arg); free(c->res); free(c->iw); free(c->w); }
 
+enum { QO_A, QO_B, QO_b, QO_Q, QO_S, QO_R, QO_q, QO_r, QO_LBX, QO_UBX, QO_LBU, QO_UBU, QO_C, QO_D, QO_LG, QO_UG,
+       QO_Z, QO_z, QO_END };
+
 typedef struct {
     shim_t *qp;
     int N, nx, nu, ng, nst, ngs, nz, nga, nnzh, nnzj, shifted;
@@ -258,8 +263,13 @@ typedef struct {
     int *boxed;                       /* per variable: in HPIPM's box constraints */
     int soft;                         /* the two L1 slacks as HPIPM's soft constraints (see ecocacc_rti_create) */
     int nuq, ngq, js, jrow;           /* HPIPM's inputs and rows per stage; first slack (in u), first gap row */
-    double *zs;                       /* soft: the slacks' curvature per stage */
-    int use_masks;                    /* infinite bounds masked out (1) or set to +-inf (0, as CasADi's plugin) */
+    double *qd;                       /* the QP's stage blocks in HPIPM's conventions, qstride doubles a stage */
+    int qstride, qo[QO_END];          /* offsets of the blocks in a stage (enum below) */
+    tq_t *tq;                         /* the Riccati IPM (ecocacc_rti_set_ipm), NULL: HPIPM solves every QP */
+    long n_ipm, n_ipm_fail, n_ipm_reject;   /* QPs the IPM solved / handed to HPIPM (not converged, not PD, ...) /
+                                             solved, but the step above accept_stat or accept_viol: HPIPM's taken */
+    double accept_stat, accept_viol;
+    int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 0 by HPIPM */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
 
@@ -272,14 +282,13 @@ static double cpu_s(void) {
 void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
                          const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
                          double v0_hi, double v0_scale, double inf, double mu, void **funs, int shifted,
-                         int use_masks, int box_all, int soft, int js, int jrow, int mode, int iter_max, int warm_start,
+                         int box_all, int soft, int js, int jrow, int mode, int iter_max, int warm_start,
                          int itref_corr_max, const double *tol) {
     rti_t *r = calloc(1, sizeof(rti_t));
     if (!r) return NULL;
     r->N = N; r->nx = nx; r->nu = nu; r->ng = ng; r->nst = nx + nu; r->ngs = nx + ng;
     r->nz = N * r->nst + nx; r->nga = N * r->ngs; r->nnzh = nnzh; r->nnzj = nnzj; r->shifted = shifted;
     r->v0_lo = v0_lo; r->v0_hi = v0_hi; r->v0_scale = v0_scale; r->inf = inf; r->mu = mu;
-    r->use_masks = use_masks;
     /* soft = 1: inputs js, js+1 are the L1 slacks σg, σv of rows jr, jr+1 (σg: row jr = a + σg >= lb, row jr+1
      * = a − σg <= ub, same a) and rows jr+2, jr+3 (σv); HPIPM gets one two-sided row per pair with HPIPM's own
      * slacks sl, su >= 0 (lb − sl <= a <= ub + su, linear cost zl = zu = the slack's) and σ' = sl + su: the same
@@ -310,7 +319,6 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     int *nus = nxs + (N + 1), *ngv = nus + (N + 1), *nbx = ngv + (N + 1), *nbu = nbx + (N + 1);
     int *ibu = ibx + (N + 1) * nx, ox = 0, ou = 0;
     r->boxed = calloc(nz, sizeof(int));
-    r->zs = calloc(2 * N + 2, sizeof(double));
     int *nsv = calloc(N + 1, sizeof(int));
     r->nuq = nu - 2 * r->soft; r->ngq = ng - 2 * r->soft;
     for (int k = 0; k <= N; k++) {
@@ -341,159 +349,181 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
         }
     }
     free(nxs); free(ibx); free(nsv);
+    /* the stored QP (HPIPM's blocks of every stage, the same layout for the terminal stage) */
+    int nq = r->nuq, gq = r->ngq, sz[QO_END] = {nx * nx, nx * nq, nx, nx * nx, nq * nx, nq * nq, nx, nq, nx, nx, nq, nq,
+                                                 gq * nx, gq * nq, gq, gq, 2, 2};
+    int o = 0;
+    for (int i = 0; i < QO_END; i++) { r->qo[i] = o; o += sz[i]; }
+    r->qstride = o;
+    r->qd = calloc((size_t)(N + 1) * o, sizeof(double));
+    if (!r->qd) return NULL;
     return r->qp ? r : NULL;
+}
+
+/* Solve the shifted QP by the Riccati IPM (riccati_ipm.c) from now on, HPIPM when the IPM fails. tol: stationarity,
+ * equality, inequality, complementarity, tol[4] the start's mu0, tol[5] and tol[6] the largest stationarity and
+ * violation of the new iterate with which the IPM's step is taken (else HPIPM's). Returns 0, or -1 where the IPM does not apply (sizes, soft constraints). */
+int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
+    rti_t *r = h;
+    if (r->nx != TQ_NX || r->nuq != TQ_NU || r->ngq > TQ_NGMAX || r->soft) return -1;
+    tq_free(r->tq);
+    r->tq = tq_create(r->N, iter_max, tol);
+    r->accept_stat = tol[5]; r->accept_viol = tol[6];
+    return r->tq ? 0 : -1;
 }
 
 static double clip(double v, double inf) { return v > inf ? inf : (v < -inf ? -inf : v); }
 
-/* HPIPM's box bounds of stage k (the boxed variables of its n = nx + nu, states first), lo/hi scratch. */
-static void set_box(rti_t *r, int k, int n, const double *w, double v0c, double *lo, double *hi,
-                    struct d_ocp_qp *qp) {
+/* HPIPM's box bounds of stage k (the boxed variables of its n = nx + nu, states first) into the stored QP q. */
+static void set_box(rti_t *r, int k, int n, const double *w, double v0c, double *q) {
     int nx = r->nx, jx = 0, ju = 0;
-    double *lu = lo + NMAX_STAGE, *hu = hi + NMAX_STAGE;   /* lo, hi: 8 * NMAX_STAGE each */
-    double *mlx = hi + 2 * NMAX_STAGE, *mux = hi + 3 * NMAX_STAGE, *mlu = hi + 4 * NMAX_STAGE, *muu = hi + 5 * NMAX_STAGE;
+    double *lx = q + r->qo[QO_LBX], *ux = q + r->qo[QO_UBX], *lu = q + r->qo[QO_LBU], *uu = q + r->qo[QO_UBU];
     for (int i = 0; i < n; i++) {
         int o = k * r->nst + i;
         if (!r->boxed[o]) continue;
         double l = r->lbw[o], u = r->ubw[o];
         if (o == 0) l = u = v0c;
-        double ml = 1.0, mu = 1.0;
-        if (r->use_masks) {
-            if (!isfinite(l)) { ml = 0.0; l = w[o]; }
-            if (!isfinite(u)) { mu = 0.0; u = w[o]; }
-        }
-        if (i < nx) { lo[jx] = clip(l - w[o], r->inf); hi[jx] = clip(u - w[o], r->inf); mlx[jx] = ml; mux[jx++] = mu; }
-        else { lu[ju] = clip(l - w[o], r->inf); hu[ju] = clip(u - w[o], r->inf); mlu[ju] = ml; muu[ju++] = mu; }
-    }
-    if (jx) {
-        d_ocp_qp_set_lbx(k, lo, qp); d_ocp_qp_set_ubx(k, hi, qp);
-        if (r->use_masks) { d_ocp_qp_set_lbx_mask(k, mlx, qp); d_ocp_qp_set_ubx_mask(k, mux, qp); }
-    }
-    if (ju) {
-        d_ocp_qp_set_lbu(k, lu, qp); d_ocp_qp_set_ubu(k, hu, qp);
-        if (r->use_masks) { d_ocp_qp_set_lbu_mask(k, mlu, qp); d_ocp_qp_set_ubu_mask(k, muu, qp); }
+        if (i < nx) { lx[jx] = clip(l - w[o], r->inf); ux[jx++] = clip(u - w[o], r->inf); }
+        else { lu[ju] = clip(l - w[o], r->inf); uu[ju++] = clip(u - w[o], r->inf); }
     }
 }
 
-/* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.
- * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL, extra = [1 if every entry of
- * w_next and lam_next is finite else 0, the largest L1 slack of w_next]. Returns HPIPM's status. */
-int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *p, double v0, double *w_next,
-                     double *lam_next, double *info, double *gradL, double *extra) {
-    rti_t *r = h;
-    int N = r->N, nx = r->nx, nu = r->nu, nst = r->nst, ngs = r->ngs, nz = r->nz;
-    const double *G = p, *VT = p + N + 1;
-    double pk[3], pN[3] = {G[N], VT[N], VT[N]}, hN[NMAX_STAGE * NMAX_STAGE], gN[NMAX_STAGE], cost = 0.0;
-    double *H = r->tmp, *J = H + NMAX_STAGE * NMAX_STAGE, *blk = J + NMAX_STAGE * NMAX_STAGE;
-    double *blk2 = blk + NMAX_STAGE * NMAX_STAGE, *lo = blk2 + NMAX_STAGE * NMAX_STAGE, *hi = lo + 8 * NMAX_STAGE;
+/* The stored QP into HPIPM's d_ocp_qp. */
+static void push_hpipm(rti_t *r) {
     struct d_ocp_qp *qp = &r->qp->qp;
-    double t0 = cpu_s(), t1, t2, t3;
-    /* stage functions */
-    cfun_t *c = &r->stage;
-    for (int k = 0; k < N; k++) {
-        pk[0] = G[k]; pk[1] = VT[k]; pk[2] = VT[k + 1];
-        c->arg[0] = w + k * nst; c->arg[1] = w + k * nst + nx; c->arg[2] = w + (k + 1) * nst; c->arg[3] = pk;
-        c->arg[4] = G + k + 1; c->arg[5] = lam + k * ngs;
-        c->res[0] = r->h + k * r->nnzh; c->res[1] = r->g + k * nst; c->res[2] = r->jac + k * r->nnzj;
-        c->res[3] = r->lba + k * ngs; c->res[4] = r->uba + k * ngs;
-        if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
-    }
-    c = &r->term;
-    c->arg[0] = w + N * nst; c->arg[1] = pN; c->res[0] = hN; c->res[1] = gN; c->res[2] = NULL;
-    if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
-    double *E = r->E;   /* E_0 .. E_N (nx*nx each, column-major) */
-    if (r->shifted) {
-        double *EN = E + N * nx * nx, dg[NMAX_STAGE];
-        for (int i = 0; i < nx * nx; i++) EN[i] = hN[i] - ((i % (nx + 1)) == 0 ? r->mu : 0.0);
-        c = &r->shift;
-        for (int k = N - 1; k >= 0; k--) {
-            c->arg[0] = E + (k + 1) * nx * nx; c->arg[1] = r->h + k * r->nnzh; c->arg[2] = r->jac + k * r->nnzj;
-            c->arg[3] = r->lba + k * ngs;
-            c->res[0] = E + k * nx * nx; c->res[1] = blk; c->res[2] = dg;
-            if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
-            memcpy(r->h + k * r->nnzh, blk, r->nnzh * sizeof(double));
-            for (int i = 0; i < nst; i++) r->g[k * nst + i] += dg[i];
-        }
-        for (int i = 0; i < nx * nx; i++) hN[i] = (i % (nx + 1)) == 0 ? r->mu : 0.0;
-    }
-    t1 = cpu_s();
-    /* HPIPM's blocks */
-    double v0c = (v0 < r->v0_lo ? r->v0_lo : (v0 > r->v0_hi ? r->v0_hi : v0)) / r->v0_scale;
-    for (int k = 0; k < N; k++) {
-        memset(H, 0, nst * nst * sizeof(double));
-        memset(J, 0, ngs * nst * sizeof(double));
-        const double *hk = r->h + k * r->nnzh, *jk = r->jac + k * r->nnzj, *lb = r->lba + k * ngs;
-        const double *ub = r->uba + k * ngs, *gk = r->g + k * nst;
-        for (int i = 0; i < r->nnzh; i++) H[r->hr[i] + r->hc[i] * nst] = hk[i];
-        for (int i = 0; i < r->nnzj; i++) J[r->jr[i] + r->jc[i] * ngs] = jk[i];
-        int nuq = r->nuq, ngq = r->ngq, jr = r->jrow;
-        const double *sig = w + k * nst + nx + r->js;   /* σg, σv (soft) */
-        /* A (nx x nx), B (nx x nuq): rows 0..nx-1 of J */
-        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + j * ngs];
-        d_ocp_qp_set_A(k, blk, qp);
-        for (int j = 0; j < nuq; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = J[i + (nx + j) * ngs];
-        d_ocp_qp_set_B(k, blk, qp);
-        for (int i = 0; i < nx; i++) blk[i] = -lb[i];
-        d_ocp_qp_set_b(k, blk, qp);
-        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) blk[i + j * nx] = H[i + j * nst];
-        d_ocp_qp_set_Q(k, blk, qp);
-        for (int j = 0; j < nx; j++) for (int i = 0; i < nuq; i++) blk[i + j * nuq] = H[nx + i + j * nst];
-        d_ocp_qp_set_S(k, blk, qp);
-        for (int j = 0; j < nuq; j++) for (int i = 0; i < nuq; i++) blk[i + j * nuq] = H[nx + i + (nx + j) * nst];
-        d_ocp_qp_set_R(k, blk, qp);
-        d_ocp_qp_set_q(k, (double *)gk, qp);
-        d_ocp_qp_set_r(k, (double *)(gk + nx), qp);
-        set_box(r, k, nst, w, v0c, lo, hi, qp);
-        /* general rows: HPIPM's row q from the stage's row src (soft: a gap / speed-difference pair merged) */
-        for (int q = 0; q < ngq; q++) {
-            int src = nx + ((r->soft && q >= jr) ? jr + 2 * (q - jr) : q);
-            for (int j = 0; j < nx; j++) blk[q + j * ngq] = J[src + j * ngs];
-            for (int j = 0; j < nuq; j++) blk2[q + j * ngq] = J[src + (nx + j) * ngs];
-            if (r->soft && q >= jr) {
-                double sq = sig[q - jr];
-                lo[q] = lb[src] + sq; hi[q] = ub[src + 1] - sq;
-            } else {
-                lo[q] = lb[src]; hi[q] = ub[src];
-            }
-        }
-        d_ocp_qp_set_C(k, blk, qp);
-        d_ocp_qp_set_D(k, blk2, qp);
-        if (r->use_masks) {
-            double *ml = hi + NMAX_STAGE, *mu = hi + 2 * NMAX_STAGE;
-            for (int q = 0; q < ngq; q++) {
-                ml[q] = isfinite(lo[q]) ? 1.0 : 0.0; mu[q] = isfinite(hi[q]) ? 1.0 : 0.0;
-                if (ml[q] == 0.0) lo[q] = 0.0;
-                if (mu[q] == 0.0) hi[q] = 0.0;
-            }
-            d_ocp_qp_set_lg_mask(k, ml, qp); d_ocp_qp_set_ug_mask(k, mu, qp);
-        } else {
-            for (int q = 0; q < ngq; q++) { lo[q] = clip(lo[q], r->inf); hi[q] = clip(hi[q], r->inf); }
-        }
-        d_ocp_qp_set_lg(k, lo, qp); d_ocp_qp_set_ug(k, hi, qp);
-        if (r->soft) {   /* the slacks' cost g σ' + ½ε(σ' − σ)² up to a constant: Z = ε, z = g − εσ */
-            int o = nx + r->js;
-            double Z[2] = {H[o + o * nst], H[(o + 1) + (o + 1) * nst]};
-            double z[2] = {gk[o] - Z[0] * sig[0], gk[o + 1] - Z[1] * sig[1]};
-            d_ocp_qp_set_Zl(k, Z, qp); d_ocp_qp_set_Zu(k, Z, qp);
-            d_ocp_qp_set_zl(k, z, qp); d_ocp_qp_set_zu(k, z, qp);
-            r->zs[2 * k] = Z[0]; r->zs[2 * k + 1] = Z[1];
-        }
-    }
-    d_ocp_qp_set_Q(N, hN, qp);
-    d_ocp_qp_set_q(N, gN, qp);
-    set_box(r, N, nx, w, v0c, lo, hi, qp);
-    /* solve, read the step and the multipliers (RTI layout) */
     shim_t *s = r->qp;
-    t2 = cpu_s();
-    d_ocp_qp_ipm_solve(qp, &s->sol, &s->arg, &s->ws);
-    t3 = cpu_s();
-    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
-    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
-    d_ocp_qp_ipm_get_max_res_stat(&s->ws, s->last_res);
-    d_ocp_qp_ipm_get_max_res_eq(&s->ws, s->last_res + 1);
-    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, s->last_res + 2);
-    d_ocp_qp_ipm_get_max_res_comp(&s->ws, s->last_res + 3);
-    double *dw = r->dw, *lx = r->lx, *lq = lam_next;
+    const int *o = r->qo;
+    for (int k = 0; k <= r->N; k++) {
+        double *q = r->qd + (size_t)k * r->qstride;
+        if (k < r->N) {
+            d_ocp_qp_set_A(k, q + o[QO_A], qp); d_ocp_qp_set_B(k, q + o[QO_B], qp); d_ocp_qp_set_b(k, q + o[QO_b], qp);
+            d_ocp_qp_set_S(k, q + o[QO_S], qp); d_ocp_qp_set_R(k, q + o[QO_R], qp); d_ocp_qp_set_r(k, q + o[QO_r], qp);
+            d_ocp_qp_set_C(k, q + o[QO_C], qp); d_ocp_qp_set_D(k, q + o[QO_D], qp);
+            d_ocp_qp_set_lg(k, q + o[QO_LG], qp); d_ocp_qp_set_ug(k, q + o[QO_UG], qp);
+            if (s->nbu[k]) { d_ocp_qp_set_lbu(k, q + o[QO_LBU], qp); d_ocp_qp_set_ubu(k, q + o[QO_UBU], qp); }
+            if (r->soft) {
+                d_ocp_qp_set_Zl(k, q + o[QO_Z], qp); d_ocp_qp_set_Zu(k, q + o[QO_Z], qp);
+                d_ocp_qp_set_zl(k, q + o[QO_z], qp); d_ocp_qp_set_zu(k, q + o[QO_z], qp);
+            }
+        }
+        d_ocp_qp_set_Q(k, q + o[QO_Q], qp); d_ocp_qp_set_q(k, q + o[QO_q], qp);
+        if (s->nbx[k]) { d_ocp_qp_set_lbx(k, q + o[QO_LBX], qp); d_ocp_qp_set_ubx(k, q + o[QO_UBX], qp); }
+    }
+}
+
+/* The stored QP into the IPM's stages, bounds at ±inf dropped, and the IPM's starting point (Δw = 0, x_0 at its
+ * fixed value). Returns 0, TQ_NOTPD where a stage block is not positive definite, or TQ_DATA where the IPM does not
+ * apply (x_0 not fixed, another equal or crossed pair of bounds). */
+static int tq_load(rti_t *r) {
+    tq_t *T = r->tq;
+    shim_t *sh = r->qp;
+    const int *o = r->qo;
+    int N = r->N, gq = r->ngq;
+    double inf = r->inf;
+    for (int k = 0; k <= N; k++) {
+        const double *q = r->qd + (size_t)k * r->qstride;
+        tq_stage_t *s = T->st + k;
+        int nz = k < N ? TQ_NZ : TQ_NX;
+        memset(s->H, 0, sizeof(s->H));
+        for (int c = 0; c < TQ_NX; c++) for (int i = 0; i < TQ_NX; i++) s->H[i + c * TQ_NZ] = q[o[QO_Q] + i + c * TQ_NX];
+        for (int i = 0; i < TQ_NX; i++) s->g[i] = q[o[QO_q] + i];
+        if (k < N) {
+            memcpy(s->A, q + o[QO_A], sizeof(s->A)); memcpy(s->B, q + o[QO_B], sizeof(s->B));
+            memcpy(s->b, q + o[QO_b], sizeof(s->b));
+            for (int c = 0; c < TQ_NX; c++)
+                for (int i = 0; i < TQ_NU; i++)
+                    s->H[TQ_NX + i + c * TQ_NZ] = s->H[c + (TQ_NX + i) * TQ_NZ] = q[o[QO_S] + i + c * TQ_NU];
+            for (int c = 0; c < TQ_NU; c++)
+                for (int i = 0; i < TQ_NU; i++) s->H[TQ_NX + i + (TQ_NX + c) * TQ_NZ] = q[o[QO_R] + i + c * TQ_NU];
+            for (int i = 0; i < TQ_NU; i++) s->g[TQ_NX + i] = q[o[QO_r] + i];
+        }
+        /* x_0 is fixed: stage 0's inputs only */
+        int m = 0;
+        for (int pass = 0; pass < 2; pass++) {   /* box rows: states, then inputs */
+            int nb = pass ? (k < N ? sh->nbu[k] : 0) : sh->nbx[k];
+            const double *lo = q + o[pass ? QO_LBU : QO_LBX], *hi = q + o[pass ? QO_UBU : QO_UBX];
+            for (int j = 0; j < nb; j++) {
+                int v = pass ? TQ_NX + sh->idxbu[k][j] : sh->idxbx[k][j];
+                double l = lo[j], u = hi[j];
+                if (k == 0 && v < TQ_NX) {
+                    if (l != u) return TQ_DATA;
+                    T->x0[v] = l;
+                    continue;
+                }
+                if (!(l <= u) || (l == u)) return TQ_DATA;
+                if (l > -inf) { s->bvar[m] = v; s->sgn[m] = 1.0; s->e[m++] = l; }
+                if (u < inf) { s->bvar[m] = v; s->sgn[m] = -1.0; s->e[m++] = -u; }
+            }
+        }
+        s->mb = m;
+        if (k < N) {
+            for (int j = 0; j < gq; j++) {
+                double l = q[o[QO_LG] + j], u = q[o[QO_UG] + j];
+                if (!(l <= u) || (l == u)) return TQ_DATA;
+                for (int side = 0; side < 2; side++) {
+                    double sg = side ? -1.0 : 1.0;
+                    if (side ? !(u < inf) : !(l > -inf)) continue;
+                    int i = m - s->mb;
+                    for (int c = 0; c < TQ_NX; c++) s->d[i][c] = sg * q[o[QO_C] + j + c * gq];
+                    for (int c = 0; c < TQ_NU; c++) s->d[i][TQ_NX + c] = sg * q[o[QO_D] + j + c * gq];
+                    s->grow[i] = j; s->sgn[m] = sg; s->e[m++] = side ? -u : l;
+                }
+            }
+        }
+        s->m = m;
+        /* start: Δw = 0 (x_0 fixed), π = 0, t = max(dᵀz − e, √mu0), λ = mu0/t */
+        memset(s->z, 0, sizeof(s->z));
+        memset(s->pi, 0, sizeof(s->pi));
+    }
+    T->st[0].z[0] = T->x0[0]; T->st[0].z[1] = T->x0[1];
+    double t0 = sqrt(T->mu0);
+    for (int k = 0; k <= N; k++) {
+        tq_stage_t *s = T->st + k;
+        int nz = k < N ? TQ_NZ : TQ_NX;
+        for (int j = 0; j < s->m; j++) {
+            double v = 0.0;
+            if (j < s->mb) v = s->sgn[j] * s->z[s->bvar[j]];
+            else for (int i = 0; i < nz; i++) v += s->d[j - s->mb][i] * s->z[i];
+            v -= s->e[j];
+            s->t[j] = v > t0 ? v : t0;
+            s->lam[j] = T->mu0 / s->t[j];
+        }
+    }
+    return TQ_OK;
+}
+
+/* The IPM's solution in the RTI's layout (as read_hpipm): dw, lx (lam_ub − lam_lb per variable), lq (π, rows). */
+static void read_ipm(rti_t *r, double *dw, double *lx, double *lq) {
+    tq_t *T = r->tq;
+    int N = r->N, nst = r->nst, ngs = r->ngs, nx = r->nx;
+    for (int k = 0; k <= N; k++) {
+        const tq_stage_t *s = T->st + k;
+        int nz = k < N ? TQ_NZ : TQ_NX;
+        double *lxk = lx + k * nst;
+        memcpy(dw + k * nst, s->z, nz * sizeof(double));
+        memset(lxk, 0, nz * sizeof(double));
+        for (int j = 0; j < s->mb; j++) lxk[s->bvar[j]] -= s->sgn[j] * s->lam[j];
+        if (k < N) {
+            double *lr = lq + k * ngs;
+            memcpy(lr, s->pi, nx * sizeof(double));
+            memset(lr + nx, 0, r->ngq * sizeof(double));
+            for (int j = s->mb; j < s->m; j++) lr[nx + s->grow[j - s->mb]] -= s->sgn[j] * s->lam[j];
+        }
+    }
+    /* x_0: the fixing bound's multiplier is what stationarity leaves (the residuals are of this iterate) */
+    const tq_stage_t *s = T->st;
+    for (int i = 0; i < TQ_NX; i++) {
+        double a = s->rd[i];
+        for (int j = 0; j < TQ_NX; j++) a += s->A[j + i * TQ_NX] * s->pi[j];
+        lx[i] = -a;
+    }
+}
+
+/* HPIPM's solution in the RTI's layout: dw, lx (lam_ub − lam_lb per boxed variable), lq (π, rows; soft: merged). */
+static void read_hpipm(rti_t *r, const double *w, double *dw, double *lx, double *lq) {
+    int N = r->N, nx = r->nx, nu = r->nu, nst = r->nst, ngs = r->ngs;
+    shim_t *s = r->qp;
+    double *lo = r->tmp, *hi = lo + 8 * NMAX_STAGE;
     for (int k = 0; k <= N; k++) {
         int nuk = k < N ? nu : 0, nuq = k < N ? r->nuq : 0, ngq = r->ngq, jr = r->jrow;
         d_ocp_qp_sol_get_x(k, &s->sol, dw + k * nst);
@@ -528,13 +558,150 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
                 int o = k * nst + nx + r->js;
                 const double *gk = r->g + k * nst + nx + r->js;
                 for (int i = 0; i < 2; i++) {
-                    double eps = r->zs[2 * k + i], d = sl[i] + su[i] - w[o + i];
+                    double eps = r->qd[(size_t)k * r->qstride + r->qo[QO_Z] + i], d = sl[i] + su[i] - w[o + i];
                     dw[o + i] = d;
                     lx[o + i] = -gk[i] - eps * d + lgv[jr + i] + ugv[jr + i];
                 }
             }
         }
     }
+}
+
+/* HPIPM on the stored QP; its status */
+static int solve_hpipm(rti_t *r) {
+    shim_t *s = r->qp;
+    push_hpipm(r);
+    d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
+    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
+    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
+    d_ocp_qp_ipm_get_max_res_stat(&s->ws, s->last_res);
+    d_ocp_qp_ipm_get_max_res_eq(&s->ws, s->last_res + 1);
+    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, s->last_res + 2);
+    d_ocp_qp_ipm_get_max_res_comp(&s->ws, s->last_res + 3);
+    return s->last_status;
+}
+
+/* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.
+ * Out: w_next, lam_next, info = [violation, stationarity, |step|, cost], gradL, extra = [1 if every entry of
+ * w_next and lam_next is finite else 0, the largest L1 slack of w_next]. Returns the QP's status (0 solved; HPIPM's
+ * status when HPIPM solved it). */
+int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *p, double v0, double *w_next,
+                     double *lam_next, double *info, double *gradL, double *extra) {
+    rti_t *r = h;
+    int N = r->N, nx = r->nx, nu = r->nu, nst = r->nst, ngs = r->ngs, nz = r->nz;
+    const double *G = p, *VT = p + N + 1;
+    double pk[3], pN[3] = {G[N], VT[N], VT[N]}, hN[NMAX_STAGE * NMAX_STAGE], gN[NMAX_STAGE], cost = 0.0;
+    double *H = r->tmp, *J = H + NMAX_STAGE * NMAX_STAGE, *blk = J + NMAX_STAGE * NMAX_STAGE;
+    double t0 = cpu_s(), t1, t2, t3;
+    /* stage functions */
+    cfun_t *c = &r->stage;
+    for (int k = 0; k < N; k++) {
+        pk[0] = G[k]; pk[1] = VT[k]; pk[2] = VT[k + 1];
+        c->arg[0] = w + k * nst; c->arg[1] = w + k * nst + nx; c->arg[2] = w + (k + 1) * nst; c->arg[3] = pk;
+        c->arg[4] = G + k + 1; c->arg[5] = lam + k * ngs;
+        c->res[0] = r->h + k * r->nnzh; c->res[1] = r->g + k * nst; c->res[2] = r->jac + k * r->nnzj;
+        c->res[3] = r->lba + k * ngs; c->res[4] = r->uba + k * ngs;
+        if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+    }
+    c = &r->term;
+    c->arg[0] = w + N * nst; c->arg[1] = pN; c->res[0] = hN; c->res[1] = gN; c->res[2] = NULL;
+    if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+    double *E = r->E;   /* E_0 .. E_N (nx*nx each, column-major) */
+    if (r->shifted) {
+        double *EN = E + N * nx * nx, dg[NMAX_STAGE];
+        for (int i = 0; i < nx * nx; i++) EN[i] = hN[i] - ((i % (nx + 1)) == 0 ? r->mu : 0.0);
+        c = &r->shift;
+        for (int k = N - 1; k >= 0; k--) {
+            c->arg[0] = E + (k + 1) * nx * nx; c->arg[1] = r->h + k * r->nnzh; c->arg[2] = r->jac + k * r->nnzj;
+            c->arg[3] = r->lba + k * ngs;
+            c->res[0] = E + k * nx * nx; c->res[1] = blk; c->res[2] = dg;
+            if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
+            memcpy(r->h + k * r->nnzh, blk, r->nnzh * sizeof(double));
+            for (int i = 0; i < nst; i++) r->g[k * nst + i] += dg[i];
+        }
+        for (int i = 0; i < nx * nx; i++) hN[i] = (i % (nx + 1)) == 0 ? r->mu : 0.0;
+    }
+    t1 = cpu_s();
+    /* the QP's blocks (HPIPM's conventions), stored for the IPM and for HPIPM */
+    double v0c = (v0 < r->v0_lo ? r->v0_lo : (v0 > r->v0_hi ? r->v0_hi : v0)) / r->v0_scale;
+    const int *qo = r->qo;
+    for (int k = 0; k < N; k++) {
+        double *q = r->qd + (size_t)k * r->qstride;
+        memset(H, 0, nst * nst * sizeof(double));
+        memset(J, 0, ngs * nst * sizeof(double));
+        const double *hk = r->h + k * r->nnzh, *jk = r->jac + k * r->nnzj, *lb = r->lba + k * ngs;
+        const double *ub = r->uba + k * ngs, *gk = r->g + k * nst;
+        for (int i = 0; i < r->nnzh; i++) H[r->hr[i] + r->hc[i] * nst] = hk[i];
+        for (int i = 0; i < r->nnzj; i++) J[r->jr[i] + r->jc[i] * ngs] = jk[i];
+        int nuq = r->nuq, ngq = r->ngq, jr = r->jrow;
+        const double *sig = w + k * nst + nx + r->js;   /* σg, σv (soft) */
+        /* A (nx x nx), B (nx x nuq): rows 0..nx-1 of J */
+        double *A = q + qo[QO_A], *B = q + qo[QO_B], *b = q + qo[QO_b], *Q = q + qo[QO_Q], *S = q + qo[QO_S];
+        double *R = q + qo[QO_R], *C = q + qo[QO_C], *D = q + qo[QO_D], *lo = q + qo[QO_LG], *hi = q + qo[QO_UG];
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) A[i + j * nx] = J[i + j * ngs];
+        for (int j = 0; j < nuq; j++) for (int i = 0; i < nx; i++) B[i + j * nx] = J[i + (nx + j) * ngs];
+        for (int i = 0; i < nx; i++) b[i] = -lb[i];
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nx; i++) Q[i + j * nx] = H[i + j * nst];
+        for (int j = 0; j < nx; j++) for (int i = 0; i < nuq; i++) S[i + j * nuq] = H[nx + i + j * nst];
+        for (int j = 0; j < nuq; j++) for (int i = 0; i < nuq; i++) R[i + j * nuq] = H[nx + i + (nx + j) * nst];
+        memcpy(q + qo[QO_q], gk, nx * sizeof(double));
+        memcpy(q + qo[QO_r], gk + nx, nuq * sizeof(double));
+        set_box(r, k, nst, w, v0c, q);
+        /* general rows: HPIPM's row q from the stage's row src (soft: a gap / speed-difference pair merged) */
+        for (int iq = 0; iq < ngq; iq++) {
+            int src = nx + ((r->soft && iq >= jr) ? jr + 2 * (iq - jr) : iq);
+            for (int j = 0; j < nx; j++) C[iq + j * ngq] = J[src + j * ngs];
+            for (int j = 0; j < nuq; j++) D[iq + j * ngq] = J[src + (nx + j) * ngs];
+            if (r->soft && iq >= jr) {
+                double sq = sig[iq - jr];
+                lo[iq] = lb[src] + sq; hi[iq] = ub[src + 1] - sq;
+            } else {
+                lo[iq] = lb[src]; hi[iq] = ub[src];
+            }
+            lo[iq] = clip(lo[iq], r->inf); hi[iq] = clip(hi[iq], r->inf);
+        }
+        if (r->soft) {   /* the slacks' cost g σ' + ½ε(σ' − σ)² up to a constant: Z = ε, z = g − εσ */
+            int o = nx + r->js;
+            double *Z = q + qo[QO_Z], *z = q + qo[QO_z];
+            Z[0] = H[o + o * nst]; Z[1] = H[(o + 1) + (o + 1) * nst];
+            z[0] = gk[o] - Z[0] * sig[0]; z[1] = gk[o + 1] - Z[1] * sig[1];
+        }
+    }
+    double *qN = r->qd + (size_t)N * r->qstride;
+    memcpy(qN + qo[QO_Q], hN, nx * nx * sizeof(double));
+    memcpy(qN + qo[QO_q], gN, nx * sizeof(double));
+    set_box(r, N, nx, w, v0c, qN);
+    /* solve (the IPM, HPIPM if it fails or is off), read the step and the multipliers (RTI layout) */
+    double *dw = r->dw, *lx = r->lx, *lq = lam_next;
+    int status;
+    t2 = cpu_s();
+    t3 = 0.0;
+    double viol, dmax, cN, stat;
+    /* the IPM's step is taken only if the new iterate's stationarity and violation are at most accept_stat /
+     * accept_viol (riccati_ipm.c: on a QP that is not convex it can stop at another KKT point than HPIPM's);
+     * otherwise the same QP again by HPIPM, whose step is taken as it is (the caller's KKT check judges it) */
+    for (int try_ipm = r->tq != NULL;; try_ipm = 0) {
+    double ts = cpu_s();
+    cost = 0.0;
+    r->used_ipm = 0;
+    if (try_ipm) {
+        int st = tq_load(r);
+        if (st == TQ_OK) st = tq_ipm(r->tq);
+        else r->tq->status = st, r->tq->iter = 0;
+        if (st == TQ_OK) {
+            read_ipm(r, dw, lx, lq);
+            r->used_ipm = 1;
+            r->n_ipm++;
+            status = 0;
+        } else {
+            r->n_ipm_fail++;
+        }
+    }
+    if (!r->used_ipm) {
+        status = solve_hpipm(r);
+        read_hpipm(r, w, dw, lx, lq);
+    }
+    t3 += cpu_s() - ts;
     if (r->shifted) {   /* multipliers of the unshifted QP (rti.py SHIFT_NOTE) */
         for (int k = 0; k < N; k++) {
             const double *E1 = E + (k + 1) * nx * nx, *dx1 = dw + (k + 1) * nst;
@@ -551,7 +718,7 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
         }
     }
     /* the new iterate and its KKT residual */
-    double viol = 0.0, dmax = 0.0;
+    viol = 0.0; dmax = 0.0;
     for (int i = 0; i < nz; i++) {
         w_next[i] = w[i] + dw[i];
         double l = r->lbw[i], u = r->ubw[i];
@@ -573,10 +740,10 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
         cost += ck;
     }
     c = &r->term;
-    double cN = 0.0;
+    cN = 0.0;
     c->arg[0] = w_next + N * nst; c->arg[1] = pN; c->res[0] = NULL; c->res[1] = gN; c->res[2] = &cN;
     if (c->f(c->arg, c->res, c->iw, c->w, 0)) return -1;
-    double stat = 0.0;
+    stat = 0.0;
     for (int k = 0; k <= N; k++) {
         int n = k < N ? nst : nx;
         for (int i = 0; i < n; i++) {
@@ -586,6 +753,9 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             a = fabs(a);
             stat = a > stat ? a : stat;
         }
+    }
+    if (r->used_ipm && !(stat <= r->accept_stat && viol <= r->accept_viol)) { r->n_ipm_reject++; continue; }
+    break;
     }
     info[0] = viol; info[1] = stat; info[2] = dmax; info[3] = cost + cN;
     double fin = 0.0, smax = -INFINITY;
@@ -597,13 +767,42 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             smax = v > smax ? v : smax;
         }
     extra[0] = fin == 0.0 ? 1.0 : 0.0; extra[1] = smax;
-    r->t_part[0] = t1 - t0; r->t_part[1] = t2 - t1; r->t_part[2] = t3 - t2; r->t_part[3] = cpu_s() - t3;
-    return s->last_status;
+    double t4 = cpu_s();
+    r->t_part[0] = t1 - t0; r->t_part[1] = t2 - t1; r->t_part[2] = t3; r->t_part[3] = t4 - t2 - t3;
+    return status;
 }
 
-int ecocacc_rti_last_iter(void *h) { return ((rti_t *)h)->qp->last_iter; }
+/* iterations of the last step's QP solver (the IPM's when it solved the QP, else HPIPM's) */
+int ecocacc_rti_last_iter(void *h) {
+    rti_t *r = h;
+    return r->used_ipm ? r->tq->iter : r->qp->last_iter;
+}
+
+/* the IPM's figures: [QPs it solved, QPs handed to HPIPM, its last status (TQ_*), its last iterations, the last
+ * step's QP solved by it (1/0), its last residuals (stationarity, equality, inequality, complementarity), its last failed pivot (stage,
+ * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol] */
+void ecocacc_rti_ipm_stats(void *h, double *out) {
+    rti_t *r = h;
+    memset(out, 0, 14 * sizeof(double));
+    if (!r->tq) return;
+    out[0] = (double)r->n_ipm; out[1] = (double)r->n_ipm_fail; out[2] = r->tq->status; out[3] = r->tq->iter;
+    out[4] = r->used_ipm;
+    for (int i = 0; i < 4; i++) out[5 + i] = r->tq->res[i];
+    for (int i = 0; i < 4; i++) out[9 + i] = r->tq->fail[i];
+    out[13] = (double)r->n_ipm_reject;
+}
 
 void ecocacc_rti_last_res(void *h, double *res) { memcpy(res, ((rti_t *)h)->qp->last_res, 4 * sizeof(double)); }
+
+/* the IPM's last solve per iteration: stationarity, equality, inequality, complementarity, σ, step (n rows) */
+int ecocacc_rti_ipm_history(void *h, double *out, int n) {
+    rti_t *r = h;
+    if (!r->tq) return 0;
+    int m = r->tq->iter + 1 < n ? r->tq->iter + 1 : n;
+    m = m < 64 ? m : 64;
+    memcpy(out, r->tq->hist, (size_t)m * 6 * sizeof(double));
+    return m;
+}
 
 void ecocacc_rti_last_times(void *h, double *t) { memcpy(t, ((rti_t *)h)->t_part, 4 * sizeof(double)); }
 
@@ -616,6 +815,7 @@ void ecocacc_rti_free(void *h) {
     free(r->hr);
     free(r->lbw);
     free(r->boxed);
-    free(r->zs);
+    free(r->qd);
+    tq_free(r->tq);
     free(r);
 }

@@ -87,7 +87,16 @@ QP_INTERFACE = "direct"
 # through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
 # stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
 # highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
-HPIPM_MASKS = False  # direct: infinite bounds masked out of the QP instead of ±HPIPM_INF (see HPIPM_NOTE)
+# "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
+# same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
+QP_SOLVER = "riccati"
+RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
+                   "accept_stat": 1e-2, "accept_viol": 1e-6}
+# RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
+# its size (nx = 2, 3 stage inputs incl. the slacks): bounds at ±HPIPM_INF dropped, x_0 eliminated, each Newton
+# system by a classical Riccati recursion (3x3 Cholesky per stage; the shifted blocks are positive definite), no
+# BLAS and no allocation per step; multipliers in HPIPM's convention, so the correction and the KKT check are
+# unchanged.
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
@@ -454,7 +463,7 @@ class RtiOcp:
         m = self.model
         common = dict(N=self.N, nx=self.nx, nu=self.nus, ng=self.nh + 4, hsp=self._hsp_stage, jsp=self._jsp_stage,
                       lbw=lbw_c, ubw=ubw_c, v0_lo=float(m.lbx[0]), v0_hi=float(m.ubx[0]), v0_scale=float(self.xs[0]),
-                      mu=SHIFT_MU, masks=HPIPM_MASKS, soft=HPIPM_SOFT, box_all=HPIPM_BOX_ALL)
+                      mu=SHIFT_MU, soft=HPIPM_SOFT, box_all=HPIPM_BOX_ALL)
         try:
             if self.shifted:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
@@ -462,6 +471,8 @@ class RtiOcp:
                                    options=HPIPM_OPTIONS_SHIFTED)
                 plain = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
                                     funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
+                if QP_SOLVER == "riccati":
+                    main.use_ipm(**RICCATI_OPTIONS)   # False (HPIPM stays) where it does not apply
             else:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
                                    funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
@@ -483,6 +494,15 @@ class RtiOcp:
         else:
             hard = None
         self._c_steps = (main, plain, convex, hard)
+        if self.shifted:   # the main step with other QP-solver settings (tests, benchmarks/bench_rti_parts.py)
+            def variant(hpipm_options, riccati_options=None):
+                step = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
+                                   funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]], options=hpipm_options)
+                if riccati_options is not None and not step.use_ipm(**riccati_options):
+                    raise ValueError("the Riccati IPM does not apply to this QP")
+                return step
+
+            self.c_step_variant = variant
         self._eval = main.bind(*bufs)
         self._eval_c = convex.bind(*bufs)
         if plain is not None:
