@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:noshift, rti:it=8, rti:mode=speed_abs, "
+                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:it=8, rti:mode=speed_abs, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
@@ -88,6 +88,7 @@ def main(argv=None) -> int:
     print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
+        # rti:hpipm = the C step with HPIPM instead of the Riccati IPM for the shifted QP (rti.QP_SOLVER);
         # rti:noshift = the RTI without its curvature shift; rti:conic = CasADi's conic('hpipm') instead of the C
         # step; rti:hard = the C step with the slacks as QP inputs; rti:it=8 / rti:mode=speed_abs = HPIPM options of the (shifted) step; variants joined by '+'
         solver, _, variant = solver.partition(":")
@@ -95,13 +96,15 @@ def main(argv=None) -> int:
         t_build = time.perf_counter()
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
-                                                      "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL")}
+                                                      "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
                 rti_module.CURVATURE_SHIFT = False
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
+            elif v == "hpipm":  # the C step with HPIPM for the shifted QP (not the Riccati IPM, rti.QP_SOLVER)
+                rti_module.QP_SOLVER = "hpipm"
             elif v == "hard":   # the C step with the slacks as QP inputs (no HPIPM soft constraints)
                 rti_module.HPIPM_SOFT = False
             elif v == "soft":   # the C step with HPIPM's soft constraints for the slacks
@@ -158,6 +161,11 @@ def main(argv=None) -> int:
               + ("  COLLISION" if r["collision"] else ""), flush=True)
         if any(k.startswith("rti_") for k in extra):
             print("     " + ", ".join(f"{k} {v}" for k, v in extra.items()), flush=True)
+        c_steps = getattr(getattr(ctrl, "rti", None), "_c_steps", None)
+        if c_steps and c_steps[0].ipm_stats["solved"] + c_steps[0].ipm_stats["to_hpipm"]:
+            st = c_steps[0].ipm_stats   # the shifted QPs: by the Riccati IPM, or HPIPM (IPM failed / step rejected)
+            print(f"     Riccati IPM: {st['solved'] - st['rejected']} QPs, to HPIPM {st['to_hpipm']} (IPM failed) + "
+                  f"{st['rejected']} (step above accept_stat)", flush=True)
     load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
           f"{load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs (wall times include waiting for a CPU; cpu = thread "

@@ -495,9 +495,10 @@ class RtiOcp:
             hard = None
         self._c_steps = (main, plain, convex, hard)
         if self.shifted:   # the main step with other QP-solver settings (tests, benchmarks/bench_rti_parts.py)
-            def variant(hpipm_options, riccati_options=None):
-                step = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED, shifted=True,
-                                   funs=[raw["stage"], raw["kkt"], raw["term"], raw["shift"]], options=hpipm_options)
+            def variant(hpipm_options, riccati_options=None, shifted=True):
+                funs = [raw["stage"], raw["kkt"], raw["term"]] + ([raw["shift"]] if shifted else [])
+                step = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED if shifted else HPIPM_INF, shifted=shifted,
+                                   funs=funs, options=hpipm_options)
                 if riccati_options is not None and not step.use_ipm(**riccati_options):
                     raise ValueError("the Riccati IPM does not apply to this QP")
                 return step
