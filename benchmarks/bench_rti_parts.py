@@ -98,7 +98,12 @@ def main(argv=None) -> int:
                   "shifted, slacks as inputs")
         bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(),
                 rti.grad_lagrangian.copy())
-        for label, c_step in zip(labels, rti._c_steps):
+        steps = list(zip(labels, rti._c_steps))
+        if rti.shifted:   # the main step with the other QP solver side by side (rti.QP_SOLVER)
+            other = ("riccati" if rti_module.QP_SOLVER == "hpipm" else "hpipm")
+            steps.insert(1, (f"main, QP by {other}", rti.c_step_variant(
+                rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS if other == "riccati" else None)))
+        for label, c_step in steps:
             if c_step is None:
                 continue
             ev = c_step.bind(*bufs)
@@ -108,9 +113,12 @@ def main(argv=None) -> int:
                 tparts.append(c_step.part_times)
                 its.append(c_step.iterations)
             pm = 1e3 * np.median(tparts, axis=0)
-            print(f"    C {label:26s}: stage functions + shift {pm[0]:.3f}, HPIPM blocks {pm[1]:.3f}, HPIPM "
+            st = c_step.ipm_stats
+            qp = ("Riccati IPM" if st["last_by_ipm"] else "HPIPM" + (" (IPM failed)" if st["to_hpipm"] else "")
+                  + (" (IPM step rejected)" if st["rejected"] else ""))
+            print(f"    C {label:26s}: stage functions + shift {pm[0]:.3f}, QP blocks {pm[1]:.3f}, {qp} "
                   f"{pm[2]:.3f} ({int(np.median(its))} iterations, {1e3 * pm[2] / max(np.median(its), 1):.0f} us "
-                  f"each), correction + KKT {pm[3]:.3f}")
+                  f"each), correction + KKT {pm[3]:.3f}, new iterate's stationarity {bufs[6][1]:.1e}")
         rti._w_in[:], rti._lam_in[:] = w, lam
     if rti.shifted:
         print(f"  whole step retry (unshifted)    {cpu_ms(rti._eval_p):7.3f}"

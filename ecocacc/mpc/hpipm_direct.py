@@ -266,7 +266,7 @@ class RtiStepC:
         pw, pl, pp, pwn, pln, pi, pg, pe = (_ptr(a) for a in (w, lam, p, w_next, lam_next, info, grad, extra))
         self._bound = (w, lam, p, v0, w_next, lam_next, info, grad, extra)
 
-        def step():
+        def step(owner=self):   # the closure keeps this object (and so the C step it frees) alive
             status = fn(h, pw, pl, pp, v0[0], pwn, pln, pi, pg, pe)
             if status < 0:   # a stage function failed: info still holds the previous step's figures
                 raise RuntimeError("the C RTI step's stage functions failed")
@@ -275,21 +275,24 @@ class RtiStepC:
         return step
 
     def use_ipm(self, iter_max: int, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
-                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf) -> bool:
+                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf,
+                drop_pivots: bool = False) -> bool:
         """Solve this step's QP by the Riccati IPM of riccati_ipm.c (HPIPM in the same call when it fails, or when
         the new iterate's stationarity or violation is above accept_stat / accept_viol); False where it does not
         apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
-        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol], dtype=float)
+        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol, float(drop_pivots)],
+                       dtype=float)
         return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
 
     @property
     def ipm_stats(self) -> dict:
         """The Riccati IPM's counters and its last solve (all 0 when it is not used)."""
-        a = np.zeros(14)
+        a = np.zeros(15)
         self.lib.ecocacc_rti_ipm_stats(self._h, _ptr(a))
         return {"solved": int(a[0]), "to_hpipm": int(a[1]), "last_status": int(a[2]), "last_iterations": int(a[3]),
                 "last_by_ipm": bool(a[4]), "last_residuals": a[5:9].copy(),
-                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13])}
+                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13]),
+                "dropped_pivots": int(a[14])}
 
     @property
     def ipm_history(self) -> np.ndarray:

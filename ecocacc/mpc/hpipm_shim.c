@@ -362,7 +362,8 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
 
 /* Solve the shifted QP by the Riccati IPM (riccati_ipm.c) from now on, HPIPM when the IPM fails. tol: stationarity,
  * equality, inequality, complementarity, tol[4] the start's mu0, tol[5] and tol[6] the largest stationarity and
- * violation of the new iterate with which the IPM's step is taken (else HPIPM's). Returns 0, or -1 where the IPM does not apply (sizes, soft constraints). */
+ * violation of the new iterate with which the IPM's step is taken (else HPIPM's), tol[7] > 0: non-positive Riccati
+ * pivots left out of the Newton step instead of a failure. Returns 0, or -1 where the IPM does not apply (sizes, soft constraints). */
 int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
     rti_t *r = h;
     if (r->nx != TQ_NX || r->nuq != TQ_NU || r->ngq > TQ_NGMAX || r->soft) return -1;
@@ -780,16 +781,17 @@ int ecocacc_rti_last_iter(void *h) {
 
 /* the IPM's figures: [QPs it solved, QPs handed to HPIPM, its last status (TQ_*), its last iterations, the last
  * step's QP solved by it (1/0), its last residuals (stationarity, equality, inequality, complementarity), its last failed pivot (stage,
- * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol] */
+ * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol, pivots left out in the last solve] */
 void ecocacc_rti_ipm_stats(void *h, double *out) {
     rti_t *r = h;
-    memset(out, 0, 14 * sizeof(double));
+    memset(out, 0, 15 * sizeof(double));
     if (!r->tq) return;
     out[0] = (double)r->n_ipm; out[1] = (double)r->n_ipm_fail; out[2] = r->tq->status; out[3] = r->tq->iter;
     out[4] = r->used_ipm;
     for (int i = 0; i < 4; i++) out[5 + i] = r->tq->res[i];
     for (int i = 0; i < 4; i++) out[9 + i] = r->tq->fail[i];
     out[13] = (double)r->n_ipm_reject;
+    out[14] = r->tq->ndrop;
 }
 
 void ecocacc_rti_last_res(void *h, double *res) { memcpy(res, ((rti_t *)h)->qp->last_res, 4 * sizeof(double)); }

@@ -56,6 +56,7 @@ typedef struct {
     int N, iter_max, iter, status, nfix;
     double tol[4];            /* stationarity, equality, inequality, complementarity (absolute, scaled units) */
     double fail[4];           /* the last failed pivot: stage, index, pivot, diagonal entry (diagnostics) */
+    int drop_pivots, ndrop;   /* a non-positive Riccati pivot: leave the direction out (1) or fail (0); count */
     double mu0;               /* the start's complementarity: t = max(dᵀz − e, √mu0), λ = mu0 / t */
     double res[4];            /* residuals of the last iterate */
     double hist[64][6];       /* per iteration: the residuals, σ, the step length (diagnostics) */
@@ -72,6 +73,7 @@ static tq_t *tq_create(int N, int iter_max, const double *tol) {
     q->iter_max = iter_max;
     for (int i = 0; i < 4; i++) q->tol[i] = tol[i];
     q->mu0 = tol[4] > 0.0 ? tol[4] : 1.0;
+    q->drop_pivots = tol[7] > 0.0;
     return q;
 }
 
@@ -186,7 +188,11 @@ static int tq_factor(tq_t *q, int barrier) {
             for (int l = 0; l < j; l++) dj -= L[j + l * TQ_NU] * L[j + l * TQ_NU];
             if (!(dj > 1e-14 * fabs(R[j + j * TQ_NU])) || !(dj > 0.0)) {
                 q->fail[0] = k; q->fail[1] = j; q->fail[2] = dj; q->fail[3] = R[j + j * TQ_NU];
-                return -1;
+                if (!q->drop_pivots || !isfinite(dj)) return -1;
+                /* as BLASFEO's Cholesky in HPIPM: this input direction is left out of the Newton step (a pivot of
+                 * 1e150: its step and its column below are 0); the iterate must still meet the tolerances */
+                dj = 1e300;
+                q->ndrop++;
             }
             dj = sqrt(dj);
             L[j + j * TQ_NU] = dj;
@@ -301,6 +307,7 @@ static int tq_ipm(tq_t *q) {
     int N = q->N;
     double mu;
     q->iter = 0;
+    q->ndrop = 0;
 #ifdef TQ_CONVEX_TEST
     /* convexity: the reduced Hessians R_k + B_kᵀP_{k+1}B_k of the equality-constrained QP (no inequalities) positive
      * definite at every stage, i.e. the objective strictly convex on the dynamics (x_0 fixed): then the QP has one
