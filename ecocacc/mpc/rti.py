@@ -46,7 +46,8 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
 created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
-soft constraints, ``HPIPM_SOFT``, are an option), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+soft constraints, ``HPIPM_SOFT``, are an option; the shifted QP by default by the Riccati IPM of ``riccati_ipm.c``,
+``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
@@ -87,16 +88,27 @@ QP_INTERFACE = "direct"
 # through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
 # stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
 # highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
+# With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
 QP_SOLVER = "riccati"
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
                    "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
-# its size (nx = 2, 3 stage inputs incl. the slacks): bounds at ±HPIPM_INF dropped, x_0 eliminated, each Newton
-# system by a classical Riccati recursion (3x3 Cholesky per stage; the shifted blocks are positive definite), no
-# BLAS and no allocation per step; multipliers in HPIPM's convention, so the correction and the KKT check are
-# unchanged.
+# its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
+# 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
+# (3x3 Cholesky per stage), no BLAS, no allocation per step; multipliers in HPIPM's convention, so the correction and
+# the KKT check are unchanged. ~40 us per iteration against HPIPM's 100-160 (highway1, loaded machine), median 19
+# iterations from mu0 = 100 (30: the path led to other KKT points, 1000: 148 of 400 steps rejected, 10: 341 of 400
+# not converged). The shifted QP is NOT convex on most steps: its blocks stay indefinite where |E| is clipped (all
+# 2199 highway1 steps have a stage block with eigenvalues down to -39), and the reduced Hessian of the
+# equality-constrained QP is positive definite on 10 of highway1's first 300 steps only; the QP is convex through
+# its active rows. So: a non-positive Riccati pivot (the barrier Hessians, monotone in the active rows) ends the IPM
+# and HPIPM solves the QP in the same call (whole highway1: 533 of 2199 QPs, at iterations 7-14); a converged IPM
+# step is taken only if the new iterate's stationarity is <= accept_stat (1e-2), else HPIPM's (20 of 2199: from
+# other starts the IPM stopped at a KKT point whose step had stationarity 0.9-1.7). Leaving a non-positive pivot's
+# direction out (as BLASFEO's Cholesky inside HPIPM does, drop_pivots) did not converge either (144 instead of 150 of
+# 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept at 1e-8.
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
