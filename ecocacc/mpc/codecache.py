@@ -30,6 +30,7 @@ from pathlib import Path
 import casadi as ca
 
 CFLAGS = ("-O2", "-fPIC", "-shared")
+_PATHS: dict[int, tuple[ca.Function, Path]] = {}   # id -> (function, its library) of the functions compiled() built
 _DISABLED = {"off", "0", "none", "false", "no"}
 
 
@@ -63,11 +64,25 @@ def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function
         lib = folder / f"{fun.name()}_{key}.so"
         if not lib.exists():
             _build(fun, lib, label)
+        _PATHS[id(fun)] = (fun, lib)   # the function is kept, so its id is not reused
         return ca.external(fun.name(), str(lib))
     except Exception as exc:  # noqa: BLE001 - any failure: run uncompiled
         warnings.warn(f"ecocacc: compiling {fun.name()} failed ({str(exc).strip().splitlines()[-1][:160]}); "
                       "running it uncompiled", RuntimeWarning, stacklevel=2)
         return fun
+
+
+def library_path(fun: ca.Function) -> Path | None:
+    """The library :func:`compiled` built (or found) for ``fun`` in this process, without hashing it again (the
+    serialisation is ~10 ms per stage function); hashed when ``compiled`` has not seen it. None when compiled code
+    is switched off."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    known = _PATHS.get(id(fun))
+    if known is not None and known[0] is fun and known[1].parent == folder:
+        return known[1]
+    return folder / f"{fun.name()}_{structure_hash(fun)}.so"
 
 
 def _build(fun: ca.Function, lib: Path, label: str) -> None:

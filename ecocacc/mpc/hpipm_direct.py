@@ -199,12 +199,11 @@ def _declare_rti(lib) -> None:
 def compiled_symbols(fun) -> tuple[object, int, int]:
     """(library handle, address of ``fun``, address of its work-size function) of the library
     :func:`.codecache.compiled` built for the uncompiled CasADi function ``fun``."""
-    from .codecache import structure_hash
+    from .codecache import library_path
 
-    folder = cache_dir()
-    if folder is None:
+    path = library_path(fun)   # known from compiled(): not hashed again (70-80 ms per controller before)
+    if path is None:
         raise RuntimeError("the code cache is switched off")
-    path = folder / f"{fun.name()}_{structure_hash(fun)}.so"
     if not path.exists():
         raise RuntimeError(f"{fun.name()} is not compiled")
     lib = ctypes.CDLL(str(path))
