@@ -275,12 +275,12 @@ class RtiStepC:
 
     def use_ipm(self, iter_max: int, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
                 mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf,
-                drop_pivots: bool = False) -> bool:
+                drop_pivots: bool = False, skip_after_fail: int = 0) -> bool:
         """Solve this step's QP by the Riccati IPM of riccati_ipm.c (HPIPM in the same call when it fails, or when
         the new iterate's stationarity or violation is above accept_stat / accept_viol); False where it does not
         apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
-        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol, float(drop_pivots)],
-                       dtype=float)
+        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol, float(drop_pivots),
+                        float(skip_after_fail)], dtype=float)
         return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
 
     @property

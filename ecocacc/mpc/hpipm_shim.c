@@ -269,6 +269,7 @@ typedef struct {
     long n_ipm, n_ipm_fail, n_ipm_reject;   /* QPs the IPM solved / handed to HPIPM (not converged, not PD, ...) /
                                              solved, but the step above accept_stat or accept_viol: HPIPM's taken */
     double accept_stat, accept_viol;
+    int skip_after_fail, skip;        /* after a QP the IPM could not solve, the next skip_after_fail go to HPIPM */
     int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 0 by HPIPM */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
@@ -370,6 +371,7 @@ int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
     tq_free(r->tq);
     r->tq = tq_create(r->N, iter_max, tol);
     r->accept_stat = tol[5]; r->accept_viol = tol[6];
+    r->skip_after_fail = (int)tol[8]; r->skip = 0;
     return r->tq ? 0 : -1;
 }
 
@@ -681,7 +683,9 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     /* the IPM's step is taken only if the new iterate's stationarity and violation are at most accept_stat /
      * accept_viol (riccati_ipm.c: on a QP that is not convex it can stop at another KKT point than HPIPM's);
      * otherwise the same QP again by HPIPM, whose step is taken as it is (the caller's KKT check judges it) */
-    for (int try_ipm = r->tq != NULL;; try_ipm = 0) {
+    int use_tq = r->tq != NULL && r->skip == 0;
+    if (r->skip > 0) r->skip--;
+    for (int try_ipm = use_tq;; try_ipm = 0) {
     double ts = cpu_s();
     cost = 0.0;
     r->used_ipm = 0;
@@ -696,6 +700,7 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             status = 0;
         } else {
             r->n_ipm_fail++;
+            r->skip = r->skip_after_fail;
         }
     }
     if (!r->used_ipm) {

@@ -109,6 +109,8 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # other starts the IPM stopped at a KKT point whose step had stationarity 0.9-1.7). Leaving a non-positive pivot's
 # direction out (as BLASFEO's Cholesky inside HPIPM does, drop_pivots) did not converge either (144 instead of 150 of
 # 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept at 1e-8.
+# skip_after_fail (the next k QPs to HPIPM after one the IPM could not solve): whole highway1 k = 4: 120 instead of
+# 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
