@@ -21,11 +21,15 @@
  *
  * Failure (returned, never a bad answer): not converged within iter_max, a non-finite residual, a Cholesky pivot
  * that is not positive (the Newton system's reduced Hessian not positive definite), x_0 not fixed, an equality
- * among the other bounds; the caller then solves the same QP with HPIPM.
+ * among the other bounds; the caller then solves the same QP with HPIPM. The QP is not convex on many RTI steps
+ * (rti.py RICCATI_NOTE): a converged IPM can stop at another KKT point than HPIPM's, so the shim takes its step only
+ * if the new iterate passes a stationarity threshold (accept_stat), else HPIPM's.
  */
 
-// #define TQ_DEBUG 1
+/* #define TQ_DEBUG 1: the Newton system's residual of the first iterations on stderr */
+#ifdef TQ_DEBUG
 #include <stdio.h>
+#endif
 #define TQ_NX 2
 #define TQ_NU 3
 #define TQ_NZ 5
@@ -308,15 +312,6 @@ static int tq_ipm(tq_t *q) {
     double mu;
     q->iter = 0;
     q->ndrop = 0;
-#ifdef TQ_CONVEX_TEST
-    /* convexity: the reduced Hessians R_k + B_kᵀP_{k+1}B_k of the equality-constrained QP (no inequalities) positive
-     * definite at every stage, i.e. the objective strictly convex on the dynamics (x_0 fixed): then the QP has one
-     * KKT point, the IPM's and HPIPM's, and every barrier factorisation below is positive definite too (the Riccati
-     * recursion is monotone in the stage Hessians). Otherwise (convex only through its active rows, rti.py SHIFT_NOTE)
-     * it may have several, and HPIPM solves it as before. The shift does not change this test (same QP on the
-     * dynamics), only the blocks, which it does not make positive definite where |E| is clipped. */
-    if (tq_factor(q, 0)) return q->status = TQ_NOTPD;
-#endif
     for (int it = 0;; it++) {
         if (tq_residuals(q, &mu)) return q->status = TQ_NAN;
         if (it < 64) for (int i = 0; i < 4; i++) q->hist[it][i] = q->res[i];
