@@ -68,8 +68,7 @@ def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function
     if folder is None:
         return fun
     try:
-        key = structure_hash(fun)
-        lib = folder / f"{fun.name()}_{key}.so"
+        lib = library_path(fun)
         if not lib.exists():
             _build(fun, lib, label)
         return ca.external(fun.name(), str(lib))
@@ -77,6 +76,16 @@ def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function
         warnings.warn(f"ecocacc: compiling {fun.name()} failed ({str(exc).strip().splitlines()[-1][:160]}); "
                       "running it uncompiled", RuntimeWarning, stacklevel=2)
         return fun
+
+
+def library_path(fun: ca.Function) -> Path | None:
+    """The library :func:`compiled` builds (or finds) for ``fun``; its hash is remembered on the function
+    (:func:`structure_hash`), so asking after ``compiled`` does not serialise it again (~10 ms per stage
+    function). None when compiled code is switched off."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    return folder / f"{fun.name()}_{structure_hash(fun)}.so"
 
 
 def _build(fun: ca.Function, lib: Path, label: str) -> None:
