@@ -186,6 +186,27 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
 
 
+def test_a_guess_ending_elsewhere_is_moved_onto_the_end_state_without_breaking_its_motion():
+    """A guess that ends 10 m closer than the pinned end gap (the Eco-CACC behind a stopping target, the
+    end state the ACC's) is shifted back over its last stretch of road: it then ends at the end gap, its
+    start is untouched, its speeds stay ≥ 0 and are the time derivative of its shifted positions."""
+    from ecocacc.optimum.nlp import _blend_to_end_state
+
+    h = 0.1
+    t = np.arange(0.0, 60.0 + h / 2, h)
+    vt = np.clip(15.0 - np.maximum(t - 40.0, 0.0), 0.0, None)       # cruise, then brake to a stop at 55 s
+    P = 12.0 + np.concatenate([[0.0], np.cumsum(0.5 * (vt[1:] + vt[:-1]) * h)])
+    vg, dg = vt.copy(), np.full_like(t, 2.0)                         # the guess: 2 m behind, same speed
+    _blend_to_end_state(P, vg, dg, (0.0, 12.0))
+    assert dg[-1] == pytest.approx(12.0, abs=1e-9) and dg[0] == 2.0 and vg[0] == vt[0]
+    assert np.all(vg >= 0.0) and np.all(np.diff(dg) >= -1e-12)
+    ego = P - dg
+    np.testing.assert_allclose(np.diff(ego) / h, 0.5 * (vg[1:] + vg[:-1]), atol=0.02)
+    v2, d2 = vt.copy(), np.full_like(t, 12.0)                        # a guess that ends there already
+    _blend_to_end_state(P, v2, d2, (0.0, 12.0))
+    assert np.array_equal(v2, vt) and np.all(d2 == 12.0)
+
+
 def test_a_window_that_stalls_is_retried_from_the_guess(stop_and_go):
     """A window that IPOPT does not solve in ``window_max_iter`` iterations is solved again from the guess
     with the whole ``max_iter`` (udds 225-325 s stalled from the previous plan's overlap), instead of

@@ -83,9 +83,12 @@ WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-
 # stitched plan is tracked (within 0.004 % of the whole-trace optimum on udds 765 s). Before, an unlucky
 # start could take 700 iterations (udds, 518 s).
 POLISH_MAX_ITER = 100
-WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
-                     "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
-                     "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+# pushes of 1e-5 and μ = 1e-5 (benchmarks/bench_optimum.py, the whole udds from its stitched windows: 50 iterations,
+# 0.968002 kWh; with the earlier 1e-9 pushes at μ = 1e-6, 75 iterations to the same plan, the first 60 of them
+# with steps of 1e-3-1e-2 cut by the fraction-to-boundary rule; pushes 1e-6: 71; μ = 1e-4: the 100 limit)
+WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_push": 1e-5,
+                     "warm_start_bound_frac": 1e-5, "warm_start_slack_bound_push": 1e-5,
+                     "warm_start_slack_bound_frac": 1e-5, "warm_start_mult_bound_push": 1e-5}
 
 
 @dataclass
@@ -134,6 +137,35 @@ def _guess_arrays(model, VT, v0_mps, gap0_m, guess):
         ug = model.input_from_command(np.asarray(guess["torque_Nm"], float),
                                       np.asarray(guess["brake_N"], float)).reshape(N, nu)
     return vg, dg, ug
+
+
+def _blend_to_end_state(P, vg, dg, end_state, min_length_m: float = 200.0):
+    """The guess moved onto ``end_state``'s gap over its last stretch of road (in place; speeds kept ≥ 0).
+
+    A guess that ends elsewhere than the pinned end state (the Eco-CACC's run ends a few metres behind
+    the target, the baseline's 12 m) leaves the last dynamics row violated by the whole gap difference,
+    and IPOPT then spends its first iterations dragging every stage with short steps (udds 200 s:
+    infeasibility 0.99 for 18 iterations). The gap difference Δ is spread over the ego's last L metres
+    (cosine step s(x) of the ego's position x, L ≥ 4|Δ|, so |Δ·s'| ≤ π/8): gap + Δ·s(x) and speed
+    v·(1 − Δ·s'(x)), the same motion at a slowly shifted place, so the guess still satisfies the dynamics.
+    """
+    if end_state is None:
+        return
+    delta = float(end_state[1]) - float(dg[-1])
+    if abs(delta) < 1e-6:
+        return
+    xe = P - dg                                    # the ego's position (the target's minus the gap)
+    length = max(min_length_m, 4.0 * abs(delta))
+    travel = float(xe[-1] - xe[0])
+    if travel < length:                            # a trace too short to move: the gap alone is moved
+        u = np.linspace(0.0, 1.0, len(dg))
+        dg += delta * 0.5 * (1.0 - np.cos(np.pi * u))
+        return
+    u = np.clip((xe - (xe[-1] - length)) / length, 0.0, 1.0)
+    s = 0.5 * (1.0 - np.cos(np.pi * u))
+    ds_dx = 0.5 * np.pi / length * np.sin(np.pi * u)
+    vg *= np.maximum(1.0 - delta * ds_dx, 0.0)
+    dg += delta * s
 
 
 def _consistent_inputs(model, vg, dg, VT, ug, iterations: int = 4):
@@ -219,6 +251,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     W = int(round(window_s / h)) if window_s else 0
     S = int(round(stride_s / h)) if window_s else 0
     args = (dv_max_mps, margin_gap_m, margin_dv_mps, gap_penalty, dv_penalty, max_iter, tol, linear_solver)
+    if guess is not None and end_state is not None:
+        vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)
+        _blend_to_end_state(P, vg, dg, end_state)
+        guess = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
     if not W or not 0 < S < W or N <= 1.5 * W or N * h <= direct_up_to_s:
         return solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=guess, end_state=end_state, solver=solver,
                           solver_options=solver_options, on_iteration=_phase(on_iteration, "whole trace"))
@@ -501,7 +537,13 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     Wg = np.zeros((nw, N))
     Wg[0], Wg[1] = vg[:-1] / vs_, dg[:-1] / D_SCALE
     Wg[2:2 + nu] = (ug / us_).T
-    x0 = np.concatenate([Wg.ravel(order="F"), [vg[-1] / vs_, dg[-1] / D_SCALE, 0.0, 0.0]])
+    # the slacks start where they make the guess satisfy the soft rows (a guess a few mm inside the
+    # tightened gap bounds or over δ would otherwise start infeasible there)
+    dv_g = VT - vg
+    sg0 = np.maximum(np.maximum(dlo - dg, dg - dhi), 0.0)
+    sv0 = np.maximum(np.abs(dv_g) - dvm, 0.0)
+    Wg[2 + nu], Wg[3 + nu] = sg0[:-1], sv0[:-1]
+    x0 = np.concatenate([Wg.ravel(order="F"), [vg[-1] / vs_, dg[-1] / D_SCALE, sg0[-1], sv0[-1]]])
     if warm is not None:
         x0 = np.asarray(warm["x"], float).copy()
     x0 = np.clip(x0, lbx, ubx)
