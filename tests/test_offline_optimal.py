@@ -180,9 +180,10 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
     assert win.iterations < direct.iterations
-    # started from the windows' multipliers too, the whole-trace solve needs fewer iterations (measured 9 vs 20)
+    # started from the windows' multipliers too, the whole-trace solve needs no more iterations (9 vs 20 with
+    # bound pushes of 1e-9; 17 vs 17 with the pushes of 1e-5 at mu 1e-5 that cut whole udds from 75 to 50)
     primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
-    assert primal.success and win.iterations < primal.iterations
+    assert primal.success and win.iterations <= primal.iterations
     assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
     assert win.cost_J <= direct.cost_J * (1 + 1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
