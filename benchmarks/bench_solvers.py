@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:it=8, rti:mode=speed_abs, "
+                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
@@ -88,7 +88,8 @@ def main(argv=None) -> int:
     print("-" * len(hdr), flush=True)
     for horizon, solver, jit in variants:
         label = solver + ("+jit" if jit else "")
-        # rti:hpipm = the C step with HPIPM instead of the Riccati IPM for the shifted QP (rti.QP_SOLVER);
+        # rti:riccati = the C step with the Riccati IPM instead of HPIPM for the shifted QP (rti.QP_SOLVER; rti:accept=x
+        # its accept_stat); rti:hpipm = HPIPM (the default);
         # rti:noshift = the RTI without its curvature shift; rti:conic = CasADi's conic('hpipm') instead of the C
         # step; rti:hard = the C step with the slacks as QP inputs; rti:it=8 / rti:mode=speed_abs = HPIPM options of the (shifted) step; variants joined by '+'
         solver, _, variant = solver.partition(":")
@@ -96,21 +97,27 @@ def main(argv=None) -> int:
         t_build = time.perf_counter()
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
-                                                      "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER")}
+                                                      "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER",
+                                                      "RICCATI_OPTIONS")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
                 rti_module.CURVATURE_SHIFT = False
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
-            elif v == "hpipm":  # the C step with HPIPM for the shifted QP (not the Riccati IPM, rti.QP_SOLVER)
+            elif v == "hpipm":  # the C step with HPIPM for the shifted QP (the default, rti.QP_SOLVER)
                 rti_module.QP_SOLVER = "hpipm"
+            elif v == "riccati":  # the C step with the Riccati IPM for the shifted QP (rti.py RICCATI_NOTE)
+                rti_module.QP_SOLVER = "riccati"
             elif v == "hard":   # the C step with the slacks as QP inputs (no HPIPM soft constraints)
                 rti_module.HPIPM_SOFT = False
             elif v == "soft":   # the C step with HPIPM's soft constraints for the slacks
                 rti_module.HPIPM_SOFT = True
             elif v == "prune":  # the C step boxing only the variables with a finite bound
                 rti_module.HPIPM_BOX_ALL = False
+            elif v.startswith("accept="):   # the IPM's step goes to HPIPM above this stationarity (RICCATI_OPTIONS)
+                rti_module.QP_SOLVER = "riccati"
+                rti_module.RICCATI_OPTIONS = {**rti_module.RICCATI_OPTIONS, "accept_stat": float(v[7:])}
             elif v.startswith("it="):
                 opts["iter_max"] = int(v[3:])
             elif v.startswith("mode="):

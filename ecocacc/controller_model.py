@@ -383,9 +383,9 @@ def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[fl
     (:func:`ecocacc.qss.evaluate`), against ``min(Tmax, Pmax/ω)``; the controller model bounds the
     wheel force ``F ≤ F_max`` and ``F·v ≤ P_max``. Per speed on the table's grid (and the corner
     speed), the largest F the evaluator accepts is found by bisection on the evaluator itself, at
-    the largest acceleration that force can give (``a = (F − drag − rolling)/m``, the model's
-    dynamics, with the drag of a vanishing gap; the evaluator adds the wheels' inertia to its
-    demand) and at the start of a trip (the cold parasitic drag). ``F_max`` is the smallest of these edges below
+    the largest acceleration that force can give the plant (``a = (F − drag − rolling)/m``, eq. 4.11,
+    with the drag of a vanishing gap; the evaluator adds the wheels' inertia and its linear road
+    load to its demand) and at the start of a trip (the cold parasitic drag). ``F_max`` is the smallest of these edges below
     the corner speed ``Pmax/(Tmax·gr/rw)``, ``P_max`` the smallest edge × speed above it, so both
     rows together stay inside the evaluator's envelope at every grid speed (checked). Without this,
     the model's ``η·Tmax·gr/rw`` let a plan at full torque need the rotor's inertia torque on top
@@ -399,13 +399,14 @@ def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[fl
     corner = p.motor_power_max_W / f_drive
     vg = np.arange(EVAL_SPEED_STEP_MPS, p.max_speed_mps * (1 - 1e-9), EVAL_SPEED_STEP_MPS)
     vg = np.unique(np.concatenate([[1e-3, corner], vg]))   # each row's edge is smallest at the corner's side
-    resist = (aero_drag_force_N(vg, drag_coefficient(DRIVE_EDGE_GAP_M, p), p) + rolling_resistance_N(p)
-              + q.vehicle.linear_road_load_N_per_mps * vg)
+    # the plant's resistance while moving (eq. 4.11: no linear road load), so the largest acceleration the
+    # closed loop can show the evaluator at this force
+    resist = aero_drag_force_N(vg, drag_coefficient(DRIVE_EDGE_GAP_M, p), p) + rolling_resistance_N(p)
     dt = EVAL_TABLE_DT_S
     gaps = np.full(2 * len(vg), DRIVE_EDGE_GAP_M)
 
     def over(force):
-        a = (force - resist) / p.mass_kg    # the model's (and the plant's) dynamics
+        a = (force - resist) / p.mass_kg    # the plant's dynamics
         trace = np.stack([np.maximum(vg - 0.5 * a * dt, 0.0), vg + 0.5 * a * dt], axis=1).ravel()
         return np.asarray(evaluate(trace, gaps, dt, preset, q).steps["over_torque"][0::2], bool)
 
@@ -459,6 +460,7 @@ def _surface_file(key: str, q):
     h = hashlib.sha256(key.encode())
     for pkg in ("numpy", "scipy"):
         h.update(version(pkg).encode())
+    h.update(ca.__version__.encode())   # the B-spline is stored as CasADi's serialisation
     sources = [root / f for f in ("controller_model.py", "vehicle.py", "params.py", "powertrain.py", "errors.py")]
     for f in sorted(sources + list((root / "qss").glob("*.py"))) + [q.motor.map_path()]:
         h.update(f.name.encode())

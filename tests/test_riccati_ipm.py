@@ -119,7 +119,7 @@ def test_ipm_solves_the_qps_of_real_steps(direct, cycle, steps):
         cases["ipm"] += 1
         dwi, dwh = oi[0] - rti._w_in, oh[0] - rti._w_in
         ki, kh = _qp_kkt(rti, dwi, oi[1]), _qp_kkt(rti, dwh, oh[1])
-        assert ki[0] <= max(1e-6, kh[0]) and ki[1] <= max(1e-9, kh[1]), (ki, kh)
+        assert ki[0] <= 1e-6 and ki[1] <= max(1e-9, kh[1]), (ki, kh)
         worst.append(ki[:2] + kh[:2] + (abs(ki[2] - kh[2]),))
         # the same minimum: the objectives agree (the minimiser itself is poorly determined where the QP is nearly an
         # LP in some direction, rti.py HPIPM_NOTE: there HPIPM's iterate is 1e-4 away at a complementarity of 1e-6);
@@ -158,7 +158,8 @@ def test_ipm_active_slacks_and_hpipm_fallback(direct, monkeypatch):
         hp.bind(*args, *oh)()
         if ipm.ipm_stats["last_by_ipm"]:
             seen["ipm"] += 1
-            assert oi[2][0] <= max(oh[2][0], 1e-6) and oi[2][1] <= max(oh[2][1], 1e-2)
+            # (the C step itself rejects an IPM step above 1e-6 / 1e-2: test against a bound it does not enforce)
+            assert oi[2][0] <= max(oh[2][0], 1e-9) and oi[2][1] <= max(10 * oh[2][1], 1e-4), (oi[2], oh[2])
             if oi[4][1] > 1e-3:
                 seen["slack"] += 1
         else:
@@ -197,6 +198,6 @@ def test_ipm_hands_a_nonconvex_qp_to_hpipm(direct):
 
     _run("highway1", 3, grab)
     st = out["stats"]
-    assert st["to_hpipm"] + st["rejected"] == 1 and not st["last_by_ipm"], st
+    assert st["to_hpipm"] == 1 and st["rejected"] == 0 and not st["last_by_ipm"], st   # failed, not rejected
     assert out["same"] == (True, True)
     assert out["status"][0] == out["status"][1]

@@ -67,11 +67,12 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
     rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
     rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
     variants = [(rti._eval, rti.step_fun), (rti._eval_c, rti.step_fun_convex)]
-    if rti.shifted:   # the main step's QP by HPIPM, as in CasADi's graph (by default the Riccati IPM solves it, below)
+    if rti.shifted:   # the main step's QP by HPIPM, as in CasADi's graph, and by the Riccati IPM (below)
         from ecocacc.mpc import rti as rti_module
 
         bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, rti.w_out, rti.lam_out, rti.info, rti.grad_lagrangian)
-        ipm_step = rti._eval
+        ipm = rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS)
+        ipm_step = ipm.bind(*bufs)
         variants[0] = (rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED).bind(*bufs), rti.step_fun)
     if rti.shifted:
         variants.append((rti._eval_p, rti.step_fun_plain))
@@ -90,6 +91,7 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
         assert rti.info[1] == pytest.approx(info_ref[1], rel=1e-2, abs=1e-6)
     if rti.shifted:   # the Riccati IPM's step: CasADi's graph's to HPIPM's accuracy (speed mode, 12 iterations)
         ipm_step()
+        assert ipm.ipm_stats["last_by_ipm"]   # the IPM solved it (not HPIPM after a failure)
         ref = rti.step_fun(w=rti._w_in, lam=rti._lam_in, p=rti._p, v0=25.0)
         np.testing.assert_allclose(rti.w_out, np.array(ref["w_next"]).ravel(), atol=1e-4)
         assert rti.info[3] == pytest.approx(float(ref["info"][3]), rel=1e-5)

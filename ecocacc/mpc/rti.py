@@ -1,4 +1,4 @@
-"""Real-time iteration (RTI) Eco-CACC: one SQP step per sample on a stage-structured QP (HPIPM).
+"""Real-time iteration (RTI) Eco-CACC: one SQP step per sample on a stage-structured QP (riccati_ipm.c, HPIPM).
 
 The OCP is the one of :mod:`ecocacc.mpc.ocp` (same controller model, same cost, same
 constraints, same exact L1 penalties), laid out so that a Riccati-based QP solver can use
@@ -26,10 +26,12 @@ stage blocks are first made positive definite by the curvature shift (``SHIFT_NO
 solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry. Hessian (``STAGE_HESSIAN``):
 
 - ``"exact"`` (default): the exact Hessian of the Lagrangian, stage by stage, terminal
-  stage included (the concave kinetic price −½·bk·m·v_N²). HPIPM's Riccati recursion
-  needs only the reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k to be positive definite, not
-  every stage block, and on these OCPs the input costs provide that. Should a step not
-  be solvable, it fails the KKT check below and IPOPT solves (counted).
+  stage included (the concave kinetic price −½·bk·m·v_N²). A Riccati recursion needs the
+  reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k positive definite, not every stage block; on
+  these OCPs that holds only with the active inequality rows (``RICCATI_NOTE``: on 10 of
+  the first 300 highway1 steps without them), so the Riccati IPM hands such QPs to HPIPM
+  in the same call. Should a step not be solvable, it fails the KKT check below and IPOPT
+  solves (counted).
 - ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
   with the inputs first, pivots clipped from below (Gill-Murray bound): a convex QP by
   construction. It over-states the curvature in speed where the price is bilinear in
@@ -91,7 +93,8 @@ QP_INTERFACE = "direct"
 # With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
-QP_SOLVER = "riccati"
+# "hpipm" is the default because of the closed loop's energy on udds (RICCATI_NOTE, last paragraph).
+QP_SOLVER = "hpipm"
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
                    "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
@@ -111,6 +114,12 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept at 1e-8.
 # skip_after_fail (the next k QPs to HPIPM after one the IPM could not solve): whole highway1 k = 4: 120 instead of
 # 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
+# Why it is not the default: where the QP is convex only through its active rows, the IPM and HPIPM stop at different
+# KKT points, and over a stop-and-go cycle the closed loop drifts. Whole udds, N = 100, one quiet run each
+# (bench_solvers.py configs/udds.yaml, load 0.6-0.9; IPOPT's closed loop 1.000488 kWh by the model): HPIPM 1.001319
+# kWh (+0.083 %, 2.34 ms median), the IPM with accept_stat 1e-2 1.003502 (+0.30 %, 1.13 ms), 1e-3 1.002513 (+0.20 %,
+# 1.11 ms), 1e-4 1.001864 (+0.14 %, 1.26 ms). Whole highway1: the same energy either way (+0.0105 %), 1.37 ms
+# against 2.43. So the IPM stays an option (bench_solvers rti:riccati) until its steps agree with HPIPM's there.
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
