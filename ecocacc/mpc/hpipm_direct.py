@@ -188,8 +188,6 @@ def _declare_rti(lib) -> None:
     lib.ecocacc_rti_set_ipm.argtypes = [vp, ctypes.c_int, _dp]
     lib.ecocacc_rti_ipm_stats.restype = None
     lib.ecocacc_rti_ipm_stats.argtypes = [vp, _dp]
-    lib.ecocacc_rti_ipm_history.restype = ctypes.c_int
-    lib.ecocacc_rti_ipm_history.argtypes = [vp, _dp, ctypes.c_int]
     lib.ecocacc_rti_last_times.restype = None
     lib.ecocacc_rti_last_times.argtypes = [vp, _dp]
     lib.ecocacc_rti_free.restype = None
@@ -274,32 +272,21 @@ class RtiStepC:
         return step
 
     def use_ipm(self, iter_max: int, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
-                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf,
-                drop_pivots: bool = False, skip_after_fail: int = 0) -> bool:
+                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf) -> bool:
         """Solve this step's QP by the Riccati IPM of riccati_ipm.c (HPIPM in the same call when it fails, or when
         the new iterate's stationarity or violation is above accept_stat / accept_viol); False where it does not
         apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
-        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol, float(drop_pivots),
-                        float(skip_after_fail)], dtype=float)
+        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol], dtype=float)
         return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
 
     @property
     def ipm_stats(self) -> dict:
         """The Riccati IPM's counters and its last solve (all 0 when it is not used)."""
-        a = np.zeros(15)
+        a = np.zeros(14)
         self.lib.ecocacc_rti_ipm_stats(self._h, _ptr(a))
         return {"solved": int(a[0]), "to_hpipm": int(a[1]), "last_status": int(a[2]), "last_iterations": int(a[3]),
                 "last_by_ipm": bool(a[4]), "last_residuals": a[5:9].copy(),
-                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13]),
-                "dropped_pivots": int(a[14])}
-
-    @property
-    def ipm_history(self) -> np.ndarray:
-        """The IPM's last solve, one row per iteration: residuals (stationarity, equality, inequality,
-        complementarity), σ, step length (diagnostics, benchmarks/bench_rti_parts.py)."""
-        a = np.zeros((64, 6))
-        n = self.lib.ecocacc_rti_ipm_history(self._h, _ptr(a), 64)
-        return a[:n]
+                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13])}
 
     @property
     def iterations(self) -> int:

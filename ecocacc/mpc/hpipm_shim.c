@@ -269,7 +269,6 @@ typedef struct {
     long n_ipm, n_ipm_fail, n_ipm_reject;   /* QPs the IPM solved / handed to HPIPM (not converged, not PD, ...) /
                                              solved, but the step above accept_stat or accept_viol: HPIPM's taken */
     double accept_stat, accept_viol;
-    int skip_after_fail, skip;        /* after a QP the IPM could not solve, the next skip_after_fail go to HPIPM */
     int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 0 by HPIPM */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
@@ -279,6 +278,8 @@ static double cpu_s(void) {
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
+
+void ecocacc_rti_free(void *h);
 
 void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr, const int *hc, int nnzj,
                          const int *jr, const int *jc, const double *lbw, const double *ubw, double v0_lo,
@@ -298,8 +299,9 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     if (soft && (js != nu - 2 || jrow != ng - 4)) { free(r); return NULL; }   /* slacks last, their rows last */
     if (r->nst > NMAX_STAGE || r->ngs > NMAX_STAGE) { free(r); return NULL; }
     if (cfun_init(&r->stage, funs[0], funs[1]) || cfun_init(&r->kkt, funs[2], funs[3])
-        || cfun_init(&r->term, funs[4], funs[5]) || (shifted && cfun_init(&r->shift, funs[6], funs[7]))) return NULL;
+        || cfun_init(&r->term, funs[4], funs[5]) || (shifted && cfun_init(&r->shift, funs[6], funs[7]))) goto fail;
     r->hr = malloc(2 * (nnzh + nnzj) * sizeof(int));
+    if (!r->hr) goto fail;
     r->hc = r->hr + nnzh; r->jr = r->hc + nnzh; r->jc = r->jr + nnzj;
     memcpy(r->hr, hr, nnzh * sizeof(int)); memcpy(r->hc, hc, nnzh * sizeof(int));
     memcpy(r->jr, jr, nnzj * sizeof(int)); memcpy(r->jc, jc, nnzj * sizeof(int));
@@ -307,7 +309,7 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     size_t nd = 2 * (size_t)nz + (size_t)N * (nnzh + nst + nnzj + 2 * ngs + nst + nx) + (size_t)(N + 1) * nx * nx
                 + 2 * (size_t)nz + r->nga + 8 * NMAX_STAGE * NMAX_STAGE + 16 * NMAX_STAGE;
     double *d = calloc(nd, sizeof(double));
-    if (!d) return NULL;
+    if (!d) goto fail;
     r->lbw = d; d += nz; r->ubw = d; d += nz;
     memcpy(r->lbw, lbw, nz * sizeof(double)); memcpy(r->ubw, ubw, nz * sizeof(double));
     r->h = d; d += (size_t)N * nnzh; r->g = d; d += (size_t)N * nst; r->jac = d; d += (size_t)N * nnzj;
@@ -357,21 +359,23 @@ void *ecocacc_rti_create(int N, int nx, int nu, int ng, int nnzh, const int *hr,
     for (int i = 0; i < QO_END; i++) { r->qo[i] = o; o += sz[i]; }
     r->qstride = o;
     r->qd = calloc((size_t)(N + 1) * o, sizeof(double));
-    if (!r->qd) return NULL;
-    return r->qp ? r : NULL;
+    if (!r->qd || !r->qp) goto fail;
+    return r;
+fail:   /* what was allocated so far (the rest is NULL: r is calloc'ed) */
+    ecocacc_rti_free(r);
+    return NULL;
 }
 
 /* Solve the shifted QP by the Riccati IPM (riccati_ipm.c) from now on, HPIPM when the IPM fails. tol: stationarity,
  * equality, inequality, complementarity, tol[4] the start's mu0, tol[5] and tol[6] the largest stationarity and
- * violation of the new iterate with which the IPM's step is taken (else HPIPM's), tol[7] > 0: non-positive Riccati
- * pivots left out of the Newton step instead of a failure. Returns 0, or -1 where the IPM does not apply (sizes, soft constraints). */
+ * violation of the new iterate with which the IPM's step is taken (else HPIPM's). Returns 0, or -1 where the IPM
+ * does not apply (sizes, soft constraints). */
 int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
     rti_t *r = h;
     if (r->nx != TQ_NX || r->nuq != TQ_NU || r->ngq > TQ_NGMAX || r->soft) return -1;
     tq_free(r->tq);
     r->tq = tq_create(r->N, iter_max, tol);
     r->accept_stat = tol[5]; r->accept_viol = tol[6];
-    r->skip_after_fail = (int)tol[8]; r->skip = 0;
     return r->tq ? 0 : -1;
 }
 
@@ -683,8 +687,7 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     /* the IPM's step is taken only if the new iterate's stationarity and violation are at most accept_stat /
      * accept_viol (riccati_ipm.c: on a QP that is not convex it can stop at another KKT point than HPIPM's);
      * otherwise the same QP again by HPIPM, whose step is taken as it is (the caller's KKT check judges it) */
-    int use_tq = r->tq != NULL && r->skip == 0;
-    if (r->skip > 0) r->skip--;
+    int use_tq = r->tq != NULL;
     for (int try_ipm = use_tq;; try_ipm = 0) {
     double ts = cpu_s();
     cost = 0.0;
@@ -700,7 +703,6 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             status = 0;
         } else {
             r->n_ipm_fail++;
-            r->skip = r->skip_after_fail;
         }
     }
     if (!r->used_ipm) {
@@ -789,26 +791,13 @@ int ecocacc_rti_last_iter(void *h) {
  * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol, pivots left out in the last solve] */
 void ecocacc_rti_ipm_stats(void *h, double *out) {
     rti_t *r = h;
-    memset(out, 0, 15 * sizeof(double));
+    memset(out, 0, 14 * sizeof(double));
     if (!r->tq) return;
     out[0] = (double)r->n_ipm; out[1] = (double)r->n_ipm_fail; out[2] = r->tq->status; out[3] = r->tq->iter;
     out[4] = r->used_ipm;
     for (int i = 0; i < 4; i++) out[5 + i] = r->tq->res[i];
     for (int i = 0; i < 4; i++) out[9 + i] = r->tq->fail[i];
     out[13] = (double)r->n_ipm_reject;
-    out[14] = r->tq->ndrop;
-}
-
-void ecocacc_rti_last_res(void *h, double *res) { memcpy(res, ((rti_t *)h)->qp->last_res, 4 * sizeof(double)); }
-
-/* the IPM's last solve per iteration: stationarity, equality, inequality, complementarity, σ, step (n rows) */
-int ecocacc_rti_ipm_history(void *h, double *out, int n) {
-    rti_t *r = h;
-    if (!r->tq) return 0;
-    int m = r->tq->iter + 1 < n ? r->tq->iter + 1 : n;
-    m = m < 64 ? m : 64;
-    memcpy(out, r->tq->hist, (size_t)m * 6 * sizeof(double));
-    return m;
 }
 
 void ecocacc_rti_last_times(void *h, double *t) { memcpy(t, ((rti_t *)h)->t_part, 4 * sizeof(double)); }

@@ -26,10 +26,6 @@
  * if the new iterate passes a stationarity threshold (accept_stat), else HPIPM's.
  */
 
-/* #define TQ_DEBUG 1: the Newton system's residual of the first iterations on stderr */
-#ifdef TQ_DEBUG
-#include <stdio.h>
-#endif
 #define TQ_NX 2
 #define TQ_NU 3
 #define TQ_NZ 5
@@ -60,10 +56,8 @@ typedef struct {
     int N, iter_max, iter, status, nfix;
     double tol[4];            /* stationarity, equality, inequality, complementarity (absolute, scaled units) */
     double fail[4];           /* the last failed pivot: stage, index, pivot, diagonal entry (diagnostics) */
-    int drop_pivots, ndrop;   /* a non-positive Riccati pivot: leave the direction out (1) or fail (0); count */
     double mu0;               /* the start's complementarity: t = max(dᵀz − e, √mu0), λ = mu0 / t */
     double res[4];            /* residuals of the last iterate */
-    double hist[64][6];       /* per iteration: the residuals, σ, the step length (diagnostics) */
     double x0[TQ_NX];
     tq_stage_t *st;           /* N + 1 stages */
 } tq_t;
@@ -77,7 +71,6 @@ static tq_t *tq_create(int N, int iter_max, const double *tol) {
     q->iter_max = iter_max;
     for (int i = 0; i < 4; i++) q->tol[i] = tol[i];
     q->mu0 = tol[4] > 0.0 ? tol[4] : 1.0;
-    q->drop_pivots = tol[7] > 0.0;
     return q;
 }
 
@@ -146,17 +139,16 @@ static int tq_residuals(tq_t *q, double *mu_out) {
     return isfinite(stat + eq + ineq + mu) ? 0 : -1;
 }
 
-/* The Riccati factorisation of the Newton system (Hessians H + Σ (λ/t) d dᵀ; barrier = 0: H alone). Returns 0, or -1
- * at a pivot <= 0. */
-static int tq_factor(tq_t *q, int barrier) {
+/* The Riccati factorisation of the Newton system (Hessians H + Σ (λ/t) d dᵀ). Returns 0, or -1 at a pivot <= 0. */
+static int tq_factor(tq_t *q) {
     int N = q->N;
     double Ht[TQ_NZ * TQ_NZ];
     for (int k = N; k >= 0; k--) {
         tq_stage_t *s = q->st + k;
         int nz = k < N ? TQ_NZ : TQ_NX;
         for (int i = 0; i < TQ_NZ * TQ_NZ; i++) Ht[i] = s->H[i];
-        for (int j = 0; j < s->mb * barrier; j++) { int v = s->bvar[j]; Ht[v + v * TQ_NZ] += s->lam[j] / s->t[j]; }
-        for (int j = s->mb; j < s->m * barrier; j++) {
+        for (int j = 0; j < s->mb; j++) { int v = s->bvar[j]; Ht[v + v * TQ_NZ] += s->lam[j] / s->t[j]; }
+        for (int j = s->mb; j < s->m; j++) {
             const double *d = s->d[j - s->mb];
             double w = s->lam[j] / s->t[j];
             for (int c = 0; c < nz; c++) {
@@ -192,11 +184,7 @@ static int tq_factor(tq_t *q, int barrier) {
             for (int l = 0; l < j; l++) dj -= L[j + l * TQ_NU] * L[j + l * TQ_NU];
             if (!(dj > 1e-14 * fabs(R[j + j * TQ_NU])) || !(dj > 0.0)) {
                 q->fail[0] = k; q->fail[1] = j; q->fail[2] = dj; q->fail[3] = R[j + j * TQ_NU];
-                if (!q->drop_pivots || !isfinite(dj)) return -1;
-                /* as BLASFEO's Cholesky in HPIPM: this input direction is left out of the Newton step (a pivot of
-                 * 1e150: its step and its column below are 0); the iterate must still meet the tolerances */
-                dj = 1e300;
-                q->ndrop++;
+                return -1;
             }
             dj = sqrt(dj);
             L[j + j * TQ_NU] = dj;
@@ -304,22 +292,17 @@ static double tq_max_step(const tq_t *q) {
 }
 
 /* Solve the QP whose data tq_stage_t holds (z, π, λ, t initialised by the caller's set-up). */
-#ifdef TQ_DEBUG
-static double tq_check_step(const tq_t *q);
-#endif
 static int tq_ipm(tq_t *q) {
     int N = q->N;
     double mu;
     q->iter = 0;
-    q->ndrop = 0;
     for (int it = 0;; it++) {
         if (tq_residuals(q, &mu)) return q->status = TQ_NAN;
-        if (it < 64) for (int i = 0; i < 4; i++) q->hist[it][i] = q->res[i];
         if (q->res[0] <= q->tol[0] && q->res[1] <= q->tol[1] && q->res[2] <= q->tol[2] && q->res[3] <= q->tol[3])
             return q->status = TQ_OK;
         if (it >= q->iter_max) return q->status = TQ_MAXITER;
         q->iter = it + 1;
-        if (tq_factor(q, 1)) return q->status = TQ_NOTPD;
+        if (tq_factor(q)) return q->status = TQ_NOTPD;
         /* predictor (affine scaling) */
         int mtot = 0;
         for (int k = 0; k <= N; k++) {
@@ -328,9 +311,6 @@ static int tq_ipm(tq_t *q) {
             mtot += s->m;
         }
         tq_solve_step(q);
-#ifdef TQ_DEBUG
-        if (it < 3) fprintf(stderr, "it %d newton residual %g\n", it, tq_check_step(q));
-#endif
         double alpha = tq_max_step(q), mu_aff = 0.0;
         for (int k = 0; k <= N; k++) {
             tq_stage_t *s = q->st + k;
@@ -347,7 +327,6 @@ static int tq_ipm(tq_t *q) {
         tq_solve_step(q);
         alpha = tq_max_step(q);
         alpha = alpha < 1.0 ? 0.995 * alpha : 1.0;
-        if (it < 64) { q->hist[it][4] = sigma; q->hist[it][5] = alpha; }
         if (!(alpha > 0.0)) return q->status = TQ_NAN;
         for (int k = 0; k <= N; k++) {
             tq_stage_t *s = q->st + k;
@@ -361,29 +340,3 @@ static int tq_ipm(tq_t *q) {
         }
     }
 }
-
-#ifdef TQ_DEBUG
-/* the Newton system's residual after tq_solve_step (debugging): stationarity of the linearised KKT conditions */
-static double tq_check_step(const tq_t *q) {
-    double m = 0.0;
-    for (int k = 0; k <= q->N; k++) {
-        const tq_stage_t *s = q->st + k;
-        int nz = k < q->N ? TQ_NZ : TQ_NX;
-        double a[TQ_NZ];
-        for (int i = 0; i < nz; i++) {
-            a[i] = s->rd[i];
-            for (int j = 0; j < nz; j++) a[i] += s->H[i + j * TQ_NZ] * s->dz[j];
-        }
-        for (int j = 0; j < s->mb; j++) a[s->bvar[j]] -= s->sgn[j] * s->dlam[j];
-        for (int j = s->mb; j < s->m; j++) for (int i = 0; i < nz; i++) a[i] -= s->d[j - s->mb][i] * s->dlam[j];
-        for (int i = (k == 0 ? TQ_NX : 0); i < nz; i++) {
-            double v = a[i];
-            if (k < q->N) for (int j = 0; j < TQ_NX; j++) v += (i < TQ_NX ? s->A[j + i * TQ_NX] : s->B[j + (i - TQ_NX) * TQ_NX]) * s->pin[j];
-            if (k > 0 && i < TQ_NX) v -= q->st[k - 1].pin[i];
-            v = fabs(v);
-            m = v > m ? v : m;
-        }
-    }
-    return m;
-}
-#endif

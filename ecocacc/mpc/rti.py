@@ -110,9 +110,9 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # and HPIPM solves the QP in the same call (whole highway1: 533 of 2199 QPs, at iterations 7-14); a converged IPM
 # step is taken only if the new iterate's stationarity is <= accept_stat (1e-2), else HPIPM's (20 of 2199: from
 # other starts the IPM stopped at a KKT point whose step had stationarity 0.9-1.7). Leaving a non-positive pivot's
-# direction out (as BLASFEO's Cholesky inside HPIPM does, drop_pivots) did not converge either (144 instead of 150 of
+# direction out (as BLASFEO's Cholesky inside HPIPM does; an option, removed) did not converge either (144 instead of 150 of
 # 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept at 1e-8.
-# skip_after_fail (the next k QPs to HPIPM after one the IPM could not solve): whole highway1 k = 4: 120 instead of
+# Sending the next k QPs to HPIPM after one the IPM could not solve (an option, removed): whole highway1 k = 4: 120 instead of
 # 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
 # Why it is not the default: where the QP is convex only through its active rows, the IPM and HPIPM stop at different
 # KKT points, and over a stop-and-go cycle the closed loop drifts. Whole udds, N = 100, one quiet run each
