@@ -17,6 +17,25 @@ def _no_compiled_code_cache():
     mp.undo()
 
 
+@pytest.fixture(scope="module")
+def c_cache(tmp_path_factory):
+    """One compiled-code cache per test module (the stage functions and the C step's shim compile once)."""
+    return tmp_path_factory.mktemp("ecocacc-cache")
+
+
+@pytest.fixture
+def direct(c_cache, monkeypatch):
+    """The C RTI step (hpipm_shim.c with riccati_ipm.c) built and loaded in ``c_cache``; skipped without a C
+    compiler or the HPIPM headers."""
+    from ecocacc.mpc import hpipm_direct
+
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(c_cache))
+    monkeypatch.setattr(hpipm_direct, "_LIB", None)
+    if hpipm_direct.load() is None:
+        pytest.skip("no C compiler or HPIPM headers: the C RTI step is not available here")
+    return c_cache
+
+
 @pytest.fixture
 def thesis():
     from ecocacc.params import preset

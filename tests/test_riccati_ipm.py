@@ -22,20 +22,6 @@ TIGHT = {"mode": "robust", "iter_max": 100, "res_g_max": 1e-10, "res_b_max": 1e-
          "res_m_max": 1e-10}
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("ecocacc-cache")
-
-
-@pytest.fixture
-def direct(cache, monkeypatch):
-    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(cache))
-    monkeypatch.setattr(hpipm_direct, "_LIB", None)
-    if hpipm_direct.load() is None:
-        pytest.skip("no C compiler or HPIPM headers: the C RTI step (and its IPM) is not available here")
-    return cache
-
-
 def _run(cycle: str, steps: int, on_step):
     """``steps`` steps of the bundled scenario's Eco-CACC closed loop with the C step; ``on_step(rti)`` before each
     main RTI step (its inputs are then in rti._w_in, _lam_in, _p, _v0)."""

@@ -20,21 +20,6 @@ TS = 0.1
 THESIS = preset("thesis")
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    """One compiled-code cache for the module (the stage functions and the shim compile once)."""
-    return tmp_path_factory.mktemp("ecocacc-cache")
-
-
-@pytest.fixture
-def direct(cache, monkeypatch):
-    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(cache))
-    monkeypatch.setattr(hpipm_direct, "_LIB", None)
-    if hpipm_direct.load() is None:
-        pytest.skip("no C compiler or HPIPM headers: the direct interface is not available here")
-    return cache
-
-
 def _ramp(n, v0=25.0, a=-0.2, gap=3.0):
     t = np.arange(n + 1) * TS
     return gap + v0 * t + 0.5 * a * t * t, v0 + a * t
@@ -135,10 +120,10 @@ def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     np.testing.assert_allclose(out["1"][2], out["0"][2], atol=5e-3)
 
 
-def test_direct_interface_failure_keeps_casadis_step(cache, monkeypatch):
+def test_direct_interface_failure_keeps_casadis_step(c_cache, monkeypatch):
     """A shim that fails its self-test (or cannot be built) gives a one-line warning, never a crash: the RTI
     runs CasADi's graph."""
-    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(cache))
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(c_cache))
     monkeypatch.setattr(hpipm_direct, "_LIB", None)
 
     def broken(lib):
