@@ -13,7 +13,6 @@ import pytest
 
 pytest.importorskip("casadi")
 
-from ecocacc.mpc import hpipm_direct  # noqa: E402
 from ecocacc.mpc import rti as rti_module  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
