@@ -312,3 +312,32 @@ def test_solver_error_is_a_failed_solve_not_a_crash():
     g[5] = np.nan                                        # CasADi rejects NaN bounds
     sol = ocp.solve(22.0, g, vt)
     assert not sol.success and sol.status.startswith("error")
+
+
+def test_a_failed_cold_start_is_solved_again_with_the_monotone_barrier(monkeypatch):
+    """The first step has no plan to hold: when its cold IPOPT solve fails, the same start is solved once more with
+    the monotone barrier (ocp.py COLD_RETRY_NOTE) before the safe controller takes over; with that retry failing
+    too, the step is the safe controller's. Here the cold solve is made to fail by a 2-iteration limit."""
+    from ecocacc.mpc import ocp as ocp_module
+
+    real = ocp_module.solver_options
+
+    def options(fail_retry):
+        def so(name, max_iter, warm=True):
+            plugin, opts = real(name, max_iter, warm)
+            if warm is False or (fail_retry and warm == "cold-retry"):
+                opts = {**opts, "ipopt": {**opts["ipopt"], "max_iter": 2}}
+            return plugin, opts
+        return so
+
+    spec = EcoCACCSpec(power_model="thesis")
+    n = round(spec.horizon_s / TS)
+    g, vt = cruise_forecast(n, gap=12.0)
+    statuses = {}
+    for fail_retry in (False, True):
+        monkeypatch.setattr(ocp_module, "solver_options", options(fail_retry))
+        ctrl = EcoCACC("eco", spec, THESIS.vehicle, THESIS.power_model, TS)
+        cmd = ctrl.step(0.0, _obs(0, 12.0, 22.0, 22.0, g, vt))
+        statuses[fail_retry] = (cmd.status, cmd.iterations)
+    assert statuses[False][0] == "ok" and statuses[False][1] > 2, statuses     # solved by the retry
+    assert statuses[True][0] == "fallback-safe", statuses

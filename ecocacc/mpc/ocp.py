@@ -61,6 +61,10 @@ from ..params import PowerModelParams
 from .spec import EcoCACCSpec
 
 COST_SCALE = 1.0e4  # J per unit of the scaled objective
+# COLD_RETRY_NOTE: a cold start that fails is solved once more from the same guess with IPOPT's monotone barrier
+# (mu_init 0.1) instead of the adaptive one. terminal_costs.yaml's eco_none (no terminal price, 22 m/s, 12 m): the
+# adaptive barrier hit 300 iterations after a 2 % change of the drive envelope (it took 86 before), the monotone one
+# takes 34 from the same guess (45 with mu_init 1e-2); the first step then has a plan. Built on first use.
 # The model's stage (step, stage energy, path rows) built once as an SX function and called on every stage's
 # symbols: the same expression graph as calling the model on each stage (tests/test_mpc.py compares the
 # serialised NLPs), in 0.06 s instead of 0.9 s of Python-level SX arithmetic per build (N = 100).
@@ -95,16 +99,19 @@ class Solution:
         return float(max(np.max(self.gap_slack_m, initial=0.0), np.max(self.dv_slack_mps, initial=0.0)))
 
 
-def solver_options(name: str, max_iter: int, warm: bool = True) -> tuple[str, dict]:
+def solver_options(name: str, max_iter: int, warm: bool | str = True) -> tuple[str, dict]:
     """The CasADi plugin and options of a ``solver:`` choice.
 
     ``warm``: options for a solve started from the shifted primal-dual
-    solution of the previous step; otherwise for a cold start (no duals).
-    Only IPOPT distinguishes the two.
+    solution of the previous step; ``False`` for a cold start (no duals);
+    ``"cold-retry"`` for the second cold start after a failed one (COLD_RETRY_NOTE).
+    Only IPOPT distinguishes them.
     """
     common = {"error_on_fail": False}
     if name == "ipopt":
-        if warm:
+        if warm == "cold-retry":
+            ip = {"mu_strategy": "monotone", "mu_init": 0.1}
+        elif warm:
             # small initial barrier parameter, small pushes away from the bounds
             ip = {"mu_strategy": "monotone", "mu_init": 1e-3, "warm_start_init_point": "yes",
                   "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
@@ -270,8 +277,11 @@ class EcoOcp:
         self._warm_args, self._solver = (base, nlp, True, nx_list, nu_list, ng_list), None
         if spec.solver == "ipopt":
             self.solver_cold = self._nlpsol(base + "_cold", nlp, False, nx_list, nu_list, ng_list)
+            self._retry_args, self._solver_retry = (base + "_cold_retry", nlp, "cold-retry", nx_list, nu_list,
+                                                    ng_list), None
         else:
             self.solver_cold = self.solver
+            self._retry_args, self._solver_retry = None, None
 
         # constant bounds
         lbx = np.full(nz, -np.inf)
@@ -313,6 +323,13 @@ class EcoOcp:
         if self._solver is None:
             self._solver = self._nlpsol(*self._warm_args)
         return self._solver
+
+    @property
+    def solver_cold_retry(self):
+        """The second cold start (COLD_RETRY_NOTE); None where the solver has no other strategy."""
+        if self._solver_retry is None and self._retry_args is not None:
+            self._solver_retry = self._nlpsol(*self._retry_args)
+        return self._solver_retry
 
     def _nlpsol(self, name, nlp, warm, nx_list, nu_list, ng_list):
         spec = self.spec
@@ -400,8 +417,9 @@ class EcoOcp:
         return z
 
     def solve(self, v0: float, g: np.ndarray, vt: np.ndarray,
-              guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Solution:
-        """Solve for the present speed ``v0``, target positions ``g`` (relative to the ego) and speeds ``vt``."""
+              guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, cold_retry: bool = False) -> Solution:
+        """Solve for the present speed ``v0``, target positions ``g`` (relative to the ego) and speeds ``vt``;
+        ``cold_retry``: a cold start with the retry's options (COLD_RETRY_NOTE), None where there are none."""
         g = np.asarray(g, dtype=float)
         vt = np.asarray(vt, dtype=float)
         if g.shape != (self.N + 1,) or vt.shape != (self.N + 1,):
@@ -412,7 +430,9 @@ class EcoOcp:
         else:
             z0, lx0, lg0 = guess
         z0 = self._consistent_slacks(np.clip(z0, lbx, ubx), g, vt)
-        solver = self.solver if guess is not None else self.solver_cold
+        solver = self.solver if guess is not None else self.solver_cold_retry if cold_retry else self.solver_cold
+        if solver is None:
+            return None
         t0 = time.perf_counter()
         try:
             res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
