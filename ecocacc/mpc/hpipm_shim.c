@@ -41,7 +41,6 @@ typedef struct {
     int *idx;
     int last_iter;
     int last_status;
-    double last_res[4];
 } shim_t;
 
 static size_t align64(size_t n) { return (n + 63) & ~(size_t)63; }
@@ -130,6 +129,14 @@ int ecocacc_hpipm_data_size(void *h) {
 }
 
 /* One solve. Returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN, 4 inconsistent eq). */
+/* HPIPM on the QP set in s; its status (and iterations in last_iter) */
+static int hpipm_run(shim_t *s) {
+    d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
+    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
+    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
+    return s->last_status;
+}
+
 int ecocacc_hpipm_solve(void *h, const double *data, double *dw, double *lam_a, double *lam_x) {
     shim_t *s = h;
     struct d_ocp_qp *qp = &s->qp;
@@ -158,14 +165,7 @@ int ecocacc_hpipm_solve(void *h, const double *data, double *dw, double *lam_a, 
             d_ocp_qp_set_lg(k, (double *)p, qp); d_ocp_qp_set_ug(k, (double *)(p + ng), qp); p += 2 * ng;
         }
     }
-    d_ocp_qp_ipm_solve(qp, &s->sol, &s->arg, &s->ws);
-    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
-    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
-    double r;
-    d_ocp_qp_ipm_get_max_res_stat(&s->ws, &r); s->last_res[0] = r;
-    d_ocp_qp_ipm_get_max_res_eq(&s->ws, &r); s->last_res[1] = r;
-    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, &r); s->last_res[2] = r;
-    d_ocp_qp_ipm_get_max_res_comp(&s->ws, &r); s->last_res[3] = r;
+    hpipm_run(s);
     double lb[NMAX_STAGE], ub[NMAX_STAGE], lg[NMAX_STAGE], ug[NMAX_STAGE];
     double *w = dw, *la = lam_a, *lx = lam_x;
     for (int k = 0; k <= s->N; k++) {
@@ -195,10 +195,6 @@ int ecocacc_hpipm_solve(void *h, const double *data, double *dw, double *lam_a, 
     }
     return s->last_status;
 }
-
-int ecocacc_hpipm_last_iter(void *h) { return ((shim_t *)h)->last_iter; }
-
-void ecocacc_hpipm_last_res(void *h, double *res) { memcpy(res, ((shim_t *)h)->last_res, 4 * sizeof(double)); }
 
 void ecocacc_hpipm_free(void *h) {
     shim_t *s = h;
@@ -488,10 +484,7 @@ static int tq_load(rti_t *r) {
         tq_stage_t *s = T->st + k;
         int nz = k < N ? TQ_NZ : TQ_NX;
         for (int j = 0; j < s->m; j++) {
-            double v = 0.0;
-            if (j < s->mb) v = s->sgn[j] * s->z[s->bvar[j]];
-            else for (int i = 0; i < nz; i++) v += s->d[j - s->mb][i] * s->z[i];
-            v -= s->e[j];
+            double v = tq_row(s, j, nz, s->z) - s->e[j];
             s->t[j] = v > t0 ? v : t0;
             s->lam[j] = T->mu0 / s->t[j];
         }
@@ -576,16 +569,8 @@ static void read_hpipm(rti_t *r, const double *w, double *dw, double *lx, double
 
 /* HPIPM on the stored QP; its status */
 static int solve_hpipm(rti_t *r) {
-    shim_t *s = r->qp;
     push_hpipm(r);
-    d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
-    d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
-    d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
-    d_ocp_qp_ipm_get_max_res_stat(&s->ws, s->last_res);
-    d_ocp_qp_ipm_get_max_res_eq(&s->ws, s->last_res + 1);
-    d_ocp_qp_ipm_get_max_res_ineq(&s->ws, s->last_res + 2);
-    d_ocp_qp_ipm_get_max_res_comp(&s->ws, s->last_res + 3);
-    return s->last_status;
+    return hpipm_run(r->qp);
 }
 
 /* One RTI step from (w, lam) with parameters p = [g_0..g_N, vt_0..vt_N] and the measured speed v0.

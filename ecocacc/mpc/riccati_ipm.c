@@ -80,6 +80,15 @@ static void tq_free(tq_t *q) {
     free(q);
 }
 
+/* the value of inequality row j of stage s at z (box rows ±z_v, general rows dᵀz; the row is value >= e) */
+static inline double tq_row(const tq_stage_t *s, int j, int nz, const double *z) {
+    if (j < s->mb) return s->sgn[j] * z[s->bvar[j]];
+    const double *d = s->d[j - s->mb];
+    double v = 0.0;
+    for (int i = 0; i < nz; i++) v += d[i] * z[i];
+    return v;
+}
+
 /* residuals: rd (stationarity without π), rb (dynamics), rp (inequalities); the convergence figures in q->res */
 static int tq_residuals(tq_t *q, double *mu_out) {
     int N = q->N;
@@ -118,14 +127,7 @@ static int tq_residuals(tq_t *q, double *mu_out) {
             }
         }
         for (int j = 0; j < s->m; j++) {
-            double v;
-            if (j < s->mb) v = s->sgn[j] * s->z[s->bvar[j]];
-            else {
-                const double *d = s->d[j - s->mb];
-                v = 0.0;
-                for (int i = 0; i < nz; i++) v += d[i] * s->z[i];
-            }
-            double a = v - s->e[j] - s->t[j];
+            double a = tq_row(s, j, nz, s->z) - s->e[j] - s->t[j];
             s->rp[j] = a;
             a = fabs(a);
             ineq = a > ineq ? a : ineq;
@@ -264,14 +266,7 @@ static void tq_solve_step(tq_t *q) {
             for (int i = 0; i < TQ_NX; i++) s->pin[i] = s1->P[i] * s1->dz[0] + s1->P[i + TQ_NX] * s1->dz[1] + s1->p[i];
         }
         for (int j = 0; j < s->m; j++) {
-            double v;
-            if (j < s->mb) v = s->sgn[j] * s->dz[s->bvar[j]];
-            else {
-                const double *d = s->d[j - s->mb];
-                v = 0.0;
-                for (int i = 0; i < nz; i++) v += d[i] * s->dz[i];
-            }
-            double dtj = v + s->rp[j];
+            double dtj = tq_row(s, j, nz, s->dz) + s->rp[j];
             s->dt[j] = dtj;
             s->dlam[j] = -(s->rc[j] + s->lam[j] * dtj) / s->t[j];
         }
