@@ -88,21 +88,35 @@ def library_path(fun: ca.Function) -> Path | None:
     return folder / f"{fun.name()}_{structure_hash(fun)}.so"
 
 
-def _build(fun: ca.Function, lib: Path, label: str) -> None:
+def _compiler() -> str:
     cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         raise RuntimeError("no C compiler (gcc/cc) found")
+    return cc
+
+
+def compile_library(src: Path, lib: Path, args: tuple[str, ...] = ()) -> None:
+    """Compile the C file ``src`` (with ``args``: include folders, libraries) into the shared library ``lib``
+    with :data:`CFLAGS`; RuntimeError without a compiler or on a compile error."""
+    cc = _compiler()
     lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        out = Path(tmp) / lib.name
+        res = subprocess.run([cc, *CFLAGS, str(src), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"{cc} failed: {res.stderr.strip()[-300:]}")
+        os.replace(out, lib)  # atomic: a concurrent process sees the whole library or none
+
+
+def _build(fun: ca.Function, lib: Path, label: str) -> None:
+    _compiler()   # before the progress message: without a compiler the caller warns and runs uncompiled
     t0 = time.perf_counter()
     print(f"ecocacc: compiling {label} once ({fun.name()}, cached in {lib.parent}) ...", file=sys.stderr, flush=True)
+    lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         src = Path(tmp) / f"{fun.name()}.c"
         cg = ca.CodeGenerator(src.name, {"with_header": False})
         cg.add(fun)
         cg.generate(tmp + os.sep)
-        out = Path(tmp) / lib.name
-        res = subprocess.run([cc, *CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True)
-        if res.returncode != 0:
-            raise RuntimeError(f"{cc} failed: {res.stderr.strip()[-300:]}")
-        os.replace(out, lib)  # atomic: a concurrent process sees the whole library or none
+        compile_library(src, lib)
     print(f"ecocacc: compiled {fun.name()} in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)

@@ -19,16 +19,13 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
-import shutil
-import subprocess
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .codecache import CFLAGS, cache_dir
+from .codecache import CFLAGS, cache_dir, compile_library
 
 SOURCE = Path(__file__).with_name("hpipm_shim.c")
 SOURCES = (SOURCE, Path(__file__).with_name("riccati_ipm.c"))   # the shim #includes the Riccati IPM
@@ -46,21 +43,10 @@ def _casadi_dir() -> Path:
 
 
 def _build(lib: Path, cdir: Path) -> None:
-    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        raise RuntimeError("no C compiler (gcc/cc) found")
     inc = cdir / "include"
     if not (inc / "hpipm_d_ocp_qp_ipm.h").exists() or not (cdir / "libhpipm.so").exists():
         raise RuntimeError(f"no HPIPM headers/library in {cdir}")
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        out = Path(tmp) / lib.name
-        cmd = [cc, *CFLAGS, str(SOURCE), "-I", str(inc), "-o", str(out), "-L", str(cdir), "-lhpipm", "-lblasfeo",
-               f"-Wl,-rpath,{cdir}", "-lm"]
-        res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode != 0:
-            raise RuntimeError(f"{cc} failed: {res.stderr.strip()[-300:]}")
-        os.replace(out, lib)
+    compile_library(SOURCE, lib, ("-I", str(inc), "-L", str(cdir), "-lhpipm", "-lblasfeo", f"-Wl,-rpath,{cdir}"))
 
 
 def _declare(lib) -> None:
