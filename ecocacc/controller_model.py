@@ -444,8 +444,8 @@ _TABLES: dict[str, Any] = {}
 def _surface_file(key: str, q):
     """Where the code cache (:func:`ecocacc.mpc.codecache.cache_dir`) keeps the smoothed evaluator surface of
     ``key``, or None (cache off). The name hashes everything the table is computed from: the vehicle and
-    evaluator parameters, the motor map file, the source of the modules that compute it and the numpy and
-    scipy versions, so any change computes it anew (0.9 s, every Eco-CACC build with the evaluator model; 0.03 s from the cache).
+    evaluator parameters, the motor map file, the source of the modules that compute it and the numpy, scipy
+    and CasADi versions, so any change computes it anew (0.9 s, every Eco-CACC build with the evaluator model; 0.03 s from the cache).
     The drive envelope (:func:`evaluator_drive_envelope`, 0.1 s) is kept with it."""
     import hashlib
     from importlib.metadata import version

@@ -158,13 +158,12 @@ class EcoCACC:
             sol = sol_cold
         holds = ((self._last is not None or self._last_rti is not None) and self._age + 1 < self.ocp.N
                  and self._inside(obs))
-        if not sol.success and not holds:
+        if not sol.success and not holds and self.ocp.solver_cold_retry is not None:
             # no plan to hold (the first step, or the last plan ran out): the cold start once more from the same
             # guess with another barrier strategy (ocp.py COLD_RETRY_NOTE) before the safe controller
             sol_retry = self.ocp.solve(v0, g, vt, None, cold_retry=True)
-            if sol_retry is not None:
-                sol_retry.iterations += sol.iterations
-                sol = sol_retry
+            sol_retry.iterations += sol.iterations
+            sol = sol_retry
         extra = {"solver_status": sol.status, "solver_time_s": sol.solve_time_s, "max_slack": sol.max_slack}
         if sol.success:
             self._last, self._age, self._last_rti = sol, 0, None

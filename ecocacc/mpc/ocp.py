@@ -65,6 +65,7 @@ COST_SCALE = 1.0e4  # J per unit of the scaled objective
 # (mu_init 0.1) instead of the adaptive one. terminal_costs.yaml's eco_none (no terminal price, 22 m/s, 12 m): the
 # adaptive barrier hit 300 iterations after a 2 % change of the drive envelope (it took 86 before), the monotone one
 # takes 34 from the same guess (45 with mu_init 1e-2); the first step then has a plan. Built on first use.
+
 # The model's stage (step, stage energy, path rows) built once as an SX function and called on every stage's
 # symbols: the same expression graph as calling the model on each stage (tests/test_mpc.py compares the
 # serialised NLPs), in 0.06 s instead of 0.9 s of Python-level SX arithmetic per build (N = 100).
@@ -419,7 +420,7 @@ class EcoOcp:
     def solve(self, v0: float, g: np.ndarray, vt: np.ndarray,
               guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, cold_retry: bool = False) -> Solution:
         """Solve for the present speed ``v0``, target positions ``g`` (relative to the ego) and speeds ``vt``;
-        ``cold_retry``: a cold start with the retry's options (COLD_RETRY_NOTE), None where there are none."""
+        ``cold_retry``: a cold start with the retry's options (COLD_RETRY_NOTE, :attr:`solver_cold_retry`)."""
         g = np.asarray(g, dtype=float)
         vt = np.asarray(vt, dtype=float)
         if g.shape != (self.N + 1,) or vt.shape != (self.N + 1,):
@@ -431,8 +432,6 @@ class EcoOcp:
             z0, lx0, lg0 = guess
         z0 = self._consistent_slacks(np.clip(z0, lbx, ubx), g, vt)
         solver = self.solver if guess is not None else self.solver_cold_retry if cold_retry else self.solver_cold
-        if solver is None:
-            return None
         t0 = time.perf_counter()
         try:
             res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,

@@ -1,4 +1,4 @@
-"""Real-time iteration (RTI) Eco-CACC: one SQP step per sample on a stage-structured QP (riccati_ipm.c, HPIPM).
+"""Real-time iteration (RTI) Eco-CACC: one SQP step per sample on a stage-structured QP (HPIPM).
 
 The OCP is the one of :mod:`ecocacc.mpc.ocp` (same controller model, same cost, same
 constraints, same exact L1 penalties), laid out so that a Riccati-based QP solver can use
@@ -29,8 +29,8 @@ solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry.
   stage included (the concave kinetic price −½·bk·m·v_N²). A Riccati recursion needs the
   reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k positive definite, not every stage block; on
   these OCPs that holds only with the active inequality rows (``RICCATI_NOTE``: on 10 of
-  the first 300 highway1 steps without them), so the Riccati IPM hands such QPs to HPIPM
-  in the same call. Should a step not be solvable, it fails the KKT check below and IPOPT
+  the first 300 highway1 steps without them), so the optional Riccati IPM hands such QPs
+  to HPIPM in the same call. Should a step not be solvable, it fails the KKT check below and IPOPT
   solves (counted).
 - ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
   with the inputs first, pivots clipped from below (Gill-Murray bound): a convex QP by
@@ -48,7 +48,7 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
 created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
-soft constraints, ``HPIPM_SOFT``, are an option; the shifted QP by default by the Riccati IPM of ``riccati_ipm.c``,
+soft constraints, ``HPIPM_SOFT``, are an option; so is the shifted QP by the Riccati IPM of ``riccati_ipm.c``,
 ``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
@@ -110,10 +110,10 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # and HPIPM solves the QP in the same call (whole highway1: 533 of 2199 QPs, at iterations 7-14); a converged IPM
 # step is taken only if the new iterate's stationarity is <= accept_stat (1e-2), else HPIPM's (20 of 2199: from
 # other starts the IPM stopped at a KKT point whose step had stationarity 0.9-1.7). Leaving a non-positive pivot's
-# direction out (as BLASFEO's Cholesky inside HPIPM does; an option, removed) did not converge either (144 instead of 150 of
-# 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept at 1e-8.
-# Sending the next k QPs to HPIPM after one the IPM could not solve (an option, removed): whole highway1 k = 4: 120 instead of
-# 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
+# direction out (as BLASFEO's Cholesky inside HPIPM does; an option, removed) did not converge either (144 instead
+# of 150 of 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept
+# at 1e-8. Sending the next k QPs to HPIPM after one the IPM could not solve (an option, removed): whole highway1
+# k = 4: 120 instead of 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
 # Why it is not the default: where the QP is convex only through its active rows, the IPM and HPIPM stop at different
 # KKT points, and over a stop-and-go cycle the closed loop drifts. Whole udds, N = 100, one quiet run each
 # (bench_solvers.py configs/udds.yaml, load 0.6-0.9; IPOPT's closed loop 1.000488 kWh by the model): HPIPM 1.001319
