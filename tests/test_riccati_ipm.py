@@ -56,6 +56,20 @@ def _outputs(rti):
     return [np.zeros(a.size) for a in (rti.w_out, rti.lam_out, rti.info, rti.grad_lagrangian, rti.step_extra)]
 
 
+def _ipm_and_hpipm(rti, memo: dict):
+    """The step from the RTI's present inputs by the Riccati IPM and by HPIPM (the two C step variants built on the
+    first call and kept in ``memo``): (the IPM's step, its outputs, HPIPM's outputs)."""
+    if "steps" not in memo:
+        memo["steps"] = (rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS),
+                         rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED))
+    ipm, hp = memo["steps"]
+    args = (rti._w_in, rti._lam_in, rti._p, rti._v0)
+    oi, oh = _outputs(rti), _outputs(rti)
+    ipm.bind(*args, *oi)()
+    hp.bind(*args, *oh)()
+    return ipm, oi, oh
+
+
 def _qp_kkt(rti, dw, lam_a):
     """KKT residuals of (dw, lam_a) on the unshifted QP of the step's inputs (CasADi's QP data, the same as the C
     step's to 1e-10, tests/test_rti_direct.py): the bound multipliers are what stationarity leaves,
@@ -87,15 +101,10 @@ def test_ipm_solves_the_qps_of_real_steps(direct, cycle, steps):
     cases = {"ipm": 0, "hpipm": 0, "dmin": 0, "standstill": 0}
     worst = []
 
+    memo = {}
+
     def compare(rti):
-        if not hasattr(compare, "steps"):
-            compare.steps = (rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS),
-                             rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED))
-        ipm, hp = compare.steps
-        args = (rti._w_in, rti._lam_in, rti._p, rti._v0)
-        oi, oh = _outputs(rti), _outputs(rti)
-        ipm.bind(*args, *oi)()
-        hp.bind(*args, *oh)()
+        ipm, oi, oh = _ipm_and_hpipm(rti, memo)
         if not ipm.ipm_stats["last_by_ipm"]:
             np.testing.assert_array_equal(oi[0], oh[0])     # the QP went to HPIPM: HPIPM's step, exactly
             np.testing.assert_array_equal(oi[1], oh[1])
@@ -132,15 +141,10 @@ def test_ipm_active_slacks_and_hpipm_fallback(direct, monkeypatch):
     stop in time: the reduced Hessian is indefinite) and all go to HPIPM; the IPM takes ~140 of the others."""
     seen = {"slack": 0, "ipm": 0, "slack_hpipm": 0}
 
+    memo = {}
+
     def check(rti):
-        if not hasattr(check, "steps"):
-            check.steps = (rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS),
-                           rti.c_step_variant(rti_module.HPIPM_OPTIONS_SHIFTED))
-        ipm, hp = check.steps
-        args = (rti._w_in, rti._lam_in, rti._p, rti._v0)
-        oi, oh = _outputs(rti), _outputs(rti)
-        ipm.bind(*args, *oi)()
-        hp.bind(*args, *oh)()
+        ipm, oi, oh = _ipm_and_hpipm(rti, memo)
         if ipm.ipm_stats["last_by_ipm"]:
             seen["ipm"] += 1
             # (the C step itself rejects an IPM step above 1e-6 / 1e-2: test against a bound it does not enforce)
