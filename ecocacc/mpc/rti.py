@@ -96,7 +96,9 @@ QP_INTERFACE = "direct"
 # "hpipm" is the default because of the closed loop's energy on udds (RICCATI_NOTE, last paragraph).
 QP_SOLVER = "hpipm"
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
-                   "accept_stat": 1e-2, "accept_viol": 1e-6}
+                   "accept_stat": 1e-2, "accept_viol": 1e-6, "rho": 0.0, "lam_act": 1e-6, "act_tol": 1e-6,
+                   "box_act": -1.0, "passes": 3, "warm_mu": 0.0, "warm_t": 1e-2,
+                   "reg_tries": 0, "reg_min": 1e-2, "rescue": False}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
 # its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
 # 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
