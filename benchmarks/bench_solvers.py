@@ -118,8 +118,8 @@ def main(argv=None) -> int:
             elif v.startswith("accept="):   # the IPM's step goes to HPIPM above this stationarity (RICCATI_OPTIONS)
                 rti_module.QP_SOLVER = "riccati"
                 rti_module.RICCATI_OPTIONS = {**rti_module.RICCATI_OPTIONS, "accept_stat": float(v[7:])}
-            elif v.split("=")[0] in ("rho", "lam_act", "act_tol", "box_act", "mu0", "iter_max", "passes", "warm_mu", "warm_t", "reg_tries", "reg_min", "rescue", "tol_stat", "tol_comp", "accept_stat"):
-                # the Riccati IPM's active-row convexification and start (rti.py ACTIVE_NOTE, RICCATI_OPTIONS)
+            elif v.split("=")[0] in ("mu0", "iter_max", "tol_stat", "tol_comp"):
+                # the Riccati IPM with this option (rti.RICCATI_OPTIONS, RICCATI_NOTE), e.g. rti:tol_comp=1e-8
                 key, _, val = v.partition("=")
                 rti_module.QP_SOLVER = "riccati"
                 rti_module.RICCATI_OPTIONS = {**rti_module.RICCATI_OPTIONS, key: float(val)}
@@ -177,8 +177,7 @@ def main(argv=None) -> int:
         if c_steps and c_steps[0].ipm_stats["solved"] + c_steps[0].ipm_stats["to_hpipm"]:
             st = c_steps[0].ipm_stats   # the shifted QPs: by the Riccati IPM, or HPIPM (IPM failed / step rejected)
             print(f"     Riccati IPM: {st['solved'] - st['rejected']} QPs, to HPIPM {st['to_hpipm']} (IPM failed) + "
-                  f"{st['rejected']} (step above accept_stat); solutions with a penalised row not active "
-                  f"{st['penalty_off']}", flush=True)
+                  f"{st['rejected']} (step above accept_stat)", flush=True)
     load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after: {load1[0]:.2f} "
           f"{load1[1]:.2f} {load1[2]:.2f} on {os.cpu_count()} CPUs (wall times include waiting for a CPU; cpu = thread "

@@ -95,7 +95,7 @@ def _qp_kkt(rti, dw, lam_a):
 def test_ipm_solves_the_qps_of_real_steps(direct, cycle, steps):
     """On the QPs of real steps (highway1: closing in to the gap minimum, the gap rows at dmin active; udds: from
     standstill, v >= 0 active), wherever the IPM solves the shifted QP, its step and its shift-corrected multipliers
-    solve the unshifted QP (stationarity <= 1e-6, violation <= 1e-9, complementarity <= 1e-6, each at most HPIPM's)
+    solve the unshifted QP (largest complementarity product <= 2e-8, violation <= 1e-9 or HPIPM's)
     and reach HPIPM's objective (speed mode, 12 iterations, whose KKT residuals stagnate at 1e-6..1e-3).
     Where it hands the QP to HPIPM, the step is HPIPM's own, exactly (as with rti.QP_SOLVER = "hpipm")."""
     cases = {"ipm": 0, "hpipm": 0, "dmin": 0, "standstill": 0}
@@ -113,7 +113,14 @@ def test_ipm_solves_the_qps_of_real_steps(direct, cycle, steps):
         cases["ipm"] += 1
         dwi, dwh = oi[0] - rti._w_in, oh[0] - rti._w_in
         ki, kh = _qp_kkt(rti, dwi, oi[1]), _qp_kkt(rti, dwh, oh[1])
-        assert ki[0] <= 1e-6 and ki[1] <= max(1e-9, kh[1]), (ki, kh)
+        # the IPM stops on the largest complementarity product, not the mean (riccati_ipm.c tq_residuals): every
+        # product of the unshifted QP within 2x tol_comp (1e-8; the shift's multiplier correction rounds), and its own
+        # residuals within its tolerances (stationarity, equality, inequality: largest entries). With the mean
+        # (< 1e-8 over ~1200 rows) this residual was up to 7.4e-7 on these QPs (mpc/README.md at 32b9bf9).
+        opt = rti_module.RICCATI_OPTIONS
+        res = ipm.ipm_stats["last_residuals"]
+        assert (res <= [opt["tol_stat"], opt["tol_eq"], opt["tol_ineq"], opt["tol_comp"]]).all(), res
+        assert ki[0] <= 2 * opt["tol_comp"] and ki[1] <= max(1e-9, kh[1]), (ki, kh)
         worst.append(ki[:2] + kh[:2] + (abs(ki[2] - kh[2]),))
         # the same minimum: the objectives agree (the minimiser itself is poorly determined where the QP is nearly an
         # LP in some direction, rti.py HPIPM_NOTE: there HPIPM's iterate is 1e-4 away at a complementarity of 1e-6);

@@ -258,31 +258,21 @@ class RtiStepC:
         return step
 
     def use_ipm(self, iter_max: int, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
-                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf, rho: float = 0.0,
-                lam_act: float = 0.0, act_tol: float = 1e-6, box_act: float = -1.0, passes: int = 1,
-                warm_mu: float = 0.0, warm_t: float = 1e-2, reg_tries: int = 0, reg_min: float = 1e-2,
-                rescue: bool = False) -> bool:
+                mu0: float = 1.0, accept_stat: float = np.inf, accept_viol: float = np.inf) -> bool:
         """Solve this step's QP by the Riccati IPM of riccati_ipm.c (HPIPM in the same call when it fails, or when
         the new iterate's stationarity or violation is above accept_stat / accept_viol); False where it does not
-        apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints). rho > 0: the active-row
-        convexification (rti.py ACTIVE_NOTE) with that weight, rows whose multiplier at the last iterate is above
-        lam_act and (box_act >= 0) bounds the last iterate is within box_act of."""
-        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol, rho, lam_act, act_tol,
-                        box_act, passes, warm_mu, warm_t, reg_tries, reg_min,
-                        float(rescue)], dtype=float)
+        apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
+        tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol], dtype=float)
         return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
 
     @property
     def ipm_stats(self) -> dict:
         """The Riccati IPM's counters and its last solve (all 0 when it is not used)."""
-        a = np.zeros(22)
+        a = np.zeros(14)
         self.lib.ecocacc_rti_ipm_stats(self._h, _ptr(a))
         return {"solved": int(a[0]), "to_hpipm": int(a[1]), "last_status": int(a[2]), "last_iterations": int(a[3]),
                 "last_by_ipm": bool(a[4]), "last_residuals": a[5:9].copy(),
-                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13]), "penalty_off": int(a[14]),
-                "last_penalised": int(a[15]), "last_penalised_off": int(a[16]),
-                "last_folded_min": float(a[17]), "last_ipm_info": a[18:20].copy(),
-                "last_regularised": int(a[20]), "rescued": int(a[21])}
+                "last_failed_pivot": a[9:13].copy(), "rejected": int(a[13])}
 
     @property
     def iterations(self) -> int:

@@ -264,12 +264,7 @@ typedef struct {
     tq_t *tq;                         /* the Riccati IPM (ecocacc_rti_set_ipm), NULL: HPIPM solves every QP */
     long n_ipm, n_ipm_fail, n_ipm_reject;   /* QPs the IPM solved / handed to HPIPM (not converged, not PD, ...) /
                                              solved, but the step above accept_stat or accept_viol: HPIPM's taken */
-    double accept_stat, accept_viol, box_act;
-    long n_pen_off;                   /* IPM solutions with a penalised row not active (tq_penalty_fold) */
-    double ipm_info[2];               /* violation and stationarity of the last iterate the IPM's step gave */
-    int rescue;                       /* the penalty only after the QP as it is met a pivot <= 0 */
-    long n_rescue;
-    int pen_passes;                   /* IPM solves per QP at most (each without the rows found not active) */
+    double accept_stat, accept_viol;
     int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 0 by HPIPM */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
@@ -377,17 +372,7 @@ int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
     tq_free(r->tq);
     r->tq = tq_create(r->N, iter_max, tol);
     r->accept_stat = tol[5]; r->accept_viol = tol[6];
-    if (!r->tq) return -1;
-    /* the active-row convexification (riccati_ipm.c tq_penalise; rti.py ACTIVE_NOTE): weight (<= 0: off), the
-     * |multiplier| of a general row at the last iterate above which it counts as active, the largest row slack of a
-     * penalised row at the solution, the largest distance of a bounded variable from its bound at the last iterate
-     * with which the bound counts as active (< 0: bounds never penalised) */
-    r->tq->rho = tol[7]; r->tq->lam_act = tol[8]; r->tq->act_tol = tol[9]; r->box_act = tol[10];
-    r->pen_passes = tol[11] >= 1.0 ? (int)tol[11] : 1;
-    r->tq->warm_mu = tol[12]; r->tq->warm_t = tol[13];
-    r->tq->reg_tries = (int)tol[14]; r->tq->reg_min = tol[15];
-    r->rescue = tol[16] > 0.0;
-    return 0;
+    return r->tq ? 0 : -1;
 }
 
 static double clip(double v, double inf) { return v > inf ? inf : (v < -inf ? -inf : v); }
@@ -432,7 +417,7 @@ static void push_hpipm(rti_t *r) {
 /* The stored QP into the IPM's stages, bounds at ±inf dropped, and the IPM's starting point (Δw = 0, x_0 at its
  * fixed value). Returns 0, TQ_NOTPD where a stage block is not positive definite, or TQ_DATA where the IPM does not
  * apply (x_0 not fixed, another equal or crossed pair of bounds). */
-static int tq_load(rti_t *r, const double *lam, int again) {
+static int tq_load(rti_t *r) {
     tq_t *T = r->tq;
     shim_t *sh = r->qp;
     const int *o = r->qo;
@@ -442,7 +427,6 @@ static int tq_load(rti_t *r, const double *lam, int again) {
         const double *q = r->qd + (size_t)k * r->qstride;
         tq_stage_t *s = T->st + k;
         int nz = k < N ? TQ_NZ : TQ_NX;
-        if (!again) memset(s->off, 0, sizeof(s->off));
         memset(s->H, 0, sizeof(s->H));
         for (int c = 0; c < TQ_NX; c++) for (int i = 0; i < TQ_NX; i++) s->H[i + c * TQ_NZ] = q[o[QO_Q] + i + c * TQ_NX];
         for (int i = 0; i < TQ_NX; i++) s->g[i] = q[o[QO_q] + i];
@@ -470,9 +454,8 @@ static int tq_load(rti_t *r, const double *lam, int again) {
                     continue;
                 }
                 if (!(l <= u) || (l == u)) return TQ_DATA;
-                int pb = T->rho > 0.0 && r->box_act >= 0.0;
-                if (l > -inf) { s->lp[m] = 0.0; s->bvar[m] = v; s->sgn[m] = 1.0; s->pen[m] = pb && !s->off[m] && l >= -r->box_act; s->e[m++] = l; }
-                if (u < inf) { s->lp[m] = 0.0; s->bvar[m] = v; s->sgn[m] = -1.0; s->pen[m] = pb && !s->off[m] && u <= r->box_act; s->e[m++] = -u; }
+                if (l > -inf) { s->bvar[m] = v; s->sgn[m] = 1.0; s->e[m++] = l; }
+                if (u < inf) { s->bvar[m] = v; s->sgn[m] = -1.0; s->e[m++] = -u; }
             }
         }
         s->mb = m;
@@ -486,12 +469,7 @@ static int tq_load(rti_t *r, const double *lam, int again) {
                     int i = m - s->mb;
                     for (int c = 0; c < TQ_NX; c++) s->d[i][c] = sg * q[o[QO_C] + j + c * gq];
                     for (int c = 0; c < TQ_NU; c++) s->d[i][TQ_NX + c] = sg * q[o[QO_D] + j + c * gq];
-                    s->grow[i] = j; s->sgn[m] = sg;
-                    /* active at the last iterate: its multiplier (lam_ug − lam_lg) on this side above lam_act */
-                    s->lp[m] = -sg * lam[k * r->ngs + r->nx + j];
-                    s->lp[m] = s->lp[m] > 0.0 ? s->lp[m] : 0.0;
-                    s->pen[m] = T->rho > 0.0 && !s->off[m] && s->lp[m] > T->lam_act;
-                    s->e[m++] = side ? -u : l;
+                    s->grow[i] = j; s->sgn[m] = sg; s->e[m++] = side ? -u : l;
                 }
             }
         }
@@ -501,18 +479,14 @@ static int tq_load(rti_t *r, const double *lam, int again) {
         memset(s->pi, 0, sizeof(s->pi));
     }
     T->st[0].z[0] = T->x0[0]; T->st[0].z[1] = T->x0[1];
-    if (T->rho > 0.0) tq_penalise(T);
-    else T->npen = 0;
-    int warm = T->warm_mu > 0.0;
-    double t0 = warm ? T->warm_t : sqrt(T->mu0), mu0 = warm ? T->warm_mu : T->mu0;
+    double t0 = sqrt(T->mu0);
     for (int k = 0; k <= N; k++) {
         tq_stage_t *s = T->st + k;
         int nz = k < N ? TQ_NZ : TQ_NX;
         for (int j = 0; j < s->m; j++) {
             double v = tq_row(s, j, nz, s->z) - s->e[j];
             s->t[j] = v > t0 ? v : t0;
-            s->lam[j] = mu0 / s->t[j];
-            if (warm && s->lp[j] > s->lam[j]) s->lam[j] = s->lp[j];
+            s->lam[j] = T->mu0 / s->t[j];
         }
     }
     return TQ_OK;
@@ -704,29 +678,9 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     cost = 0.0;
     r->used_ipm = 0;
     if (try_ipm) {
-        /* with the active-row convexification: a penalised row whose folded multiplier is negative was not active at
-         * the solution; the QP again without the penalty on it (pen_passes solves at most), else HPIPM */
-        int st = TQ_OK, iters = 0, npass = r->pen_passes;
-        if (r->rescue && r->tq->rho > 0.0) {   /* the QP as it is first; penalised only after a pivot <= 0 */
-            double rho = r->tq->rho;
-            r->tq->rho = 0.0;
-            st = tq_load(r, lam, 0);
-            if (st == TQ_OK) st = tq_ipm(r->tq);
-            r->tq->rho = rho;
-            iters = r->tq->iter;
-            if (st != TQ_NOTPD) npass = 0;
-            else r->n_rescue++;
-        }
-        for (int pass = 0; pass < npass; pass++) {
-            st = tq_load(r, lam, pass);
-            if (st == TQ_OK) st = tq_ipm(r->tq);
-            else r->tq->status = st, r->tq->iter = 0;
-            iters += r->tq->iter;
-            if (st != TQ_OK || !r->tq->npen || !tq_penalty_fold(r->tq)) break;
-            r->n_pen_off++;
-            if (pass == r->pen_passes - 1) st = r->tq->status = TQ_PENALTY;
-        }
-        r->tq->iter = iters;
+        int st = tq_load(r);
+        if (st == TQ_OK) st = tq_ipm(r->tq);
+        else r->tq->status = st, r->tq->iter = 0;
         if (st == TQ_OK) {
             read_ipm(r, dw, lx, lq);
             r->used_ipm = 1;
@@ -793,7 +747,6 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
             stat = a > stat ? a : stat;
         }
     }
-    if (r->used_ipm) { r->ipm_info[0] = viol; r->ipm_info[1] = stat; }
     if (r->used_ipm && !(stat <= r->accept_stat && viol <= r->accept_viol)) { r->n_ipm_reject++; continue; }
     break;
     }
@@ -820,13 +773,11 @@ int ecocacc_rti_last_iter(void *h) {
 
 /* the IPM's figures: [QPs it solved, QPs handed to HPIPM, its last status (TQ_*), its last iterations, the last
  * step's QP solved by it (1/0), its last residuals (stationarity, equality, inequality, complementarity), its last failed pivot (stage,
- * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol, IPM solutions with a penalised row not
- * active, the last solve's penalised rows, of them not active] */
+ * index, pivot, diagonal), IPM steps rejected by accept_stat / accept_viol, pivots left out in the last solve] */
 void ecocacc_rti_ipm_stats(void *h, double *out) {
     rti_t *r = h;
-    memset(out, 0, 22 * sizeof(double));
+    memset(out, 0, 14 * sizeof(double));
     if (!r->tq) return;
-    out[14] = (double)r->n_pen_off; out[15] = r->tq->npen; out[16] = r->tq->npen_off; out[17] = r->tq->lam_fold_min; out[18] = r->ipm_info[0]; out[19] = r->ipm_info[1]; out[20] = r->tq->nreg; out[21] = (double)r->n_rescue;
     out[0] = (double)r->n_ipm; out[1] = (double)r->n_ipm_fail; out[2] = r->tq->status; out[3] = r->tq->iter;
     out[4] = r->used_ipm;
     for (int i = 0; i < 4; i++) out[5 + i] = r->tq->res[i];

@@ -32,7 +32,7 @@
 #define TQ_NGMAX 8
 #define TQ_MMAX (2 * (TQ_NZ + TQ_NGMAX))
 
-enum { TQ_OK = 0, TQ_MAXITER = 1, TQ_NOTPD = 2, TQ_NAN = 3, TQ_DATA = 4, TQ_PENALTY = 5 };
+enum { TQ_OK = 0, TQ_MAXITER = 1, TQ_NOTPD = 2, TQ_NAN = 3, TQ_DATA = 4 };
 
 typedef struct {
     /* data of one step */
@@ -44,9 +44,6 @@ typedef struct {
     int grow[2 * TQ_NGMAX];                                 /* general row: HPIPM's row index */
     double d[2 * TQ_NGMAX][TQ_NZ];                          /* general row, signed: dᵀz >= e */
     double e[TQ_MMAX];
-    unsigned char pen[TQ_MMAX];                             /* row penalised (tq_penalise): active at the last iterate */
-    unsigned char off[TQ_MMAX];
-    double lp[TQ_MMAX];                                     /* the row's multiplier at the last iterate (this side, >= 0) */                             /* penalised, but not active at the solution: not again */
     /* iterate and Newton step */
     double z[TQ_NZ], pi[TQ_NX], lam[TQ_MMAX], t[TQ_MMAX];
     double dz[TQ_NZ], pin[TQ_NX], dlam[TQ_MMAX], dt[TQ_MMAX];
@@ -57,18 +54,11 @@ typedef struct {
 
 typedef struct {
     int N, iter_max, iter, status, nfix;
-    double tol[4];            /* stationarity, equality, inequality, complementarity (absolute, scaled units) */
+    double tol[4];            /* stationarity, equality, inequality (largest entries), complementarity (largest λ·t); scaled units */
     double fail[4];           /* the last failed pivot: stage, index, pivot, diagonal entry (diagnostics) */
     double mu0;               /* the start's complementarity: t = max(dᵀz − e, √mu0), λ = mu0 / t */
     double res[4];            /* residuals of the last iterate */
     double x0[TQ_NX];
-    double rho, lam_act, act_tol;   /* tq_penalise: weight, |multiplier| above which a row counts as active, and the
-                                       largest row slack at the solution with which a penalised row counts as active */
-    int npen, npen_off;       /* penalised rows of the last solve, of them not active at its solution */
-    double lam_fold_min;
-    double warm_mu, warm_t;
-    int reg_tries, nreg;      /* inertia control: regularised factorisations at most per iteration; iterations that needed one */
-    double reg_min, delta_last;   /* warm start (> 0): t = max(dᵀz − e, warm_t), λ = max(the last multiplier, warm_mu / t) */      /* the smallest folded multiplier of a penalised row in the last solve */
     tq_stage_t *st;           /* N + 1 stages */
 } tq_t;
 
@@ -99,10 +89,11 @@ static inline double tq_row(const tq_stage_t *s, int j, int nz, const double *z)
     return v;
 }
 
-/* residuals: rd (stationarity without π), rb (dynamics), rp (inequalities); the convergence figures in q->res */
+/* residuals: rd (stationarity without π), rb (dynamics), rp (inequalities); the convergence figures in q->res (largest
+ * |entry| of each residual and the largest complementarity product λ·t); *mu_out the mean λ·t (Mehrotra's centring) */
 static int tq_residuals(tq_t *q, double *mu_out) {
     int N = q->N;
-    double stat = 0.0, eq = 0.0, ineq = 0.0, comp = 0.0;
+    double stat = 0.0, eq = 0.0, ineq = 0.0, comp = 0.0, cmax = 0.0;
     int mtot = 0;
     for (int k = 0; k <= N; k++) {
         tq_stage_t *s = q->st + k;
@@ -141,25 +132,26 @@ static int tq_residuals(tq_t *q, double *mu_out) {
             s->rp[j] = a;
             a = fabs(a);
             ineq = a > ineq ? a : ineq;
-            comp += s->lam[j] * s->t[j];
+            a = s->lam[j] * s->t[j];
+            comp += a;
+            cmax = a > cmax ? a : cmax;
         }
         mtot += s->m;
     }
     double mu = mtot > 0 ? comp / mtot : 0.0;
-    q->res[0] = stat; q->res[1] = eq; q->res[2] = ineq; q->res[3] = mu;
+    q->res[0] = stat; q->res[1] = eq; q->res[2] = ineq; q->res[3] = cmax;   /* the largest λ·t, not the mean μ */
     *mu_out = mu;
     return isfinite(stat + eq + ineq + mu) ? 0 : -1;
 }
 
 /* The Riccati factorisation of the Newton system (Hessians H + Σ (λ/t) d dᵀ). Returns 0, or -1 at a pivot <= 0. */
-static int tq_factor(tq_t *q, double delta) {
+static int tq_factor(tq_t *q) {
     int N = q->N;
     double Ht[TQ_NZ * TQ_NZ];
     for (int k = N; k >= 0; k--) {
         tq_stage_t *s = q->st + k;
         int nz = k < N ? TQ_NZ : TQ_NX;
         for (int i = 0; i < TQ_NZ * TQ_NZ; i++) Ht[i] = s->H[i];
-        if (delta > 0.0) for (int i = (k == 0 ? TQ_NX : 0); i < nz; i++) Ht[i + i * TQ_NZ] += delta;
         for (int j = 0; j < s->mb; j++) { int v = s->bvar[j]; Ht[v + v * TQ_NZ] += s->lam[j] / s->t[j]; }
         for (int j = s->mb; j < s->m; j++) {
             const double *d = s->d[j - s->mb];
@@ -297,85 +289,18 @@ static double tq_max_step(const tq_t *q) {
     return a;
 }
 
-/* The active-row convexification (rti.py ACTIVE_NOTE): every row flagged in pen (active at the iterate the QP is
- * linearised at) gets ½ρ(dᵀz − e)² added to its stage's cost, ρ d dᵀ to H and −ρ e d to g. At a solution where the
- * row is active (dᵀz = e) the term's value and gradient are 0, so such a KKT point of the QP is a KKT point of the
- * penalised QP with the same multipliers, and where the QP is convex through these rows the penalised one is convex
- * (its equality-constrained reduced Hessians positive definite for ρ large enough). After the solve,
- * tq_penalty_fold moves the penalty's gradient ρ(dᵀz − e)·d at the solution into the row's multiplier, so that the
- * solution is stationary for the QP without the penalty, and counts the rows whose multiplier is then negative
- * (below −act_tol): there the row would leave its bound and the step is not the QP's. */
-static void tq_penalise(tq_t *q) {
-    q->npen = 0;
-    for (int k = 0; k <= q->N; k++) {
-        tq_stage_t *s = q->st + k;
-        int nz = k < q->N ? TQ_NZ : TQ_NX;
-        for (int j = 0; j < s->m; j++) {
-            if (!s->pen[j]) continue;
-            q->npen++;
-            double rho = q->rho, dj[TQ_NZ];
-            if (j < s->mb) {
-                for (int i = 0; i < nz; i++) dj[i] = 0.0;
-                dj[s->bvar[j]] = s->sgn[j];
-            } else {
-                for (int i = 0; i < nz; i++) dj[i] = s->d[j - s->mb][i];
-            }
-            for (int c = 0; c < nz; c++) {
-                if (dj[c] == 0.0) continue;
-                s->g[c] -= rho * s->e[j] * dj[c];
-                for (int i = 0; i < nz; i++) s->H[i + c * TQ_NZ] += rho * dj[c] * dj[i];
-            }
-        }
-    }
-}
-
-static int tq_penalty_fold(tq_t *q) {
-    q->npen_off = 0;
-    q->lam_fold_min = INFINITY;
-    for (int k = 0; k <= q->N; k++) {
-        tq_stage_t *s = q->st + k;
-        int nz = k < q->N ? TQ_NZ : TQ_NX;
-        for (int j = 0; j < s->m; j++) {
-            if (!s->pen[j]) continue;
-            /* the penalty's gradient ρ(dᵀz − e)d into the row's multiplier: stationarity of the QP without it */
-            s->lam[j] -= q->rho * (tq_row(s, j, nz, s->z) - s->e[j]);
-            if (s->lam[j] < q->lam_fold_min) q->lam_fold_min = s->lam[j];
-            if (s->lam[j] < -q->act_tol) { q->npen_off++; s->off[j] = 1; }
-            else if (s->lam[j] < 0.0) s->lam[j] = 0.0;   /* within act_tol: a stationarity error of at most act_tol·|d| */
-        }
-    }
-    return q->npen_off;
-}
-
 /* Solve the QP whose data tq_stage_t holds (z, π, λ, t initialised by the caller's set-up). */
 static int tq_ipm(tq_t *q) {
     int N = q->N;
     double mu;
     q->iter = 0;
-    q->nreg = 0;
-    q->delta_last = 0.0;
     for (int it = 0;; it++) {
         if (tq_residuals(q, &mu)) return q->status = TQ_NAN;
         if (q->res[0] <= q->tol[0] && q->res[1] <= q->tol[1] && q->res[2] <= q->tol[2] && q->res[3] <= q->tol[3])
             return q->status = TQ_OK;
         if (it >= q->iter_max) return q->status = TQ_MAXITER;
         q->iter = it + 1;
-        /* inertia control (rti.py RICCATI_NOTE): a pivot <= 0 (the Newton system's reduced Hessian not positive
-         * definite) is retried with δI added to every stage block, δ raised until the factorisation succeeds (at most
-         * reg_tries times), the next iteration starting from δ/3; the residuals stay the QP's, so a converged iterate
-         * is a KKT point of the QP itself. reg_tries = 0: the IPM stops at such a pivot. */
-        int fac = tq_factor(q, 0.0);
-        if (fac && q->reg_tries > 0) {
-            double d = q->delta_last > 0.0 ? q->delta_last : q->reg_min;
-            for (int tr = 0; fac && tr < q->reg_tries; tr++, d *= 8.0) {
-                fac = tq_factor(q, d);
-                if (!fac) q->delta_last = d / 3.0 > q->reg_min ? d / 3.0 : q->reg_min;
-            }
-            q->nreg++;
-        } else if (!fac) {
-            q->delta_last = 0.0;
-        }
-        if (fac) return q->status = TQ_NOTPD;
+        if (tq_factor(q)) return q->status = TQ_NOTPD;
         /* predictor (affine scaling) */
         int mtot = 0;
         for (int k = 0; k <= N; k++) {

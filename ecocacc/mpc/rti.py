@@ -29,7 +29,7 @@ solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry.
   stage included (the concave kinetic price −½·bk·m·v_N²). A Riccati recursion needs the
   reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k positive definite, not every stage block; on
   these OCPs that holds only with the active inequality rows (``RICCATI_NOTE``: on 10 of
-  the first 300 highway1 steps without them), so the optional Riccati IPM hands such QPs
+  the first 300 highway1 steps without them), so the Riccati IPM (the default) hands such QPs
   to HPIPM in the same call. Should a step not be solvable, it fails the KKT check below and IPOPT
   solves (counted).
 - ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
@@ -48,8 +48,8 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
 created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
-soft constraints, ``HPIPM_SOFT``, are an option; so is the shifted QP by the Riccati IPM of ``riccati_ipm.c``,
-``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+soft constraints, ``HPIPM_SOFT``, are an option; by default the shifted QP is solved by the Riccati IPM of
+``riccati_ipm.c``, ``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
@@ -93,12 +93,11 @@ QP_INTERFACE = "direct"
 # With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
-# "hpipm" is the default because of the closed loop's energy on udds (RICCATI_NOTE, last paragraph).
-QP_SOLVER = "hpipm"
+# "riccati" is the default (RICCATI_NOTE, last paragraphs: the same highway1, udds within the closed loop's spread, 0.67x
+# the controller step's thread CPU); "hpipm" is bench_solvers' rti:hpipm.
+QP_SOLVER = "riccati"
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
-                   "accept_stat": 1e-2, "accept_viol": 1e-6, "rho": 0.0, "lam_act": 1e-6, "act_tol": 1e-6,
-                   "box_act": -1.0, "passes": 3, "warm_mu": 0.0, "warm_t": 1e-2,
-                   "reg_tries": 0, "reg_min": 1e-2, "rescue": False}
+                   "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
 # its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
 # 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
@@ -116,12 +115,30 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # of 150 of 400 to HPIPM). tol_stat = tol_comp = 1e-6 instead of 1e-8 moved highway1-400's energy by -0.04 %: kept
 # at 1e-8. Sending the next k QPs to HPIPM after one the IPM could not solve (an option, removed): whole highway1
 # k = 4: 120 instead of 533 failed IPM runs but the same mean controller step (1.95 vs 1.94 ms) and a higher median (1.56 vs 1.41): off.
-# Why it is not the default: where the QP is convex only through its active rows, the IPM and HPIPM stop at different
-# KKT points, and over a stop-and-go cycle the closed loop drifts. Whole udds, N = 100, one quiet run each
-# (bench_solvers.py configs/udds.yaml, load 0.6-0.9; IPOPT's closed loop 1.000488 kWh by the model): HPIPM 1.001319
-# kWh (+0.083 %, 2.34 ms median), the IPM with accept_stat 1e-2 1.003502 (+0.30 %, 1.13 ms), 1e-3 1.002513 (+0.20 %,
-# 1.11 ms), 1e-4 1.001864 (+0.14 %, 1.26 ms). Whole highway1: the same energy either way (+0.0105 %), 1.37 ms
-# against 2.43. So the IPM stays an option (bench_solvers rti:riccati) until its steps agree with HPIPM's there.
+# Earlier (session 5) it was not the default: where the QP is convex only through its active rows the IPM and HPIPM
+# stop at different KKT points, and whole udds (bench_solvers.py configs/udds.yaml, load 0.6-0.9; IPOPT's closed
+# loop 1.000488 kWh by the model) gave HPIPM 1.001319 kWh (+0.083 %), the IPM +0.14..+0.30 % (accept_stat 1e-4..1e-2).
+# That difference is inside the closed loop's own spread: HPIPM's 11 and 13 iterations instead of 12 gave 1.002912 and
+# 1.003183 kWh against 1.001618 for 12 (same run, load 6-7; +0.24 / +0.27 / +0.11 % vs IPOPT), and the initial gap
+# moved by 0.1 m (11.9 / 12 / 12.1 m) gave HPIPM 1.003495 / 1.001618 / 1.002734 kWh and the IPM 1.001594 / 1.003490 /
+# 1.002500: means 1.002616 and 1.002528. The RTI's excess over IPOPT (~0.2 %) comes from the stops (benchmarks/
+# README.md), not from the QP solver. So the IPM is the default: tol_comp is on the LARGEST complementarity product
+# (riccati_ipm.c tq_residuals; before: the mean, whose largest product reached 7.4e-7), with which the IPM's steps
+# are within 2e-8 of complementarity on the unshifted QP (tests/test_riccati_ipm.py); tol_stat = tol_comp = 1e-6
+# instead: the same highway1 CPU (2.10 against 2.03 ms, load 6-7) and cost 3e-5 relative away from HPIPM's step in
+# tests/test_rti_direct.py: not used. Whole highway1 and udds figures: benchmarks/README.md "Latest results".
+# Tried this session to make the IPM's QPs convex or its iterations robust (bench/scratch, highway1 first 400 steps,
+# 154 of 398 QPs to HPIPM as the baseline; none kept, the code is in the branch history at 14f88eb):
+# - active-row convexification: ½ρ(dᵀz − e)² added for every row whose multiplier at the last iterate was > 1e-6 (exact
+#   where the row is active at the solution: its value and gradient vanish there, so the multipliers are the QP's once
+#   the penalty gradient ρ(dᵀz − e) is folded into them), re-solved without the rows whose folded multiplier is
+#   negative. It removes the non-positive pivots (154 -> 1 for ρ = 10..1000) but the rows at the ends of the active gap
+#   arc leave from one step to the next (the arc's ends move; each re-solve frees the next stages: 227 of 398 QPs
+#   still had such rows after 3 solves, ρ = 100), and as a rescue only after a non-positive pivot (ρ = 10, 2 solves)
+#   whole highway1 went from 528 to 507 QPs to HPIPM with a higher p99 (29 against 21 ms, load 7);
+# - a warm-started barrier (t = max(slack, 1e-2), λ = max(last multiplier, μ/t), μ 1e-4..1): 381 of 398 at iter_max;
+# - inertia control (δI added to every stage block when a pivot is <= 0, raised 8x until it factorises, IPOPT-style):
+#   74 at iter_max, and 48 converged to KKT points whose new iterate had a stationarity of ~0.9 (HPIPM's ~1e-4).
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
