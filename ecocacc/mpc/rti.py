@@ -121,7 +121,8 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # That difference is inside the closed loop's own spread: HPIPM's 11 and 13 iterations instead of 12 gave 1.002912 and
 # 1.003183 kWh against 1.001618 for 12 (same run, load 6-7; +0.24 / +0.27 / +0.11 % vs IPOPT), and the initial gap
 # moved by 0.1 m (11.9 / 12 / 12.1 m) gave HPIPM 1.003495 / 1.001618 / 1.002734 kWh and the IPM 1.001594 / 1.003490 /
-# 1.002500: means 1.002616 and 1.002528. The RTI's excess over IPOPT (~0.2 %) comes from the stops (benchmarks/
+# 1.002500: means 1.002616 and 1.002528; the default below (largest complementarity) 1.003012 / 1.001813 / 1.004299,
+# mean 1.003041 (one run's standard deviation 0.0009-0.0012 kWh: no difference three runs resolve). The RTI's excess over IPOPT (~0.2 %) comes from the stops (benchmarks/
 # README.md), not from the QP solver. So the IPM is the default: tol_comp is on the LARGEST complementarity product
 # (riccati_ipm.c tq_residuals; before: the mean, whose largest product reached 7.4e-7), with which the IPM's steps
 # are within 2e-8 of complementarity on the unshifted QP (tests/test_riccati_ipm.py); tol_stat = tol_comp = 1e-6
