@@ -24,7 +24,7 @@ import pandas as pd
 from . import interrupt
 from .control import Command, Controller, Observation
 from .params import VehiclePreset
-from .plant import Plant, TargetMotion
+from .plant import Plant, PlantEnvelope, TargetMotion
 from .traces import TargetTrace
 
 FLOAT_COLUMNS = (
@@ -110,8 +110,12 @@ class Trajectory:
 
 def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, forecast: Callable,
              initial_gap_m: float, initial_speed_mps: float | None = None,
-             progress: Callable[[int], None] | None = None, keep_plans: tuple[int, ...] = (0,)) -> Trajectory:
+             progress: Callable[[int], None] | None = None, keep_plans: tuple[int, ...] = (0,),
+             envelope: PlantEnvelope | None = None) -> Trajectory:
     """Run ``controller`` behind ``trace`` from gap ``initial_gap_m``.
+
+    The plant's drive envelope is ``envelope`` (a scenario's run: :func:`ecocacc.registry.run_envelope`),
+    by default what the preset's evaluator can deliver (:func:`ecocacc.qss.envelope.plant_envelope`).
 
     ``forecast(k, n)`` supplies what the controller is told about the target;
     the plant always sees the true trace. ``progress(n)`` is called with the
@@ -120,7 +124,11 @@ def simulate(controller: Controller, trace: TargetTrace, preset: VehiclePreset, 
     """
     p = preset.vehicle
     ts = trace.ts_s
-    plant = Plant(p, ts)
+    if envelope is None:
+        from .qss.envelope import plant_envelope
+
+        envelope = plant_envelope(preset, None, ts)
+    plant = Plant(p, ts, envelope)
     n = trace.steps
     cols = {c: np.full(n + 1, np.nan) for c in FLOAT_COLUMNS}
     source = np.empty(n + 1, dtype=object)

@@ -37,6 +37,7 @@ import numpy as np
 
 from .params import PowerModelParams, VehicleParams, VehiclePreset
 from .powertrain import motor_power_model_W
+from .qss.envelope import DRIVE_EDGE_BISECTIONS, DRIVE_EDGE_GAP_M  # noqa: F401 - re-exported (tests, callers)
 from .vehicle import (
     aero_drag_force_N,
     drag_coefficient,
@@ -372,17 +373,14 @@ def evaluator_power_table(preset: VehiclePreset, qss_params=None):
     return vg, fg, chem, edge
 
 
-DRIVE_EDGE_GAP_M = 1e-3      # the drive edge is read at the smallest drag (slipstream at a vanishing gap)
-DRIVE_EDGE_BISECTIONS = 30     # bracket 1.2·Tmax·gr/rw / 2^30: below 1e-5 N
-
-
 def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[float, float]:
     """The motoring envelope ``(F_max_N, P_max_W)`` of the evaluator-consistent model, read from the evaluator.
 
     The evaluator checks the motor torque at the shaft, ``T = F·rw/(gr·η) + drag torque + J_rotor·ω̇``
     (:func:`ecocacc.qss.evaluate`), against ``min(Tmax, Pmax/ω)``; the controller model bounds the
     wheel force ``F ≤ F_max`` and ``F·v ≤ P_max``. Per speed on the table's grid (and the corner
-    speed), the largest F the evaluator accepts is found by bisection on the evaluator itself, at
+    speed), the largest F the evaluator accepts is found by bisection on the evaluator itself
+    (:func:`ecocacc.qss.envelope.edge_force_N`, also behind the plant's envelope), at
     the largest acceleration that force can give the plant (``a = (F − drag − rolling)/m``, eq. 4.11,
     with the drag of a vanishing gap; the evaluator adds the wheels' inertia and its linear road
     load to its demand) and at the start of a trip (the cold parasitic drag). ``F_max`` is the smallest of these edges below
@@ -391,7 +389,8 @@ def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[fl
     the model's ``η·Tmax·gr/rw`` let a plan at full torque need the rotor's inertia torque on top
     (udds: 6 steps at 715.5 N·m against 700, flagged implausible by the evaluator).
     """
-    from .qss import evaluate, qss_params_for
+    from .qss import qss_params_for
+    from .qss.envelope import edge_force_N
 
     q = qss_params or qss_params_for(preset)
     p = preset.vehicle
@@ -403,21 +402,12 @@ def evaluator_drive_envelope(preset: VehiclePreset, qss_params=None) -> tuple[fl
     # closed loop can show the evaluator at this force
     resist = aero_drag_force_N(vg, drag_coefficient(DRIVE_EDGE_GAP_M, p), p) + rolling_resistance_N(p)
     dt = EVAL_TABLE_DT_S
-    gaps = np.full(2 * len(vg), DRIVE_EDGE_GAP_M)
 
-    def over(force):
+    def steps(force):
         a = (force - resist) / p.mass_kg    # the plant's dynamics
-        trace = np.stack([np.maximum(vg - 0.5 * a * dt, 0.0), vg + 0.5 * a * dt], axis=1).ravel()
-        return np.asarray(evaluate(trace, gaps, dt, preset, q).steps["over_torque"][0::2], bool)
+        return np.maximum(vg - 0.5 * a * dt, 0.0), vg + 0.5 * a * dt
 
-    lo, hi = np.zeros(len(vg)), np.full(len(vg), 1.2 * f_drive)
-    if over(lo).any() or not over(hi).all():
-        raise ValueError("the evaluator's motor envelope is not bracketed by [0, 1.2·Tmax·gr/rw]")
-    for _ in range(DRIVE_EDGE_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        bad = over(mid)
-        hi = np.where(bad, mid, hi)
-        lo = np.where(bad, lo, mid)
+    lo = edge_force_N(preset, q, steps, dt, len(vg))
     f_max = float(np.min(lo[vg <= corner]))
     p_max = float(np.min((lo * vg)[vg >= corner]))
     if np.any(np.minimum(f_max, p_max / vg) > lo * (1 + 1e-12)):

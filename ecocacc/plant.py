@@ -5,9 +5,12 @@ gap. Over one step the target moves with a linearly changing speed (how
 traces are resampled), so its position inside the step is known exactly and
 the gap seen by the drag term is exact at every RK4 stage.
 
-Actuators saturate in the plant: the motor torque is limited by the motor
-envelope at the speed at the start of the step, the brake force to
-[0, Fb_max]. The speed never goes below zero: when the car would stop inside
+Actuators saturate in the plant, at the speed at the start of the step: the
+brake force to [0, Fb_max], the motor torque to the regenerative limit (the
+motor envelope of eq. 4.5) and to the drive limit. The drive limit is the
+plant's :class:`PlantEnvelope` when it has one: what the backward evaluator's
+motor can deliver (``PLANT_ENVELOPE_NOTE`` below); without one, the motor
+envelope of eq. 4.5 (``Tmax`` up to base speed, then ``Pmax/ω``). The speed never goes below zero: when the car would stop inside
 a step, the stopping instant is found by bisection on the RK4 sub-step and
 the car stays at rest for the rest of the step unless the motor force
 overcomes brake and rolling resistance (which, at rest, are static forces
@@ -28,6 +31,7 @@ search (the speed of a car that stops is 0 whatever the instant).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 from .params import VehicleParams
@@ -40,6 +44,70 @@ from .vehicle import (
     rolling_resistance_N,
     traction_force_N,
 )
+
+
+PLANT_ENVELOPE_NOTE = """
+The plant's drive envelope is the evaluator's (issue: a time-gap ACC at the eq. 4.5 limit of 700 N·m
+needed 795 N·m at the evaluator's motor, 33 flagged steps on highway1).
+
+The plant applies the torque T as the wheel force T·gr/rw (eq. 4.11). The evaluator reads the step
+back from its speeds and needs, at its motor shaft, T_m = F·rw/(gr·η) + parasitic drag torque +
+J_rotor·gr/rw·a, checked against min(Tmax, Pmax/ω̄) at the step's mean speed. A plant step at the
+eq. 4.5 limit therefore needs 1/η more torque plus the rotor's inertia torque (thesis: 795.4 N·m at
+700; bmw-i3: 281.7 N·m at 250) and, above base speed, the power at the mean speed, which the
+acceleration of the step itself raises above the start speed.
+
+:func:`ecocacc.qss.envelope.plant_envelope` reads the edge E(v_i) from the evaluator itself: for
+start speeds v_i every 0.25 m/s, the largest force whose plant step of Ts (RK4 of eq. 4.11) the
+evaluator accepts, at the worst case (the smallest drag, at a vanishing gap: the largest acceleration
+of that force; the start of the trip: the cold parasitic drag). At the knots the plant's limit is
+that edge, so at the limit the evaluator's motor torque is Tmax (or Pmax/ω̄) to 1e-8 relative.
+Between knots the plant takes max(min(E_i, E_i+1), E_i·v_i/v): E is the smaller of a torque edge
+that rises with speed (the rotor torque falls as drag takes more of the force) and a power edge
+whose power E·v rises with speed, so E is quasi-concave and E·v increasing, and both bounds are
+below E (checked on the evaluator at three points inside every interval when the envelope is
+built). A step with more drag, or later in the trip, needs less torque than the worst case.
+
+Regeneration keeps the motor envelope of eq. 4.5: the evaluator flags no braking step (its motor
+absorbs down to its regenerative edge, the friction brake takes the rest, unbounded there). At the
+plant's full braking (−T_lim and Fb_max) the evaluator's friction brake can exceed Fb_max where its
+regenerative edge is below T_lim·gr/rw: below 3 m/s (the regeneration fade) and, for the bmw-i3,
+everywhere (its 83.5 N·m regenerative cap); not bounded yet.
+
+Cost per step: the limit at a speed is a bisect in the knot list and three float operations, kept
+in the one-entry cache below.
+"""
+
+
+class PlantEnvelope:
+    """The plant's drive limit per start speed (``PLANT_ENVELOPE_NOTE``): knots ``speed_mps`` (increasing, from 0)
+    with the evaluator's edge ``drive_N`` (largest wheel force of a plant step) at each; ``max_speed_mps``: the
+    motor's speed limit (no drive above it). Made by :func:`ecocacc.qss.envelope.plant_envelope`."""
+
+    __slots__ = ("speed_mps", "drive_N", "max_speed_mps", "source")
+
+    def __init__(self, speed_mps: tuple[float, ...], drive_N: tuple[float, ...], max_speed_mps: float, source: str):
+        if len(speed_mps) < 2 or len(speed_mps) != len(drive_N) or speed_mps[0] != 0.0:
+            raise ValueError("a plant envelope needs ≥ 2 knots from speed 0, one edge force per knot")
+        self.speed_mps, self.drive_N = tuple(map(float, speed_mps)), tuple(map(float, drive_N))
+        self.max_speed_mps, self.source = float(max_speed_mps), source
+
+    def drive_force_N(self, speed_mps: float) -> float:
+        """Largest wheel force a plant step from this speed may apply: the edge at a knot, between knots
+        max(min(E_i, E_i+1), E_i·v_i/v) (``PLANT_ENVELOPE_NOTE``), beyond the last knot E_n·v_n/v, 0 above the
+        speed limit."""
+        v = speed_mps
+        if not v <= self.max_speed_mps:   # above the limit, or NaN
+            return 0.0
+        s, e = self.speed_mps, self.drive_N
+        i = bisect_right(s, v) - 1
+        if i < 0:
+            return e[0]
+        if i == len(s) - 1:
+            return e[i] if v == s[i] else e[i] * s[i] / v
+        if v == s[i]:
+            return e[i]
+        return max(min(e[i], e[i + 1]), e[i] * s[i] / v)
 
 
 @dataclass(frozen=True)
@@ -138,34 +206,49 @@ def _compiled_rk4(plant: "Plant"):
 
 
 _LIMIT_AT: list = [None]
-"""(vehicle params, speed, torque limit) of the last :meth:`Plant.torque_limit_Nm` call (frozen params)."""
+"""(vehicle params, envelope, speed, drive limit, regenerative limit) of the last limit asked for (frozen params)."""
 
 
 class Plant:
-    """Nonlinear longitudinal vehicle, one Ts at a time."""
+    """Nonlinear longitudinal vehicle, one Ts at a time.
 
-    def __init__(self, p: VehicleParams, ts_s: float):
+    ``envelope``: the drive envelope (:class:`PlantEnvelope`, from :func:`ecocacc.qss.envelope.plant_envelope`:
+    what the evaluator can deliver); None: the motor envelope of eq. 4.5 (the thesis's plant)."""
+
+    def __init__(self, p: VehicleParams, ts_s: float, envelope: PlantEnvelope | None = None):
         self.p = p
         self.ts = float(ts_s)
+        self.envelope = envelope
         self._rolling_N = float(rolling_resistance_N(p))
         self._rk4_flat = _compiled_rk4(self)
 
-    def torque_limit_Nm(self, speed_mps: float) -> float:
-        """The motor envelope at this vehicle speed (:func:`ecocacc.vehicle.motor_torque_limit_Nm`), as a float.
-
-        The last (vehicle, speed, limit) is kept for every plant: a baseline's own plant model and the
-        closed loop's plant ask for the same speed in turn."""
+    def _limits(self, speed_mps: float) -> tuple[float, float]:
+        """(drive, regenerative) torque limits at this speed, both ≥ 0. The last (vehicle, envelope, speed)
+        is kept for every plant: a baseline's own plant model and the closed loop's plant ask for the same
+        speed in turn."""
         at = _LIMIT_AT[0]
-        if at is not None and at[0] is self.p and at[1] == speed_mps:
-            return at[2]
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
-        _LIMIT_AT[0] = (self.p, speed_mps, lim)   # holds the params object: its id is never reused meanwhile
-        return lim
+        if at is not None and at[2] == speed_mps and at[0] is self.p and at[1] is self.envelope:
+            return at[3], at[4]
+        p = self.p
+        regen = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
+        drive = regen if self.envelope is None else \
+            min(regen, self.envelope.drive_force_N(speed_mps) * (p.wheel_radius_m / p.gear_ratio))
+        _LIMIT_AT[0] = (p, self.envelope, speed_mps, drive, regen)   # holds the objects: their ids are never reused meanwhile
+        return drive, regen
+
+    def torque_limit_Nm(self, speed_mps: float) -> float:
+        """The drive limit at this vehicle speed, as a float: the envelope's (``PLANT_ENVELOPE_NOTE``), or without
+        one the motor envelope (:func:`ecocacc.vehicle.motor_torque_limit_Nm`)."""
+        return self._limits(speed_mps)[0]
+
+    def regen_limit_Nm(self, speed_mps: float) -> float:
+        """The regenerative limit (a magnitude): the motor envelope of eq. 4.5 (``PLANT_ENVELOPE_NOTE``)."""
+        return self._limits(speed_mps)[1]
 
     def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
-        """Torque within the motor envelope at this speed; brake in [0, Fb_max]."""
-        lim = self.torque_limit_Nm(speed_mps)
-        torque = min(max(torque_Nm, -lim), lim)
+        """Torque within [−regenerative limit, drive limit] at this speed; brake in [0, Fb_max]."""
+        drive, regen = self._limits(speed_mps)
+        torque = min(max(torque_Nm, -regen), drive)
         brake = min(max(brake_N, 0.0), self.p.brake_force_max_N)
         return torque, brake
 

@@ -19,33 +19,42 @@ from .mpc.spec import EcoCACCSpec
 from .optimum.controller import OfflineOptimalSpec
 
 
+def run_envelope(preset, scenario):
+    """The plant's drive envelope of a run: what the scenario's evaluator can deliver
+    (:func:`ecocacc.qss.envelope.plant_envelope`, memoised). Every controller's own plant model, the
+    closed loop's plant and the Eco-CACC's emergency monitor take this one."""
+    from .qss.envelope import plant_envelope
+
+    return plant_envelope(preset, getattr(scenario, "qss_params", None), scenario.ts_s)
+
+
 def _fixed_gap(name, spec, preset, trace, scenario):
-    return FixedGapACC(name, spec, preset.vehicle, scenario.ts_s)
+    return FixedGapACC(name, spec, preset.vehicle, scenario.ts_s, run_envelope(preset, scenario))
 
 
 def _time_gap(name, spec, preset, trace, scenario):
     from .acc.time_gap import TimeGapACC
 
-    return TimeGapACC(name, spec, preset.vehicle, scenario.ts_s)
+    return TimeGapACC(name, spec, preset.vehicle, scenario.ts_s, run_envelope(preset, scenario))
 
 
 def _idm(name, spec, preset, trace, scenario):
     from .acc.idm import IDM
 
-    return IDM(name, spec, preset.vehicle, scenario.ts_s)
+    return IDM(name, spec, preset.vehicle, scenario.ts_s, run_envelope(preset, scenario))
 
 
 def _cacc(name, spec, preset, trace, scenario):
     from .acc.cacc import CACC
 
-    return CACC(name, spec, preset.vehicle, scenario.ts_s)
+    return CACC(name, spec, preset.vehicle, scenario.ts_s, run_envelope(preset, scenario))
 
 
 def _sumo(name, spec, preset, trace, scenario):
     # libsumo is imported here, only when a scenario names a sumo controller
     from .acc.sumo import SumoFollower
 
-    return SumoFollower(name, spec, preset.vehicle, trace, scenario)
+    return SumoFollower(name, spec, preset.vehicle, trace, scenario, run_envelope(preset, scenario))
 
 
 def _eco_cacc(name, spec, preset, trace, scenario):
@@ -61,7 +70,9 @@ def _eco_cacc(name, spec, preset, trace, scenario):
 
     model = build_controller_model(preset, spec.power_model, ts, spec.dmin_m, spec.dmax_m,
                                    qss_params=getattr(scenario, "qss_params", None))
-    return EcoCACC(name, spec, preset.vehicle, getattr(model, "power", None), ts, model=model)
+    ctrl = EcoCACC(name, spec, preset.vehicle, getattr(model, "power", None), ts, model=model)
+    ctrl.monitor.use_envelope(run_envelope(preset, scenario))   # its plant model: the closed loop's envelope
+    return ctrl
 
 
 def _offline_optimal(name, spec, preset, trace, scenario):
@@ -70,7 +81,7 @@ def _offline_optimal(name, spec, preset, trace, scenario):
     guess, end = baseline_run(scenario, name)
     return OfflineOptimal(name, spec, preset, trace, scenario.ts_s, guess=guess,
                           end_state=end if spec.end_state == "baseline" else None,
-                          qss_params=getattr(scenario, "qss_params", None))
+                          qss_params=getattr(scenario, "qss_params", None), envelope=run_envelope(preset, scenario))
 
 
 CONTROLLER_TYPES: dict[str, tuple[type, Callable[..., Any]]] = {

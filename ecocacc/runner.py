@@ -16,7 +16,7 @@ from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
 from .optimum.controller import recorded_baseline
 from .plausibility import result_problems
-from .registry import CONTROLLER_TYPES
+from .registry import CONTROLLER_TYPES, run_envelope
 from .scenario import Scenario
 
 
@@ -111,7 +111,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
             traj = simulate(ctrl, scenario.trace, scenario.preset,
                             reference if name == scenario.baseline else forecast,
                             scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
-                            progress=progress)
+                            progress=progress, envelope=run_envelope(scenario.preset, scenario))
         trajectories[name] = traj
         summaries[name] = {"type": scenario.controllers[name].type,
                            **kinematic_summary(traj, controller_model(ctrl))}

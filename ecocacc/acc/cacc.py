@@ -29,7 +29,7 @@ from pydantic import Field
 
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
-from ..plant import Plant
+from ..plant import Plant, PlantEnvelope
 from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 
@@ -48,11 +48,12 @@ class CACCSpec(Frozen):
 class CACC:
     horizon_steps = 1
 
-    def __init__(self, name: str, spec: CACCSpec, vehicle: VehicleParams, ts_s: float):
+    def __init__(self, name: str, spec: CACCSpec, vehicle: VehicleParams, ts_s: float,
+                 envelope: PlantEnvelope | None = None):
         self.name = name
         self.spec = spec
         self.ts = float(ts_s)
-        self.plant = Plant(vehicle, ts_s)
+        self.plant = Plant(vehicle, ts_s, envelope)
         self.reset()
 
     def reset(self) -> None:

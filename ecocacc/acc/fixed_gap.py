@@ -13,7 +13,10 @@ the actuators are not saturated, and while they are, the ego's speed stays on
 the near side of v_des, so e decays monotonically: no overshoot.
 
 The command is found by a root search on one scalar "wheel force demand" F:
-torque = clip(F·rw/gr, ±T_lim(ω)), brake = max(0, −F − T_lim·gr/rw). The
+torque = clip(F·rw/gr, −T_regen, T_drive), brake = max(0, −F − T_regen·gr/rw),
+with the plant's drive and regenerative limits at the present speed
+(:class:`ecocacc.plant.Plant`: the drive limit is what the evaluator's motor
+can deliver when the plant has the run's envelope, ``PLANT_ENVELOPE_NOTE``). The
 plant's speed at the end of the step is monotonic in F and nearly linear, so
 secant steps from F = 0 find the root in 3-4 plant steps; at the envelope or
 across the motor/brake switch, bracketing and Brent (about 12), to the same
@@ -29,7 +32,7 @@ from pydantic import Field
 
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
-from ..plant import Plant, TargetMotion, force_root
+from ..plant import Plant, PlantEnvelope, TargetMotion, force_root
 
 
 class FixedGapSpec(Frozen):
@@ -46,11 +49,12 @@ class FixedGapSpec(Frozen):
 class FixedGapACC:
     horizon_steps = 1
 
-    def __init__(self, name: str, spec: FixedGapSpec, vehicle: VehicleParams, ts_s: float):
+    def __init__(self, name: str, spec: FixedGapSpec, vehicle: VehicleParams, ts_s: float,
+                 envelope: PlantEnvelope | None = None):
         self.name = name
         self.spec = spec
         self.p = vehicle
-        self.plant = Plant(vehicle, ts_s)
+        self.plant = Plant(vehicle, ts_s, envelope)
 
     def reset(self) -> None:
         pass
@@ -68,10 +72,10 @@ REST_BELOW_MPS = 1e-6
 """Below this speed a baseline asked to stop is at rest (see :func:`command_for_speed`)."""
 
 
-def _split(p: VehicleParams, force_N: float, lim_Nm: float) -> tuple[float, float]:
+def _split(p: VehicleParams, force_N: float, drive_Nm: float, regen_Nm: float) -> tuple[float, float]:
     scale = p.gear_ratio / p.wheel_radius_m
-    torque = min(max(force_N / scale, -lim_Nm), lim_Nm)
-    brake = max(0.0, -force_N - lim_Nm * scale)
+    torque = min(max(force_N / scale, -regen_Nm), drive_Nm)
+    brake = max(0.0, -force_N - regen_Nm * scale)
     return torque, brake
 
 
@@ -101,16 +105,16 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
     v_des = max(v_des, 1e-7)
     motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
     pos, speed = obs.ego_pos_m, obs.ego_speed_mps
-    lim = plant.torque_limit_Nm(speed)
+    drive, regen = plant.torque_limit_Nm(speed), plant.regen_limit_Nm(speed)
     scale = p.gear_ratio / p.wheel_radius_m
     end_speed = plant.end_speed
 
     def residual(force):
-        torque, brake = _split(p, force, lim)
+        torque, brake = _split(p, force, drive, regen)
         return end_speed(pos, speed, torque, brake, motion) - v_des
 
-    lo = -(lim * scale + p.brake_force_max_N)
-    hi = lim * scale
+    lo = -(regen * scale + p.brake_force_max_N)
+    hi = drive * scale
     force, status = force_root(residual, p.mass_kg, plant.ts, lo, hi)
-    torque, brake = _split(p, force, lim)
+    torque, brake = _split(p, force, drive, regen)
     return torque, brake, status

@@ -27,7 +27,7 @@ from pydantic import Field
 
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
-from ..plant import Plant
+from ..plant import Plant, PlantEnvelope
 from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 GAP_FLOOR_M = 1e-6
@@ -57,11 +57,12 @@ def idm_acceleration_mps2(spec: IDMSpec, gap_m: float, v: float, v_target: float
 class IDM:
     horizon_steps = 1
 
-    def __init__(self, name: str, spec: IDMSpec, vehicle: VehicleParams, ts_s: float):
+    def __init__(self, name: str, spec: IDMSpec, vehicle: VehicleParams, ts_s: float,
+                 envelope: PlantEnvelope | None = None):
         self.name = name
         self.spec = spec
         self.ts = float(ts_s)
-        self.plant = Plant(vehicle, ts_s)
+        self.plant = Plant(vehicle, ts_s, envelope)
 
     def reset(self) -> None:
         pass

@@ -52,7 +52,7 @@ from xml.sax.saxutils import quoteattr
 from ..control import Command, Observation
 from ..errors import InputError
 from ..params import VehicleParams
-from ..plant import Plant
+from ..plant import Plant, PlantEnvelope
 from .fixed_gap import REST_BELOW_MPS, command_for_speed
 from .sumo_spec import VTYPE_DEFAULTS, SumoSpec
 
@@ -90,11 +90,12 @@ atexit.register(_close_active)
 class SumoFollower:
     horizon_steps = 1
 
-    def __init__(self, name: str, spec: SumoSpec, vehicle: VehicleParams, trace, scenario):
+    def __init__(self, name: str, spec: SumoSpec, vehicle: VehicleParams, trace, scenario,
+                 envelope: PlantEnvelope | None = None):
         self.name = name
         self.spec = spec
         self.ts = float(scenario.ts_s)
-        self.plant = Plant(vehicle, self.ts)
+        self.plant = Plant(vehicle, self.ts, envelope)
         self.steps = int(trace.steps)
         self.file = str(getattr(scenario, "path", "")) or None
         self.key = f"controllers.{name}"

@@ -44,7 +44,7 @@ from pydantic import Field
 
 from ..control import Command, Observation
 from ..params import Frozen, VehicleParams
-from ..plant import Plant
+from ..plant import Plant, PlantEnvelope
 from .fixed_gap import REST_BELOW_MPS, command_for_speed
 
 SPEED_CONTROL_GAP_M = 120.0
@@ -94,12 +94,13 @@ class TimeGapSpec(Frozen):
 class TimeGapACC:
     horizon_steps = 1
 
-    def __init__(self, name: str, spec: TimeGapSpec, vehicle: VehicleParams, ts_s: float):
+    def __init__(self, name: str, spec: TimeGapSpec, vehicle: VehicleParams, ts_s: float,
+                 envelope: PlantEnvelope | None = None):
         self.name = name
         self.spec = spec
         self.p = vehicle
         self.ts = float(ts_s)
-        self.plant = Plant(vehicle, ts_s)
+        self.plant = Plant(vehicle, ts_s, envelope)
         self.gap_mode = True
 
     def reset(self) -> None:

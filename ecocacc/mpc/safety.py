@@ -76,7 +76,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import VehicleParams
-from ..plant import Plant, TargetMotion
+from ..plant import Plant, PlantEnvelope, TargetMotion
 from ..vehicle import motor_speed_radps, motor_torque_limit_Nm, rolling_resistance_N
 
 GAP_TOLERANCE_M = 0.01
@@ -162,11 +162,18 @@ class EmergencyMonitor:
     enter: float = 0.7
     leave: float = 0.4
     decel_rise_mps2: float = DECEL_RISE_MPS2
+    envelope: PlantEnvelope | None = None
+    """The plant's drive envelope (:class:`ecocacc.plant.Plant`); None: the motor envelope of eq. 4.5."""
     _plant: Plant = field(init=False, repr=False)
 
     def __post_init__(self):
-        self._plant = Plant(self.vehicle, self.ts_s)
+        self._plant = Plant(self.vehicle, self.ts_s, self.envelope)
         self.reset()
+
+    def use_envelope(self, envelope: PlantEnvelope | None) -> None:
+        """Predict with the closed loop's plant envelope from now on (the run's, :func:`ecocacc.registry.run_envelope`)."""
+        self.envelope = envelope
+        self._plant = Plant(self.vehicle, self.ts_s, envelope)
 
     def reset(self) -> None:
         self.active = False
@@ -177,9 +184,7 @@ class EmergencyMonitor:
     # -------------------------------------------------------------- pieces
     def full_braking(self, ego_speed_mps: float) -> tuple[float, float]:
         """(motor torque, brake force) of full braking at this speed."""
-        p = self.vehicle
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(ego_speed_mps, p), p))
-        return -lim, p.brake_force_max_N
+        return -self._plant.regen_limit_Nm(ego_speed_mps), self.vehicle.brake_force_max_N
 
     def ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float) -> float:
         a_req = required_deceleration_mps2(gap_m, ego_speed_mps, target_speed_mps, target_decel_mps2, self.margin_m)

@@ -110,7 +110,7 @@ class OfflineOptimal:
 
     def __init__(self, name: str, spec: OfflineOptimalSpec, preset: VehiclePreset, trace: TargetTrace,
                  ts_s: float, guess: Mapping[str, np.ndarray] | None = None,
-                 end_state: tuple[float, float] | None = None, qss_params=None):
+                 end_state: tuple[float, float] | None = None, qss_params=None, envelope=None):
         from ..controller_model import build_controller_model
 
         self.name = name
@@ -122,7 +122,7 @@ class OfflineOptimal:
         self.end_state = end_state
         self.trace = trace
         self.ts = float(ts_s)
-        self.plant = Plant(self.p, self.ts)
+        self.plant = Plant(self.p, self.ts, envelope)   # the run's drive envelope (ecocacc.registry.run_envelope)
         self.guess = guess
         self.plan = None
         self.plan_pos_m: np.ndarray | None = None
@@ -289,7 +289,7 @@ def baseline_run(scenario, name: str):
     """
     from ..closedloop import simulate
     from ..forecast import make_forecast, unimpaired
-    from ..registry import CONTROLLER_TYPES
+    from ..registry import CONTROLLER_TYPES, run_envelope
 
     base = getattr(scenario, "baseline", None)
     if base is None or base == name or scenario.controllers[base].type == "offline-optimal":
@@ -300,7 +300,8 @@ def baseline_run(scenario, name: str):
     # take this trajectory (recorded_baseline) instead of simulating the baseline a second time
     traj = simulate(ctrl, scenario.trace, scenario.preset, make_forecast(unimpaired(scenario.spec.forecast),
                                                                          scenario.trace),
-                    scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps)
+                    scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
+                    envelope=run_envelope(scenario.preset, scenario))
     _RECORDED.clear()  # one record at most: nothing is kept for scenarios the runner never runs
     _RECORDED[id(scenario)] = (scenario, base, traj)
     c = traj.columns

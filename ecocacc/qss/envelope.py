@@ -1,0 +1,131 @@
+"""What the evaluator's motor can deliver, read from the evaluator itself: the drive edge.
+
+The evaluator (:func:`ecocacc.qss.evaluate`) checks every step's motor torque at the shaft,
+``T = F_eval·rw/(gr·η) + drag torque + J_rotor·ω̇``, against ``min(Tmax, Pmax/ω)`` (never clipped,
+counted as ``over_torque_steps``). The wheel force a controller commands is not that torque: the
+transmission efficiency, the rotor's inertia torque (which grows with the acceleration the force
+itself causes), the parasitic drag of a cold driveline and the mean speed of the step stand in
+between. Rather than writing that chain a second time, :func:`edge_force_N` finds the largest
+force the evaluator accepts by bisection on the evaluator (vectorised over many steps at once).
+Two users:
+
+- :func:`ecocacc.controller_model.evaluator_drive_envelope`: the controller model's two rows
+  ``F ≤ F_max``, ``F·v ≤ P_max`` (steps of 1e-4 s around a mean speed).
+- :func:`plant_envelope`: the plant's drive envelope (:class:`ecocacc.plant.PlantEnvelope`), the
+  edge of one plant step of Ts from each start speed of a grid, so that every controller's
+  applied command is one the evaluator can deliver.
+
+Worst case: the edge is read at the smallest drag (the slipstream at a vanishing gap,
+``DRIVE_EDGE_GAP_M``: the largest acceleration, so the largest rotor torque and mean speed, a force
+can give) and at the start of a trip (t = 0: the cold parasitic drag, the driveline's warm-up).
+A step with more drag (a longer gap) or later in the trip needs less torque for the same force.
+
+Regeneration is not bounded here: the evaluator gives the motor what it can absorb (envelope,
+regenerative cap, fade, battery charge power) and the friction brake the rest, so it flags no
+braking step (see :mod:`ecocacc.plant` on what that leaves open).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from ..params import VehiclePreset
+from ..vehicle import acceleration_mps2, drag_coefficient, rk4_step
+
+DRIVE_EDGE_GAP_M = 1e-3
+"""The drive edge is read at the smallest drag (slipstream at a vanishing gap)."""
+DRIVE_EDGE_BISECTIONS = 30
+"""Bisections on [0, 1.2·Tmax·gr/rw]: 1.2·2333 N / 2^30 = 2.6e-6 N on the thesis car (1.3e-9 relative)."""
+PLANT_EDGE_MARGIN = 1e-7
+"""The plant's limit at a knot is the edge less this share: the closed loop's step differs from the one the edge
+was read on by round-off of the RK4 with a moving target (~1e-9 m/s in end speed), and the evaluator's own
+tolerance is 1e-9·Tmax. 2e-4 N on the thesis car."""
+PLANT_EDGE_SPEED_STEP_MPS = 0.25
+"""Start-speed grid of the plant's envelope. Between two knots the plant takes the conservative bound of
+:meth:`ecocacc.plant.PlantEnvelope.drive_force_N`; on this grid it gives away at most 0.03 % of the edge
+(thesis and bmw-i3, checked by tests/test_plant_envelope.py)."""
+
+
+def edge_force_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 dt_s: float, n: int) -> np.ndarray:
+    """Per step i, the largest wheel force F in [0, 1.2·Tmax·gr/rw] whose step ``steps(F) = (v0, v1)``
+    (speeds at its start and end, ``dt_s`` apart) the evaluator does not flag ``over_torque``, to
+    ``DRIVE_EDGE_BISECTIONS`` bisections. ValueError when the bracket does not hold."""
+    from .chain import evaluate
+
+    p = preset.vehicle
+    gaps = np.full(2 * n, DRIVE_EDGE_GAP_M)
+
+    def over(force):
+        v0, v1 = steps(force)
+        trace = np.stack([v0, v1], axis=1).ravel()
+        return np.asarray(evaluate(trace, gaps, dt_s, preset, q).steps["over_torque"][0::2], bool)
+
+    lo, hi = np.zeros(n), np.full(n, 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m)
+    if over(lo).any() or not over(hi).all():
+        raise ValueError("the evaluator's motor envelope is not bracketed by [0, 1.2·Tmax·gr/rw]")
+    for _ in range(DRIVE_EDGE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        bad = over(mid)
+        hi = np.where(bad, mid, hi)
+        lo = np.where(bad, lo, mid)
+    return lo
+
+
+def plant_step_speed(preset: VehiclePreset, v0, force_N, ts_s: float):
+    """End speed of one plant step (eq. 4.11, RK4, :func:`ecocacc.vehicle.rk4_step`) from ``v0`` under a constant
+    drive force, at the drag of ``DRIVE_EDGE_GAP_M`` (the worst case of :mod:`ecocacc.qss.envelope`); numpy. A car
+    that the force cannot keep moving ends at rest (the plant's rule: resistance never pushes backwards)."""
+    p = preset.vehicle
+    cd = drag_coefficient(DRIVE_EDGE_GAP_M, p)
+    torque = np.asarray(force_N, float) * (p.wheel_radius_m / p.gear_ratio)
+    v1 = rk4_step(lambda t, y: (acceleration_mps2(y[0], cd, torque, 0.0, p),), 0.0, (np.asarray(v0, float),), ts_s)[0]
+    return np.maximum(v1, 0.0)
+
+
+_PLANT_ENVELOPES: dict = {}
+
+
+def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
+    """The plant's drive envelope (:class:`ecocacc.plant.PlantEnvelope`): per start speed of a grid (0 to the
+    motor's speed limit, ``PLANT_EDGE_SPEED_STEP_MPS``), the largest wheel force a plant step of ``ts_s`` may
+    apply so that the evaluator (``qss_params``, default the preset's) accepts it, by :func:`edge_force_N` on
+    the plant's own step (:func:`plant_step_speed`). The bound the plant takes between knots is checked on the
+    evaluator at three points inside every interval (ValueError if it fails). Memoised per process
+    (vehicle, evaluator parameters, Ts): 0.3-0.5 s once.
+    """
+    from ..plant import PlantEnvelope
+    from .params import qss_params_for
+
+    q = qss_params or qss_params_for(preset)
+    key = (preset.vehicle.model_dump_json(), q.model_dump_json(), float(ts_s))
+    env = _PLANT_ENVELOPES.get(key)
+    if env is not None:
+        return env
+    p = preset.vehicle
+    # knots up to where a step at the bracket's top force (1.2·Tmax·gr/rw) still ends below the motor's speed
+    # limit (beyond it the evaluator flags over_speed, not over_torque); above the last knot, its power bound
+    top = p.max_speed_mps - 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m / p.mass_kg * ts_s
+    vg = np.arange(0.0, top, PLANT_EDGE_SPEED_STEP_MPS)
+
+    def steps_from(v0):
+        return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s))
+
+    edge = edge_force_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
+    env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps,
+                        f"evaluator ({q.source}); plant steps of {ts_s} s at gap {DRIVE_EDGE_GAP_M} m, t = 0")
+    # the bound between knots rests on the edge's shape (module docstring of ecocacc.plant): check it
+    from .chain import evaluate
+
+    vm = (vg[:-1, None] + np.array([0.25, 0.5, 0.75])[None, :] * np.diff(vg)[:, None]).ravel()
+    vm = np.concatenate([vm, np.linspace(vg[-1], top, 5)[1:]])
+    f = np.array([env.drive_force_N(float(v)) for v in vm])
+    trace = np.stack([vm, plant_step_speed(preset, vm, f, ts_s)], axis=1).ravel()
+    bad = np.asarray(evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), ts_s, preset, q).steps["over_torque"][0::2])
+    if bad.any():
+        raise ValueError(f"the plant's drive envelope between knots is outside the evaluator's at "
+                         f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
+    _PLANT_ENVELOPES[key] = env
+    return env
