@@ -7,8 +7,8 @@ For every baseline of each scenario (fixed-gap, time-gap, IDM, ...: every contro
 Eco-CACC or an optimum), the closed loop (:func:`ecocacc.closedloop.simulate`) runs in turn
 
 - ``generic``: the plant as it was before the fast path: RK4 through :func:`ecocacc.vehicle.rk4_step`
-  with closures, tuples and one call per physical term, the motor envelope (numpy) computed on every
-  plant step, and the baselines' root search asking for the whole plant step (with the search for
+  with closures, tuples and one call per physical term, the torque limits computed on every
+  plant step (no one-entry cache), and the baselines' root search asking for the whole plant step (with the search for
   the stopping instant) where it needs only the end speed;
 - ``fast``: the plant as it is (:mod:`ecocacc.plant`: straight-line RK4 recorded from
   :mod:`ecocacc.vehicle`, the envelope once per speed, :meth:`~ecocacc.plant.Plant.end_speed`),
@@ -36,20 +36,21 @@ import numpy as np  # noqa: E402
 from ecocacc import plant as plant_mod  # noqa: E402
 from ecocacc.closedloop import simulate  # noqa: E402
 from ecocacc.forecast import make_forecast, unimpaired  # noqa: E402
+from ecocacc.registry import run_envelope  # noqa: E402
 from ecocacc.runner import build_controller  # noqa: E402
 from ecocacc.scenario import load_scenario  # noqa: E402
-from ecocacc.vehicle import motor_speed_radps, motor_torque_limit_Nm  # noqa: E402
 
 
 class GenericPlant(plant_mod.Plant):
     """The plant without its fast path (module docstring)."""
 
-    def __init__(self, p, ts_s):
-        super().__init__(p, ts_s)
+    def __init__(self, p, ts_s, envelope=None):
+        super().__init__(p, ts_s, envelope)
         self._rk4_flat = None
 
-    def torque_limit_Nm(self, speed_mps):
-        return float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, self.p), self.p))
+    def _limits(self, speed_mps):
+        plant_mod._LIMIT_AT[0] = None   # computed on every call
+        return super()._limits(speed_mps)
 
     def end_speed(self, pos_m, speed_mps, torque_Nm, brake_N, target):
         return self.step(pos_m, speed_mps, torque_Nm, brake_N, target).speed_mps
@@ -58,7 +59,7 @@ class GenericPlant(plant_mod.Plant):
 def run(sc, name: str, generic: bool):
     ctrl = build_controller(sc, name)
     if generic:  # the controller's own plant model and the loop's plant (closedloop imports Plant from ecocacc.plant)
-        ctrl.plant = GenericPlant(ctrl.plant.p, ctrl.plant.ts)
+        ctrl.plant = GenericPlant(ctrl.plant.p, ctrl.plant.ts, ctrl.plant.envelope)
     import ecocacc.closedloop as cl
 
     saved = cl.Plant
@@ -66,7 +67,8 @@ def run(sc, name: str, generic: bool):
     try:
         fc = make_forecast(unimpaired(sc.spec.forecast), sc.trace)
         c0 = time.thread_time()
-        traj = simulate(ctrl, sc.trace, sc.preset, fc, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
+        traj = simulate(ctrl, sc.trace, sc.preset, fc, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps,
+                        envelope=run_envelope(sc.preset, sc))
         return (time.thread_time() - c0) / traj.steps, traj
     finally:
         cl.Plant = saved

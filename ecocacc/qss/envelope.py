@@ -44,8 +44,11 @@ was read on by round-off of the RK4 with a moving target (~1e-9 m/s in end speed
 tolerance is 1e-9·Tmax. 2e-4 N on the thesis car."""
 PLANT_EDGE_SPEED_STEP_MPS = 0.25
 """Start-speed grid of the plant's envelope. Between two knots the plant takes the conservative bound of
-:meth:`ecocacc.plant.PlantEnvelope.drive_force_N`; on this grid it gives away at most 0.03 % of the edge
-(thesis and bmw-i3, checked by tests/test_plant_envelope.py)."""
+:meth:`ecocacc.plant.PlantEnvelope.drive_force_N`; on this grid (with the finer one around the corner speed) it
+gives away at most 0.03 % of the edge (thesis and bmw-i3, checked by tests/test_plant_envelope.py)."""
+PLANT_EDGE_KINK_STEP_MPS = 0.005
+"""Knot spacing where the edge turns from the torque to the power limit (within a_top·Ts below the corner speed):
+the 0.25 m/s grid gave away 0.6 % of the bmw-i3's edge in the interval of the kink."""
 
 
 def edge_force_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
@@ -107,8 +110,13 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     p = preset.vehicle
     # knots up to where a step at the bracket's top force (1.2·Tmax·gr/rw) still ends below the motor's speed
     # limit (beyond it the evaluator flags over_speed, not over_torque); above the last knot, its power bound
-    top = p.max_speed_mps - 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m / p.mass_kg * ts_s
-    vg = np.arange(0.0, top, PLANT_EDGE_SPEED_STEP_MPS)
+    a_top = 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m / p.mass_kg
+    top = p.max_speed_mps - a_top * ts_s
+    # the edge's kink (torque to power) lies where the step's mean speed reaches the corner speed, at a start
+    # speed within a_top·Ts below it: knots every PLANT_EDGE_KINK_STEP_MPS there
+    corner = p.motor_power_max_W / (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m)
+    kink = np.arange(max(corner - a_top * ts_s, 0.0), min(corner, top), PLANT_EDGE_KINK_STEP_MPS)
+    vg = np.unique(np.concatenate([np.arange(0.0, top, PLANT_EDGE_SPEED_STEP_MPS), kink]))
 
     def steps_from(v0):
         return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s))
