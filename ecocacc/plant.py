@@ -58,15 +58,18 @@ eq. 4.5 limit therefore needs 1/η more torque plus the rotor's inertia torque (
 acceleration of the step itself raises above the start speed.
 
 :func:`ecocacc.qss.envelope.plant_envelope` reads the edge E(v_i) from the evaluator itself: for
-start speeds v_i every 0.25 m/s, the largest force whose plant step of Ts (RK4 of eq. 4.11) the
-evaluator accepts, at the worst case (the smallest drag, at a vanishing gap: the largest acceleration
-of that force; the start of the trip: the cold parasitic drag). At the knots the plant's limit is
-that edge, so at the limit the evaluator's motor torque is Tmax (or Pmax/ω̄) to 1e-8 relative.
+start speeds v_i every 0.25 m/s (every 5 mm/s just below the corner speed, where the edge turns
+from torque to power), the largest force whose plant step of Ts (RK4 of eq. 4.11) the evaluator
+accepts, at the worst case (the smallest drag, at a vanishing gap: the largest acceleration of that
+force; the start of the trip: the cold parasitic drag). At the knots the plant's limit is that edge
+less 1e-7 (round-off room), so at the limit the evaluator's motor torque is Tmax (or Pmax/ω̄) to 2e-7.
 Between knots the plant takes max(min(E_i, E_i+1), E_i·v_i/v): E is the smaller of a torque edge
 that rises with speed (the rotor torque falls as drag takes more of the force) and a power edge
 whose power E·v rises with speed, so E is quasi-concave and E·v increasing, and both bounds are
 below E (checked on the evaluator at three points inside every interval when the envelope is
-built). A step with more drag, or later in the trip, needs less torque than the worst case.
+built); they give away at most 0.04 % of the edge. A step with more drag, or later in the trip,
+needs less torque than the worst case. The table costs ~0.9 s of CPU once per process and
+(vehicle, evaluator parameters, Ts).
 
 Regeneration keeps the motor envelope of eq. 4.5: the evaluator flags no braking step (its motor
 absorbs down to its regenerative edge, the friction brake takes the rest, unbounded there). At the

@@ -38,7 +38,8 @@ stop).
 
 The check (:meth:`EmergencyMonitor.update` with ``command``): the ego's
 state after one step of the command is predicted with the plant's own model
-(:class:`ecocacc.plant.Plant`: the ego knows its car) and the target's
+(:class:`ecocacc.plant.Plant` with the run's drive envelope, :meth:`EmergencyMonitor.use_envelope`: the ego
+knows its car) and the target's
 with a_t; the command is kept when the predicted ratio is ≤ ``enter``.
 Otherwise the monitor applies the *least* braking that brings it there: the
 blend (1−λ)·command + λ·full braking with the smallest λ in [0, 1]

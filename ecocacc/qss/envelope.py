@@ -45,7 +45,7 @@ tolerance is 1e-9·Tmax. 2e-4 N on the thesis car."""
 PLANT_EDGE_SPEED_STEP_MPS = 0.25
 """Start-speed grid of the plant's envelope. Between two knots the plant takes the conservative bound of
 :meth:`ecocacc.plant.PlantEnvelope.drive_force_N`; on this grid (with the finer one around the corner speed) it
-gives away at most 0.03 % of the edge (thesis and bmw-i3, checked by tests/test_plant_envelope.py)."""
+gives away at most 0.04 % of the edge (on 4001 speeds: thesis 0.010 %, bmw-i3 0.031 %, just above its corner speed; checked by tests/test_plant_envelope.py)."""
 PLANT_EDGE_KINK_STEP_MPS = 0.005
 """Knot spacing where the edge turns from the torque to the power limit (within a_top·Ts below the corner speed):
 the 0.25 m/s grid gave away 0.6 % of the bmw-i3's edge in the interval of the kink."""
