@@ -74,8 +74,13 @@ needs less torque than the worst case. The table costs ~0.9 s of CPU once per pr
 Regeneration keeps the motor envelope of eq. 4.5: the evaluator flags no braking step (its motor
 absorbs down to its regenerative edge, the friction brake takes the rest, unbounded there). At the
 plant's full braking (−T_lim and Fb_max) the evaluator's friction brake can exceed Fb_max where its
-regenerative edge is below T_lim·gr/rw: below 3 m/s (the regeneration fade) and, for the bmw-i3,
-everywhere (its 83.5 N·m regenerative cap); not bounded yet.
+regenerative edge is below T_lim·gr/rw: below 3 m/s (the regeneration fade; thesis at 0.8 m/s:
+8333 N against 6000) and, for the bmw-i3, everywhere (its 83.5 N·m regenerative cap: 16.35 kN
+against 11.3 kN at 5-15 m/s; its wheel inertia, which the plant's mass leaves out, adds 1.6 %).
+Measured (ecocacc simulate, this branch): the offline optimum's final stops on highway2, urban,
+stopgo and hwfet (−700 N·m and 6000 N below 1 m/s) need 8320-8333 N of friction brake at the
+evaluator; no other controller exceeds 6000 N. Not bounded yet: it needs a decision on whether the
+evaluator checks its friction brake against Fb_max and the plant's total braking follows it.
 
 Cost per step: the limit at a speed is a bisect in the knot list and three float operations, kept
 in the one-entry cache below.
