@@ -48,9 +48,9 @@ class GenericPlant(plant_mod.Plant):
         super().__init__(p, ts_s, envelope)
         self._rk4_flat = None
 
-    def _limits(self, speed_mps):
+    def torque_limits_Nm(self, speed_mps):
         plant_mod._LIMIT_AT[0] = None   # computed on every call
-        return super()._limits(speed_mps)
+        return super().torque_limits_Nm(speed_mps)
 
     def end_speed(self, pos_m, speed_mps, torque_Nm, brake_N, target):
         return self.step(pos_m, speed_mps, torque_Nm, brake_N, target).speed_mps

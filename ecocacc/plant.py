@@ -214,7 +214,7 @@ def _compiled_rk4(plant: "Plant"):
 
 
 _LIMIT_AT: list = [None]
-"""(vehicle params, envelope, speed, drive limit, regenerative limit) of the last limit asked for (frozen params)."""
+"""(vehicle params, envelope, speed, (drive limit, regenerative limit)) of the last limits asked for (frozen params)."""
 
 
 class Plant:
@@ -230,32 +230,33 @@ class Plant:
         self._rolling_N = float(rolling_resistance_N(p))
         self._rk4_flat = _compiled_rk4(self)
 
-    def _limits(self, speed_mps: float) -> tuple[float, float]:
+    def torque_limits_Nm(self, speed_mps: float) -> tuple[float, float]:
         """(drive, regenerative) torque limits at this speed, both ≥ 0. The last (vehicle, envelope, speed)
         is kept for every plant: a baseline's own plant model and the closed loop's plant ask for the same
         speed in turn."""
         at = _LIMIT_AT[0]
         if at is not None and at[2] == speed_mps and at[0] is self.p and at[1] is self.envelope:
-            return at[3], at[4]
+            return at[3]
         p = self.p
         regen = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
         drive = regen if self.envelope is None else \
             min(regen, self.envelope.drive_force_N(speed_mps) * (p.wheel_radius_m / p.gear_ratio))
-        _LIMIT_AT[0] = (p, self.envelope, speed_mps, drive, regen)   # holds the objects: their ids are never reused meanwhile
-        return drive, regen
+        lims = (drive, regen)
+        _LIMIT_AT[0] = (p, self.envelope, speed_mps, lims)   # holds the objects: their ids are never reused meanwhile
+        return lims
 
     def torque_limit_Nm(self, speed_mps: float) -> float:
         """The drive limit at this vehicle speed, as a float: the envelope's (``PLANT_ENVELOPE_NOTE``), or without
         one the motor envelope (:func:`ecocacc.vehicle.motor_torque_limit_Nm`)."""
-        return self._limits(speed_mps)[0]
+        return self.torque_limits_Nm(speed_mps)[0]
 
     def regen_limit_Nm(self, speed_mps: float) -> float:
         """The regenerative limit (a magnitude): the motor envelope of eq. 4.5 (``PLANT_ENVELOPE_NOTE``)."""
-        return self._limits(speed_mps)[1]
+        return self.torque_limits_Nm(speed_mps)[1]
 
     def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
         """Torque within [−regenerative limit, drive limit] at this speed; brake in [0, Fb_max]."""
-        drive, regen = self._limits(speed_mps)
+        drive, regen = self.torque_limits_Nm(speed_mps)
         torque = min(max(torque_Nm, -regen), drive)
         brake = min(max(brake_N, 0.0), self.p.brake_force_max_N)
         return torque, brake

@@ -105,7 +105,7 @@ def command_for_speed(plant: Plant, obs: Observation, v_next_target: float,
     v_des = max(v_des, 1e-7)
     motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, v_next_target)
     pos, speed = obs.ego_pos_m, obs.ego_speed_mps
-    drive, regen = plant.torque_limit_Nm(speed), plant.regen_limit_Nm(speed)
+    drive, regen = plant.torque_limits_Nm(speed)
     scale = p.gear_ratio / p.wheel_radius_m
     end_speed = plant.end_speed
 
