@@ -70,9 +70,8 @@ def _eco_cacc(name, spec, preset, trace, scenario):
 
     model = build_controller_model(preset, spec.power_model, ts, spec.dmin_m, spec.dmax_m,
                                    qss_params=getattr(scenario, "qss_params", None))
-    ctrl = EcoCACC(name, spec, preset.vehicle, getattr(model, "power", None), ts, model=model)
-    ctrl.monitor.use_envelope(run_envelope(preset, scenario))   # its plant model: the closed loop's envelope
-    return ctrl
+    return EcoCACC(name, spec, preset.vehicle, getattr(model, "power", None), ts, model=model,
+                   envelope=run_envelope(preset, scenario))
 
 
 def _offline_optimal(name, spec, preset, trace, scenario):

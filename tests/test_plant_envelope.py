@@ -144,3 +144,21 @@ def test_no_baseline_over_torque_whole_cycles(config):
     res = _run(config, {"fixed-gap", "time-gap", "idm", "cacc"})
     for name, s in res.summaries.items():
         assert s["qss_over_torque_steps"] == 0, (config, name)
+
+
+def test_eco_cacc_safety_law_and_monitor_predict_with_the_runs_envelope():
+    """The Eco-CACC's own plant models (its safety law's and its emergency monitor's) are built with the
+    closed loop's envelope, as the registry builds the controller: at a speed where the evaluator's motor has
+    less than eq. 4.5's envelope, they allow what the closed loop's plant allows, not more."""
+    from ecocacc.registry import CONTROLLER_TYPES, run_envelope
+    from ecocacc.scenario import load_scenario
+
+    sc = load_scenario(CONFIGS / "highway1.yaml")
+    name = next(n for n, c in sc.controllers.items() if c.type == "eco-cacc")
+    ctrl = CONTROLLER_TYPES["eco-cacc"][1](name, sc.controllers[name], sc.preset, sc.trace, sc)
+    run = Plant(sc.preset.vehicle, sc.ts_s, run_envelope(sc.preset, sc))
+    bare = Plant(sc.preset.vehicle, sc.ts_s)
+    v = 10.0
+    assert run.torque_limit_Nm(v) < bare.torque_limit_Nm(v)
+    assert ctrl.safe.plant.torque_limit_Nm(v) == run.torque_limit_Nm(v)
+    assert ctrl.monitor._plant.torque_limit_Nm(v) == run.torque_limit_Nm(v)

@@ -74,7 +74,10 @@ class EcoCACC:
     """Nonlinear MPC follower (``type: eco-cacc``)."""
 
     def __init__(self, name: str, spec: EcoCACCSpec, vehicle: VehicleParams, power_model: PowerModelParams | None,
-                 ts_s: float, model=None):
+                 ts_s: float, model=None, envelope=None):
+        """``envelope``: the closed loop's plant envelope (:class:`ecocacc.plant.PlantEnvelope`, the run's:
+        :func:`ecocacc.registry.run_envelope`), which the safety law and the emergency monitor predict with;
+        None: the motor envelope of eq. 4.5."""
         self.name = name
         self.spec = spec
         self.p = vehicle
@@ -92,8 +95,8 @@ class EcoCACC:
 
             self.rti = RtiOcp(self.ocp.model, spec, self.ts, self.ocp.N)
         self.safe = FixedGapACC(f"{name}-safety", FixedGapSpec(gap_m=0.5 * (spec.dmin_m + spec.dmax_m)),
-                                vehicle, self.ts)
-        self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=spec.dmin_m - GAP_TOLERANCE_M)
+                                vehicle, self.ts, envelope)
+        self.monitor = EmergencyMonitor(vehicle, self.ts, margin_m=spec.dmin_m - GAP_TOLERANCE_M, envelope=envelope)
         self.reset()
 
     def reset(self) -> None:

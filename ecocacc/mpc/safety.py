@@ -38,7 +38,7 @@ stop).
 
 The check (:meth:`EmergencyMonitor.update` with ``command``): the ego's
 state after one step of the command is predicted with the plant's own model
-(:class:`ecocacc.plant.Plant` with the run's drive envelope, :meth:`EmergencyMonitor.use_envelope`: the ego
+(:class:`ecocacc.plant.Plant` with the run's drive envelope, the ``envelope`` field: the ego
 knows its car) and the target's
 with a_t; the command is kept when the predicted ratio is ≤ ``enter``.
 Otherwise the monitor applies the *least* braking that brings it there: the
@@ -170,11 +170,6 @@ class EmergencyMonitor:
     def __post_init__(self):
         self._plant = Plant(self.vehicle, self.ts_s, self.envelope)
         self.reset()
-
-    def use_envelope(self, envelope: PlantEnvelope | None) -> None:
-        """Predict with the closed loop's plant envelope from now on (the run's, :func:`ecocacc.registry.run_envelope`)."""
-        self.envelope = envelope
-        self._plant = Plant(self.vehicle, self.ts_s, envelope)
 
     def reset(self) -> None:
         self.active = False
