@@ -6,9 +6,8 @@ import numpy as np
 
 from .closedloop import Trajectory
 from .powertrain import motor_power_model_W
+from .qss.chain import J_PER_KWH  # noqa: F401 - the one definition; runner and optimum read it here
 from .vehicle import motor_speed_radps
-
-J_PER_KWH = 3.6e6
 
 
 def model_energy_J(traj: Trajectory, model=None) -> float:
