@@ -466,3 +466,24 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
     # another trace of the same length reuses the three libraries
     moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
     assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    # a new process (empty memo) finds the three libraries through the index the first build wrote,
+    # without making and serialising the derivative functions (the code cache's own key)
+    index = list((tmp_path / "cache").glob("ecocacc_optimum_index_*.txt"))
+    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 3
+    from ecocacc.mpc import codecache
+
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    monkeypatch.setattr(codecache, "structure_hash", lambda fun: pytest.fail("hashed a function"))
+    again = _nlp(short, window_s=None)
+    assert again.iterations == fast.iterations and again.cost_J == fast.cost_J
+    np.testing.assert_array_equal(again.speed_mps, fast.speed_mps)
+    # an index naming a library that is gone: the functions are built (and hashed) again, same plan
+    monkeypatch.undo()
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    for lib in (tmp_path / "cache").glob("ecocacc_optimum_hess_l_*.so"):
+        lib.unlink()
+    rebuilt = _nlp(short, window_s=None)
+    assert rebuilt.iterations == fast.iterations and rebuilt.cost_J == pytest.approx(fast.cost_J, rel=1e-12)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3

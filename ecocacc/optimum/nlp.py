@@ -54,6 +54,7 @@ and window of a length.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -378,10 +379,40 @@ def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep
 
 
 _COMPILED: dict = {}
-"""In-process memo of :func:`_compiled_derivatives` (hashing and loading cost about a second)."""
+"""In-process memo of :func:`_compiled_derivatives` (loading costs a few milliseconds, building them seconds)."""
 
 
-def _compiled_derivatives(nlp_fn) -> dict:
+def _index_key(stage_fn, shape: tuple) -> str:
+    """Name of the code cache's index entry for the NLP's derivative functions (:func:`_compiled_derivatives`).
+
+    The NLP's graph is made by :func:`solve_once` (this file's source) from the one-interval stage
+    function (every model constant is in it: the evaluator surface's B-spline, the vehicle, Ts) and
+    ``shape`` (N, the end rows, the penalty weights, the scales); CasADi derives the derivative
+    functions from it (its version) and the code cache compiles them (its source, the flags). A hash of
+    these names the same functions as the code cache's hash of the derivative functions themselves,
+    without serialising the whole-trace graphs (1.4 s on highway1's 2200 intervals, ~5 s on udds's 13690).
+    """
+    import hashlib
+    from pathlib import Path
+
+    import casadi as ca
+
+    from ..mpc import codecache
+
+    h = hashlib.sha256()
+    h.update(ca.__version__.encode())
+    h.update(" ".join(codecache.CFLAGS).encode())
+    for f in (Path(__file__), Path(codecache.__file__)):
+        h.update(f.read_bytes())
+    h.update(stage_fn.serialize().encode())
+    h.update(repr(shape).encode())
+    return f"ecocacc_optimum_index_{h.hexdigest()[:20]}.txt"
+
+
+_DERIVATIVES = ("grad_f", "jac_g", "hess_lag")
+
+
+def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     """IPOPT's derivative functions of ``nlp_fn`` compiled through the project's code cache.
 
     The gradient, the constraint Jacobian and the Hessian of the Lagrangian are about half of
@@ -390,18 +421,44 @@ def _compiled_derivatives(nlp_fn) -> dict:
     that. The oracle itself stays uncompiled (CasADi derives its own helper functions from it);
     a failed build gives the uncompiled function back (the cache's rule). Options for
     :func:`casadi.nlpsol`.
-    """
-    from ..mpc.codecache import cache_dir, compiled
 
-    if cache_dir() is None:
+    ``index`` (:func:`_index_key`): a file in the cache folder that lists the three libraries once they
+    are built; a later process loads them from it directly (milliseconds), without making the
+    functions and hashing their serialisations (the code cache's key) first.
+    """
+    import casadi as ca
+
+    from ..mpc.codecache import cache_dir, compiled, library_path
+
+    folder = cache_dir()
+    if folder is None:
         return {}
+    names = {"grad_f": "ecocacc_optimum_grad_f", "jac_g": "ecocacc_optimum_jac_g", "hess_lag": "ecocacc_optimum_hess_l"}
+    if index is not None:
+        try:
+            libs = (folder / index).read_text().split("\n")[:3]
+            if len(libs) == 3 and all(os.path.isfile(f) for f in libs):
+                return {k: ca.external(names[k], f) for k, f in zip(_DERIVATIVES, libs)}
+        except (OSError, RuntimeError):   # no index yet, or a library that does not load: build as below
+            pass
     fns = {
-        "grad_f": nlp_fn.factory("ecocacc_optimum_grad_f", ["x", "p"], ["f", "grad:f:x"]),
-        "jac_g": nlp_fn.factory("ecocacc_optimum_jac_g", ["x", "p"], ["g", "jac:g:x"]),
-        "hess_lag": nlp_fn.factory("ecocacc_optimum_hess_l", ["x", "p", "lam:f", "lam:g"],
+        "grad_f": nlp_fn.factory(names["grad_f"], ["x", "p"], ["f", "grad:f:x"]),
+        "jac_g": nlp_fn.factory(names["jac_g"], ["x", "p"], ["g", "jac:g:x"]),
+        "hess_lag": nlp_fn.factory(names["hess_lag"], ["x", "p", "lam:f", "lam:g"],
                                    ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]}),
     }
-    return {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+    out = {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+    if index is not None and all(out[k] is not fns[k] for k in _DERIVATIVES):   # all three compiled: list them
+        try:
+            import tempfile
+
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".txt")
+            with os.fdopen(fd, "w") as fh:
+                fh.write("\n".join(str(library_path(fns[k])) for k in _DERIVATIVES))
+            os.replace(tmp, folder / index)   # atomic: a concurrent process reads the whole list or none
+        except OSError:   # a read-only cache folder: the next process hashes again
+            pass
+    return out
 
 
 def _phase(report, phase: str):
@@ -456,8 +513,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     nh = len(model.lbh)
     hrow = model.path(x, u, pk) if nh else ca.SX(0, 1)
     # cse: the stage energy repeats the step's RK4; merged, the Hessian has half the instructions
-    stage = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow],
-                        {"cse": True}).map(N, "serial")
+    stage1 = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow], {"cse": True})
+    stage = stage1.map(N, "serial")
 
     # Stage-ordered variables (fatrop's layout; IPOPT sees the same banded NLP):
     # stage k < N: [v_k, d_k | u_k, σg_k, σv_k]; stage N: [v_N, d_N | σg_N, σv_N]
@@ -565,7 +622,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
             if hit is None or hit[0] is not model:
                 if len(_COMPILED) >= 16:  # a sweep of many models: keep the memo small
                     _COMPILED.clear()
-                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn))
+                shape = (N, end_state is not None, float(gap_penalty), float(dv_penalty), nu, nh, vs_,
+                         tuple(us_), tuple(np.asarray(getattr(model, "h_scale", ()), float)), D_SCALE, COST_SCALE)
+                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn, _index_key(stage1, shape)))
             opts = {**opts, **hit[1]}
         solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
         t_build = time.perf_counter() - t_build0
