@@ -33,8 +33,10 @@ ROOT = Path(__file__).resolve().parent.parent
 # name -> keyword arguments of solve_full_info (solver and its options)
 VARIANTS: dict[str, dict] = {
     # the default: IPOPT, monotone barrier from mu_init 1e-3; above 300 s the whole trace started from
-    # 100 s windows every 75 s
+    # 100 s windows every 75 s, which start from the same NLP on a 10× coarser grid
     "ipopt": {"solver": "ipopt"},
+    # the windows from the baseline's run (the method before the coarse grid)
+    "ipopt-no-coarse": {"solver": "ipopt", "coarse_factor": None},
     # the previous windows: 200 s every 150 s
     "ipopt-w200": {"solver": "ipopt", "window_s": 200.0, "stride_s": 150.0},
     # windowed at every length (also the 200 s piece)
@@ -149,7 +151,8 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
         status, slack, cost = plan.status, plan.max_slack, plan.cost_J
         it = plan.iterations + plan.extra.get("window_iterations", 0)
         # load-independent work: iterations × intervals of every solve
-        work = plan.iterations * tr.steps + plan.extra.get("window_interval_iterations", 0)
+        work = (plan.iterations * tr.steps + plan.extra.get("window_interval_iterations", 0)
+                + plan.extra.get("coarse_interval_iterations", 0))
     except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
         status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
         work = 0
@@ -158,6 +161,8 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
     win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, "
            f"{plan.extra.get('window_retries', 0)} retried, whole {plan.iterations} it)"
            if plan is not None and "windows" in plan.extra else "")
+    if plan is not None and "coarse_iterations" in plan.extra:
+        win += f" after a coarse grid's {plan.extra['coarse_iterations']} it, {plan.extra['coarse_time_s']:.1f} s"
     print(f"{cfg:6s} {dur:6.0f} s {where:>11s} {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
           f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  "
           f"slack {slack:.1e}  load {os.getloadavg()[0]:.2f}", flush=True)

@@ -170,23 +170,27 @@ def _nlp(tr, **kw):
 
 
 def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
-    """Long traces are solved in overlapping windows first; the whole-trace NLP from the stitched plan
-    ends at least as low as one direct solve (here 36 s windows on 60 s), in fewer iterations. (The NLP
-    is not convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher;
-    with the drive envelope read from the evaluator the direct solve from the ACC's run lands 0.76 %
-    above the windows' plan, which was equal before.)"""
+    """Long traces are solved in overlapping windows first (here 36 s windows on 60 s), each started from
+    and ending in the states of the same NLP on a 10× coarser grid; the whole-trace NLP from the stitched
+    plan ends at least as low as one direct solve. The NLP is not convex: the windows started from the
+    ACC's run instead (the method before the coarse grid) take more iterations and land 0.70 % higher
+    (measured: 113 against 140 window iterations; 260.07 kJ, the direct solve's optimum, against 261.90)."""
     direct = _nlp(stop_and_go, window_s=None)
     win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
+    assert win.extra["coarse_ok"] and win.extra["coarse_iterations"] > 0
     assert win.iterations < direct.iterations
-    # started from the windows' multipliers too, the whole-trace solve needs no more iterations (9 vs 20 with
-    # bound pushes of 1e-9; 17 vs 17 with the pushes of 1e-5 at mu 1e-5 that cut whole udds from 75 to 50)
-    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
-    assert primal.success and win.iterations <= primal.iterations
-    assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
     assert win.cost_J <= direct.cost_J * (1 + 1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+    base = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, coarse_factor=None)
+    assert base.success and "coarse_iterations" not in base.extra
+    assert win.extra["window_iterations"] < base.extra["window_iterations"]
+    assert win.cost_J < base.cost_J * (1 - 1e-3)
+    # started from the windows' multipliers or from their primal plan alone, the whole-trace solve reaches the
+    # same plan (19 and 18 iterations)
+    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
+    assert primal.success and primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
 
 
 def test_a_guess_ending_elsewhere_is_moved_onto_the_end_state_without_breaking_its_motion():

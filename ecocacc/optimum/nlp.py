@@ -72,6 +72,10 @@ COMPILE_MIN_INTERVALS = 1000
 WINDOW_S = 100.0
 STRIDE_S = 75.0
 DIRECT_UP_TO_S = 300.0
+# a windowed trace's windows start from the NLP on a grid this many times coarser (1 s on the 0.1 s traces):
+# benchmarks/bench_optimum.py, udds 765 s: windows 756 + 23 whole-trace iterations, plan 0.612903 kWh,
+# 35 s of CPU with the coarse solve (3.8 s), against 1357 + 26, 0.613724 kWh, 58 s from the baseline's run
+COARSE_FACTOR = 10
 # a window's first attempt (from the previous plan's overlap) gets this many iterations, then it is retried
 # from the guess (the baseline's run) with the full max_iter (benchmarks/bench_optimum.py: windows that
 # converge take 40-200 iterations)
@@ -227,7 +231,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
                     direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
                     warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER,
-                    window_guess: str = "plan") -> FullInfoPlan:
+                    window_guess: str = "plan", coarse_factor: int | None = COARSE_FACTOR) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
@@ -262,6 +266,13 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     t0 = time.perf_counter()
     vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)   # fresh arrays: the windows write into them
     vb, db, ub = vg.copy(), dg.copy(), ug.copy()                      # the guess itself, for a window's retry
+    coarse = {}
+    if coarse_factor and coarse_factor > 1 and N // coarse_factor >= 2:
+        # the windows start from (and end in the states of) the same NLP solved on a grid coarse_factor times
+        # coarser: near the optimum everywhere, not the baseline's 12 m gap
+        vg, dg, ug, coarse = _coarse_start(model, P, VT, v0_mps, gap0_m, args, (vg, dg, ug), end_state, solver,
+                                           solver_options, on_iteration, coarse_factor, window_s, stride_s,
+                                           direct_up_to_s, window_max_iter, warm_duals, polish_max_iter)
     args_win = args[:5] + (min(max_iter, window_max_iter or max_iter),) + args[6:]
     retries = 0
     starts = list(range(0, N, S))
@@ -306,7 +317,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
                "window_interval_iterations": int(win_work), "window_retries": retries,
-               "windows_ok": bool(ok_all)}
+               "windows_ok": bool(ok_all), **coarse}
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
@@ -338,6 +349,48 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     plan.message += (f"; started from {len(starts)} windows of {window_s:g} s ({win_iters} iterations, "
                      f"{win_time:.1f} s)" if ok_all else f"; a window failed ({windows}), started from the guess")
     return plan
+
+
+def _coarse_start(model, P, VT, v0_mps, gap0_m, args, arrays, end_state, solver, solver_options, on_iteration,
+                  factor, window_s, stride_s, direct_up_to_s, window_max_iter, warm_duals, polish_max_iter):
+    """The windows' guess (speed, gap, inputs on the trace's grid) from the NLP on a grid ``factor`` times coarser.
+
+    The same NLP (:func:`solve_full_info`, its windows and whole-trace solve) with the controller model's
+    step ``factor``·Ts, on every ``factor``-th sample of the target, from the guess's samples there, ending
+    in the end state (or, when N is not a multiple of ``factor``, in the guess's state at the last coarse
+    sample; the guess is kept after it). Its plan is interpolated (speeds and gaps linearly, each input held
+    over its ``factor`` steps; :func:`solve_once` re-solves the inputs for the speeds). If the coarse NLP
+    fails, the guess itself is returned. Also returns its figures for ``extra``.
+    """
+    import copy
+
+    vg, dg, ug = arrays
+    h = float(model.ts_s)
+    N = len(P) - 1
+    Nc = N // factor
+    idx = np.arange(Nc + 1) * factor
+    coarse_model = copy.copy(model)   # every term reads ts_s when it is built: the same model on a longer step
+    coarse_model.ts_s = h * factor
+    end = end_state if idx[-1] == N else (float(vg[idx[-1]]), float(dg[idx[-1]]))
+    report = None if on_iteration is None else (lambda it, inf, phase: on_iteration(it, inf, f"coarse grid, {phase}"))
+    t0 = time.perf_counter()
+    plan = solve_full_info(coarse_model, P[idx], VT[idx], v0_mps, gap0_m, *args,
+                           guess={"speed_mps": vg[idx], "gap_m": dg[idx], "inputs": ug[idx[:-1]]}, end_state=end,
+                           solver=solver, solver_options=solver_options, on_iteration=report, window_s=window_s,
+                           stride_s=stride_s, direct_up_to_s=direct_up_to_s, window_max_iter=window_max_iter,
+                           warm_duals=warm_duals, polish_max_iter=polish_max_iter, coarse_factor=None)
+    iters = plan.iterations + plan.extra.get("window_iterations", 0)
+    info = {"coarse_iterations": int(iters), "coarse_time_s": time.perf_counter() - t0,
+            "coarse_interval_iterations": int(plan.iterations * Nc + plan.extra.get("window_interval_iterations", 0)),
+            "coarse_ok": bool(plan.success)}
+    if not plan.success:
+        return vg, dg, ug, info
+    t = np.arange(N + 1)
+    v, d, u = vg.copy(), dg.copy(), ug.copy()
+    v[:idx[-1] + 1] = np.interp(t[:idx[-1] + 1], idx, plan.speed_mps)
+    d[:idx[-1] + 1] = np.interp(t[:idx[-1] + 1], idx, plan.gap_m)
+    u[:idx[-1]] = np.repeat(plan.inputs, factor, axis=0)
+    return v, d, u, info
 
 
 def _row0(k: int, nr: int) -> int:
