@@ -37,6 +37,9 @@ VARIANTS: dict[str, dict] = {
     "ipopt": {"solver": "ipopt"},
     # the windows from the baseline's run (the method before the coarse grid)
     "ipopt-no-coarse": {"solver": "ipopt", "coarse_factor": None},
+    "ipopt-w200s175": {"solver": "ipopt", "window_s": 200.0, "stride_s": 175.0},
+    "ipopt-w150s125": {"solver": "ipopt", "window_s": 150.0, "stride_s": 125.0},
+    "ipopt-wmu4": {"solver": "ipopt", "window_options": {"mu_init": 1e-4}},
     # the previous windows: 200 s every 150 s
     "ipopt-w200": {"solver": "ipopt", "window_s": 200.0, "stride_s": 150.0},
     # windowed at every length (also the 200 s piece)

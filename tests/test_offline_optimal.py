@@ -160,13 +160,17 @@ def test_nlp_reports_iterations_and_progress_lines(stop_and_go):
     assert any(ln.startswith("t/optimal: NLP ") and "12 iterations" in ln for ln in lines), lines
 
 
-def _nlp(tr, **kw):
+def _nlp_args(tr) -> tuple:
     from ecocacc.controller_model import build_controller_model
-    from ecocacc.optimum.nlp import solve_full_info
 
     model = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
-    return solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6,
-                           end_state=(10.0, 12.0), **kw)
+    return model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6
+
+
+def _nlp(tr, **kw):
+    from ecocacc.optimum.nlp import solve_full_info
+
+    return solve_full_info(*_nlp_args(tr), end_state=(10.0, 12.0), **kw)
 
 
 def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
@@ -191,6 +195,31 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     # same plan (19 and 18 iterations)
     primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
     assert primal.success and primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
+
+
+def test_a_failed_coarse_grid_leaves_the_windows_on_the_guess(monkeypatch):
+    """If the coarse-grid NLP does not converge, the windows start from the guess as without it: the same
+    windows, iterations and plan as ``coarse_factor=None``."""
+    from ecocacc.optimum import nlp
+    from ecocacc.traces import trace_from_arrays
+
+    tr = trace_from_arrays([0, 8, 20], [0, 10, 10], 0.1)
+    kw = {"window_s": 8.0, "stride_s": 6.0, "direct_up_to_s": 0.0}
+    ref = _nlp(tr, coarse_factor=None, **kw)
+    ok = _nlp(tr, **kw)
+    assert ok.extra["coarse_ok"] and ok.extra["coarse_iterations"] > 0
+    real = nlp.solve_full_info
+
+    def failing_coarse(model, *a, **k):
+        if k.get("coarse_factor", "") is None and model.ts_s > 0.5:   # the coarse grid's solve: one iteration
+            k["solver_options"] = {"max_iter": 1}
+        return real(model, *a, **k)
+
+    monkeypatch.setattr(nlp, "solve_full_info", failing_coarse)
+    plan = nlp.solve_full_info(*_nlp_args(tr), end_state=(10.0, 12.0), **kw)
+    assert plan.extra["coarse_ok"] is False and plan.extra["windows_ok"]
+    assert plan.extra["window_iterations"] == ref.extra["window_iterations"]
+    assert plan.iterations == ref.iterations and plan.cost_J == pytest.approx(ref.cost_J, rel=1e-12)
 
 
 def test_a_guess_ending_elsewhere_is_moved_onto_the_end_state_without_breaking_its_motion():

@@ -35,9 +35,17 @@ baseline's trajectory took IPOPT hundreds of iterations more the longer the trac
 limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
 IPOPT's inertia correction and line search act on the whole trace at once. So a
 trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
-previous plan was 75 s in, ending in the baseline's state), and the whole-trace
-NLP then starts from the stitched plan with a small barrier parameter: 20-40
-iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
+previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan
+with a small barrier parameter: 20-40 iterations on udds 765 s and 1369 s.
+The windows themselves start from the same NLP solved first on a grid ``COARSE_FACTOR``
+times coarser (1 s: the model's step of 1 s, every tenth target sample; its own windows
+of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
+window ends in the coarse plan's state at its end. From the baseline's run (12 m behind,
+and each window pinned back onto it at its end) the windows needed 40-230 iterations each;
+from the coarse plan they need fewer and they land in a lower local optimum (whole udds:
+1504 window iterations instead of 2465, plan 0.968161 kWh instead of 0.968740; the coarse
+solve is ~7 % of the work). ``benchmarks/bench_optimum.py`` measures it (variant
+``ipopt-no-coarse``: the windows from the baseline's run).
 Robustness: a window that IPOPT does not solve in ``WINDOW_MAX_ITER`` iterations from the previous
 plan's overlap is retried from the baseline's run (a start on the plan's gap at its lower bound
 stalled IPOPT for 1000 iterations on udds 225-325 s; before, one failed window sent the whole trace
@@ -49,7 +57,10 @@ starts from the windows' primal-dual solution (``warm_start_init_point``) and is
 IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
 compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
 1000 intervals; the trace's data enter the NLP as parameters, so one build serves every trace
-and window of a length.
+and window of a length. A small index file in the cache, named by a hash of the one-interval
+stage function, the NLP's shape and this file's source, lists the three libraries, so a new
+process loads them without making and serialising the whole-trace functions for the code
+cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the whole udds).
 """
 
 from __future__ import annotations
@@ -231,7 +242,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
                     direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
                     warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER,
-                    window_guess: str = "plan", coarse_factor: int | None = COARSE_FACTOR) -> FullInfoPlan:
+                    window_guess: str = "plan", coarse_factor: int | None = COARSE_FACTOR,
+                    window_options: dict | None = None) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
@@ -245,6 +257,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``guess`` (None: no retry). ``window_guess``: "plan" (default) starts a window from the previous
     plan on its overlap, "baseline" from ``guess`` everywhere. ``warm_duals``: the whole-trace IPOPT
     solve also starts from the windows' multipliers; ``polish_max_iter`` caps its iterations.
+    ``coarse_factor`` (default ``COARSE_FACTOR``; None: off): before the windows, the same NLP is solved on
+    a grid that many times coarser (:func:`_coarse_start`) and its plan replaces ``guess`` as the windows'
+    guess and end states (the window retry still starts from ``guess``). ``window_options``: solver
+    options for the windows only (on top of ``solver_options``).
     If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
     fails after all windows converged, the stitched plan is returned (status
     ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
@@ -290,7 +306,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
             nonlocal win_iters, win_work, win_time
             sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
             plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
-                              solver=solver, solver_options=solver_options,
+                              solver=solver, solver_options={**(solver_options or {}), **(window_options or {})},
                               on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"))
             win_iters += plan.iterations
             win_work += plan.iterations * (b - a)
