@@ -37,8 +37,10 @@ VARIANTS: dict[str, dict] = {
     "ipopt": {"solver": "ipopt"},
     # the windows from the baseline's run (the method before the coarse grid)
     "ipopt-no-coarse": {"solver": "ipopt", "coarse_factor": None},
+    # with the coarse grid's start, longer windows with less overlap (udds 765 s: 1343 interval-it/trace-s
+    # and 0.61301 kWh against the default's 1278 and 0.61290) and the windows' barrier from 1e-4 instead of 1e-3
+    # (1042, but 0.61372 kWh: a worse local optimum)
     "ipopt-w200s175": {"solver": "ipopt", "window_s": 200.0, "stride_s": 175.0},
-    "ipopt-w150s125": {"solver": "ipopt", "window_s": 150.0, "stride_s": 125.0},
     "ipopt-wmu4": {"solver": "ipopt", "window_options": {"mu_init": 1e-4}},
     # the previous windows: 200 s every 150 s
     "ipopt-w200": {"solver": "ipopt", "window_s": 200.0, "stride_s": 150.0},
