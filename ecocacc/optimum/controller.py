@@ -188,7 +188,7 @@ class OfflineOptimal:
         out = {"optimum_plan_status": self.plan.status, "optimum_plan_iterations": int(self.plan.iterations),
                "optimum_plan_solve_time_s": float(self.plan.solve_time_s),
                "optimum_plan_energy_kWh": float(self.plan.cost_J) / J_PER_KWH}
-        for key in ("windows", "window_iterations"):
+        for key in ("windows", "window_iterations", "coarse_iterations"):
             if key in x:
                 out[f"optimum_plan_{key}"] = int(x[key])
         for key in ("end_gap_price_J_per_m", "end_speed_price_J_per_mps"):
