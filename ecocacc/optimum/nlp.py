@@ -42,7 +42,7 @@ times coarser (1 s: the model's step of 1 s, every tenth target sample; its own 
 of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
 window ends in the coarse plan's state at its end. From the baseline's run (12 m behind,
 and each window pinned back onto it at its end) the windows needed 40-230 iterations each;
-from the coarse plan they need fewer and they land in a lower local optimum (whole udds:
+from the coarse plan 28-170 and they land in a lower local optimum (whole udds:
 1504 window iterations instead of 2465, plan 0.968161 kWh instead of 0.968740; the coarse
 solve is ~7 % of the work). ``benchmarks/bench_optimum.py`` measures it (variant
 ``ipopt-no-coarse``: the windows from the baseline's run).
