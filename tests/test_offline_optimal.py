@@ -169,33 +169,66 @@ def test_nlp_reports_iterations_and_progress_lines(stop_and_go):
     assert any(ln.startswith("t/optimal: NLP ") and "12 iterations" in ln for ln in lines), lines
 
 
-def _nlp(tr, **kw):
+def _nlp_args(tr) -> tuple:
     from ecocacc.controller_model import build_controller_model
-    from ecocacc.optimum.nlp import solve_full_info
 
     model = build_controller_model(preset("thesis"), "evaluator", 0.1, 2.0, 20.0)
-    return solve_full_info(model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6,
-                           end_state=(10.0, 12.0), **kw)
+    return model, tr.pos_m + 12.0, tr.speed_mps, 0.0, 12.0, 4.0, 0.005, 0.02, 1e6, 1e6
+
+
+def _nlp(tr, **kw):
+    from ecocacc.optimum.nlp import solve_full_info
+
+    return solve_full_info(*_nlp_args(tr), end_state=(10.0, 12.0), **kw)
 
 
 def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
-    """Long traces are solved in overlapping windows first; the whole-trace NLP from the stitched plan
-    ends at least as low as one direct solve (here 36 s windows on 60 s), in fewer iterations. (The NLP
-    is not convex: with 30 s windows every 20 s the same trace lands in a local optimum 0.8 % higher;
-    with the drive envelope read from the evaluator the direct solve from the ACC's run lands 0.76 %
-    above the windows' plan, which was equal before.)"""
+    """Long traces are solved in overlapping windows first (here 36 s windows on 60 s), each started from
+    and ending in the states of the same NLP on a 10× coarser grid; the whole-trace NLP from the stitched
+    plan ends at least as low as one direct solve. The NLP is not convex: the windows started from the
+    ACC's run instead (the method before the coarse grid) take more iterations and land 0.70 % higher
+    (measured: 113 against 140 window iterations; 260.07 kJ, the direct solve's optimum, against 261.90)."""
     direct = _nlp(stop_and_go, window_s=None)
     win = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0)
     assert direct.success and win.success, (direct.message, win.message)
     assert win.extra["windows"] == 2 and win.extra["windows_ok"]  # starting at 0 and 24 s
+    assert win.extra["coarse_ok"] and win.extra["coarse_iterations"] > 0
     assert win.iterations < direct.iterations
-    # started from the windows' multipliers too, the whole-trace solve needs no more iterations (9 vs 20 with
-    # bound pushes of 1e-9; 17 vs 17 with the pushes of 1e-5 at mu 1e-5 that cut whole udds from 75 to 50)
-    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
-    assert primal.success and win.iterations <= primal.iterations
-    assert primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
     assert win.cost_J <= direct.cost_J * (1 + 1e-6)
     assert win.speed_mps[-1] == pytest.approx(10.0, abs=1e-6) and win.gap_m[-1] == pytest.approx(12.0, abs=1e-6)
+    base = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, coarse_factor=None)
+    assert base.success and "coarse_iterations" not in base.extra
+    assert win.extra["window_iterations"] < base.extra["window_iterations"]
+    assert win.cost_J < base.cost_J * (1 - 1e-3)
+    # started from the windows' multipliers or from their primal plan alone, the whole-trace solve reaches the
+    # same plan (19 and 18 iterations)
+    primal = _nlp(stop_and_go, window_s=36.0, stride_s=24.0, direct_up_to_s=0.0, warm_duals=False)
+    assert primal.success and primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
+
+
+def test_a_failed_coarse_grid_leaves_the_windows_on_the_guess(monkeypatch):
+    """If the coarse-grid NLP does not converge, the windows start from the guess as without it: the same
+    windows, iterations and plan as ``coarse_factor=None``."""
+    from ecocacc.optimum import nlp
+    from ecocacc.traces import trace_from_arrays
+
+    tr = trace_from_arrays([0, 8, 20], [0, 10, 10], 0.1)
+    kw = {"window_s": 8.0, "stride_s": 6.0, "direct_up_to_s": 0.0}
+    ref = _nlp(tr, coarse_factor=None, **kw)
+    ok = _nlp(tr, **kw)
+    assert ok.extra["coarse_ok"] and ok.extra["coarse_iterations"] > 0
+    real = nlp.solve_full_info
+
+    def failing_coarse(model, *a, **k):
+        if k.get("coarse_factor", "") is None and model.ts_s > 0.5:   # the coarse grid's solve: one iteration
+            k["solver_options"] = {"max_iter": 1}
+        return real(model, *a, **k)
+
+    monkeypatch.setattr(nlp, "solve_full_info", failing_coarse)
+    plan = nlp.solve_full_info(*_nlp_args(tr), end_state=(10.0, 12.0), **kw)
+    assert plan.extra["coarse_ok"] is False and plan.extra["windows_ok"]
+    assert plan.extra["window_iterations"] == ref.extra["window_iterations"]
+    assert plan.iterations == ref.iterations and plan.cost_J == pytest.approx(ref.cost_J, rel=1e-12)
 
 
 def test_a_guess_ending_elsewhere_is_moved_onto_the_end_state_without_breaking_its_motion():
@@ -475,3 +508,24 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
     # another trace of the same length reuses the three libraries
     moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
     assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    # a new process (empty memo) finds the three libraries through the index the first build wrote,
+    # without making and serialising the derivative functions (the code cache's own key)
+    index = list((tmp_path / "cache").glob("ecocacc_optimum_index_*.txt"))
+    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 3
+    from ecocacc.mpc import codecache
+
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    monkeypatch.setattr(codecache, "structure_hash", lambda fun: pytest.fail("hashed a function"))
+    again = _nlp(short, window_s=None)
+    assert again.iterations == fast.iterations and again.cost_J == fast.cost_J
+    np.testing.assert_array_equal(again.speed_mps, fast.speed_mps)
+    # an index naming a library that is gone: the functions are built (and hashed) again, same plan
+    monkeypatch.undo()
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
+    monkeypatch.setattr(nlp, "_COMPILED", {})
+    for lib in (tmp_path / "cache").glob("ecocacc_optimum_hess_l_*.so"):
+        lib.unlink()
+    rebuilt = _nlp(short, window_s=None)
+    assert rebuilt.iterations == fast.iterations and rebuilt.cost_J == pytest.approx(fast.cost_J, rel=1e-12)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3

@@ -35,9 +35,17 @@ baseline's trajectory took IPOPT hundreds of iterations more the longer the trac
 limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
 IPOPT's inertia correction and line search act on the whole trace at once. So a
 trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
-previous plan was 75 s in, ending in the baseline's state), and the whole-trace
-NLP then starts from the stitched plan with a small barrier parameter: 20-40
-iterations on udds 765 s and 1369 s. ``benchmarks/bench_optimum.py`` measures it.
+previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan
+with a small barrier parameter: 20-40 iterations on udds 765 s and 1369 s.
+The windows themselves start from the same NLP solved first on a grid ``COARSE_FACTOR``
+times coarser (1 s: the model's step of 1 s, every tenth target sample; its own windows
+of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
+window ends in the coarse plan's state at its end. From the baseline's run (12 m behind,
+and each window pinned back onto it at its end) the windows needed 40-230 iterations each;
+from the coarse plan 28-170 and they land in a lower local optimum (whole udds:
+1504 window iterations instead of 2465, plan 0.968161 kWh instead of 0.968740; the coarse
+solve is ~7 % of the work). ``benchmarks/bench_optimum.py`` measures it (variant
+``ipopt-no-coarse``: the windows from the baseline's run).
 Robustness: a window that IPOPT does not solve in ``WINDOW_MAX_ITER`` iterations from the previous
 plan's overlap is retried from the baseline's run (a start on the plan's gap at its lower bound
 stalled IPOPT for 1000 iterations on udds 225-325 s; before, one failed window sent the whole trace
@@ -49,11 +57,15 @@ starts from the windows' primal-dual solution (``warm_start_init_point``) and is
 IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
 compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
 1000 intervals; the trace's data enter the NLP as parameters, so one build serves every trace
-and window of a length.
+and window of a length. A small index file in the cache, named by a hash of the one-interval
+stage function, the NLP's shape and this file's source, lists the three libraries, so a new
+process loads them without making and serialising the whole-trace functions for the code
+cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the whole udds).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -71,6 +83,10 @@ COMPILE_MIN_INTERVALS = 1000
 WINDOW_S = 100.0
 STRIDE_S = 75.0
 DIRECT_UP_TO_S = 300.0
+# a windowed trace's windows start from the NLP on a grid this many times coarser (1 s on the 0.1 s traces):
+# benchmarks/bench_optimum.py, udds 765 s: windows 756 + 23 whole-trace iterations, plan 0.612903 kWh,
+# 35 s of CPU with the coarse solve (3.8 s), against 1357 + 26, 0.613724 kWh, 58 s from the baseline's run
+COARSE_FACTOR = 10
 # a window's first attempt (from the previous plan's overlap) gets this many iterations, then it is retried
 # from the guess (the baseline's run) with the full max_iter (benchmarks/bench_optimum.py: windows that
 # converge take 40-200 iterations)
@@ -226,7 +242,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     window_s: float | None = WINDOW_S, stride_s: float = STRIDE_S,
                     direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
                     warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER,
-                    window_guess: str = "plan") -> FullInfoPlan:
+                    window_guess: str = "plan", coarse_factor: int | None = COARSE_FACTOR,
+                    window_options: dict | None = None) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
@@ -240,6 +257,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``guess`` (None: no retry). ``window_guess``: "plan" (default) starts a window from the previous
     plan on its overlap, "baseline" from ``guess`` everywhere. ``warm_duals``: the whole-trace IPOPT
     solve also starts from the windows' multipliers; ``polish_max_iter`` caps its iterations.
+    ``coarse_factor`` (default ``COARSE_FACTOR``; None: off): before the windows, the same NLP is solved on
+    a grid that many times coarser (:func:`_coarse_start`) and its plan replaces ``guess`` as the windows'
+    guess and end states (the window retry still starts from ``guess``). ``window_options``: solver
+    options for the windows only (on top of ``solver_options``).
     If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
     fails after all windows converged, the stitched plan is returned (status
     ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
@@ -261,6 +282,13 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     t0 = time.perf_counter()
     vg, dg, ug = _guess_arrays(model, VT, v0_mps, gap0_m, guess)   # fresh arrays: the windows write into them
     vb, db, ub = vg.copy(), dg.copy(), ug.copy()                      # the guess itself, for a window's retry
+    coarse = {}
+    if coarse_factor and coarse_factor > 1 and N // coarse_factor >= 2:
+        # the windows start from (and end in the states of) the same NLP solved on a grid coarse_factor times
+        # coarser: near the optimum everywhere, not the baseline's 12 m gap
+        vg, dg, ug, coarse = _coarse_start(model, P, VT, v0_mps, gap0_m, args, (vg, dg, ug), end_state, solver,
+                                           solver_options, on_iteration, coarse_factor, window_s, stride_s,
+                                           direct_up_to_s, window_max_iter, warm_duals, polish_max_iter)
     args_win = args[:5] + (min(max_iter, window_max_iter or max_iter),) + args[6:]
     retries = 0
     starts = list(range(0, N, S))
@@ -278,7 +306,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
             nonlocal win_iters, win_work, win_time
             sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
             plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
-                              solver=solver, solver_options=solver_options,
+                              solver=solver, solver_options={**(solver_options or {}), **(window_options or {})},
                               on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"))
             win_iters += plan.iterations
             win_work += plan.iterations * (b - a)
@@ -305,7 +333,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
                "window_interval_iterations": int(win_work), "window_retries": retries,
-               "windows_ok": bool(ok_all)}
+               "windows_ok": bool(ok_all), **coarse}
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
@@ -337,6 +365,48 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     plan.message += (f"; started from {len(starts)} windows of {window_s:g} s ({win_iters} iterations, "
                      f"{win_time:.1f} s)" if ok_all else f"; a window failed ({windows}), started from the guess")
     return plan
+
+
+def _coarse_start(model, P, VT, v0_mps, gap0_m, args, arrays, end_state, solver, solver_options, on_iteration,
+                  factor, window_s, stride_s, direct_up_to_s, window_max_iter, warm_duals, polish_max_iter):
+    """The windows' guess (speed, gap, inputs on the trace's grid) from the NLP on a grid ``factor`` times coarser.
+
+    The same NLP (:func:`solve_full_info`, its windows and whole-trace solve) with the controller model's
+    step ``factor``·Ts, on every ``factor``-th sample of the target, from the guess's samples there, ending
+    in the end state (or, when N is not a multiple of ``factor``, in the guess's state at the last coarse
+    sample; the guess is kept after it). Its plan is interpolated (speeds and gaps linearly, each input held
+    over its ``factor`` steps; :func:`solve_once` re-solves the inputs for the speeds). If the coarse NLP
+    fails, the guess itself is returned. Also returns its figures for ``extra``.
+    """
+    import copy
+
+    vg, dg, ug = arrays
+    h = float(model.ts_s)
+    N = len(P) - 1
+    Nc = N // factor
+    idx = np.arange(Nc + 1) * factor
+    coarse_model = copy.copy(model)   # every term reads ts_s when it is built: the same model on a longer step
+    coarse_model.ts_s = h * factor
+    end = end_state if idx[-1] == N else (float(vg[idx[-1]]), float(dg[idx[-1]]))
+    report = None if on_iteration is None else (lambda it, inf, phase: on_iteration(it, inf, f"coarse grid, {phase}"))
+    t0 = time.perf_counter()
+    plan = solve_full_info(coarse_model, P[idx], VT[idx], v0_mps, gap0_m, *args,
+                           guess={"speed_mps": vg[idx], "gap_m": dg[idx], "inputs": ug[idx[:-1]]}, end_state=end,
+                           solver=solver, solver_options=solver_options, on_iteration=report, window_s=window_s,
+                           stride_s=stride_s, direct_up_to_s=direct_up_to_s, window_max_iter=window_max_iter,
+                           warm_duals=warm_duals, polish_max_iter=polish_max_iter, coarse_factor=None)
+    iters = plan.iterations + plan.extra.get("window_iterations", 0)
+    info = {"coarse_iterations": int(iters), "coarse_time_s": time.perf_counter() - t0,
+            "coarse_interval_iterations": int(plan.iterations * Nc + plan.extra.get("window_interval_iterations", 0)),
+            "coarse_ok": bool(plan.success)}
+    if not plan.success:
+        return vg, dg, ug, info
+    t = np.arange(N + 1)
+    v, d, u = vg.copy(), dg.copy(), ug.copy()
+    v[:idx[-1] + 1] = np.interp(t[:idx[-1] + 1], idx, plan.speed_mps)
+    d[:idx[-1] + 1] = np.interp(t[:idx[-1] + 1], idx, plan.gap_m)
+    u[:idx[-1]] = np.repeat(plan.inputs, factor, axis=0)
+    return v, d, u, info
 
 
 def _row0(k: int, nr: int) -> int:
@@ -378,10 +448,40 @@ def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep
 
 
 _COMPILED: dict = {}
-"""In-process memo of :func:`_compiled_derivatives` (hashing and loading cost about a second)."""
+"""In-process memo of :func:`_compiled_derivatives` (loading costs a few milliseconds, building them seconds)."""
 
 
-def _compiled_derivatives(nlp_fn) -> dict:
+def _index_key(stage_fn, shape: tuple) -> str:
+    """Name of the code cache's index entry for the NLP's derivative functions (:func:`_compiled_derivatives`).
+
+    The NLP's graph is made by :func:`solve_once` (this file's source) from the one-interval stage
+    function (every model constant is in it: the evaluator surface's B-spline, the vehicle, Ts) and
+    ``shape`` (N, the end rows, the penalty weights, the scales); CasADi derives the derivative
+    functions from it (its version) and the code cache compiles them (its source, the flags). A hash of
+    these names the same functions as the code cache's hash of the derivative functions themselves,
+    without serialising the whole-trace graphs (1.4 s on highway1's 2200 intervals, ~5 s on udds's 13690).
+    """
+    import hashlib
+    from pathlib import Path
+
+    import casadi as ca
+
+    from ..mpc import codecache
+
+    h = hashlib.sha256()
+    h.update(ca.__version__.encode())
+    h.update(" ".join(codecache.CFLAGS).encode())
+    for f in (Path(__file__), Path(codecache.__file__)):
+        h.update(f.read_bytes())
+    h.update(stage_fn.serialize().encode())
+    h.update(repr(shape).encode())
+    return f"ecocacc_optimum_index_{h.hexdigest()[:20]}.txt"
+
+
+_DERIVATIVES = ("grad_f", "jac_g", "hess_lag")
+
+
+def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     """IPOPT's derivative functions of ``nlp_fn`` compiled through the project's code cache.
 
     The gradient, the constraint Jacobian and the Hessian of the Lagrangian are about half of
@@ -390,18 +490,44 @@ def _compiled_derivatives(nlp_fn) -> dict:
     that. The oracle itself stays uncompiled (CasADi derives its own helper functions from it);
     a failed build gives the uncompiled function back (the cache's rule). Options for
     :func:`casadi.nlpsol`.
-    """
-    from ..mpc.codecache import cache_dir, compiled
 
-    if cache_dir() is None:
+    ``index`` (:func:`_index_key`): a file in the cache folder that lists the three libraries once they
+    are built; a later process loads them from it directly (milliseconds), without making the
+    functions and hashing their serialisations (the code cache's key) first.
+    """
+    import casadi as ca
+
+    from ..mpc.codecache import cache_dir, compiled, library_path
+
+    folder = cache_dir()
+    if folder is None:
         return {}
+    names = {"grad_f": "ecocacc_optimum_grad_f", "jac_g": "ecocacc_optimum_jac_g", "hess_lag": "ecocacc_optimum_hess_l"}
+    if index is not None:
+        try:
+            libs = (folder / index).read_text().split("\n")[:3]
+            if len(libs) == 3 and all(os.path.isfile(f) for f in libs):
+                return {k: ca.external(names[k], f) for k, f in zip(_DERIVATIVES, libs)}
+        except (OSError, RuntimeError):   # no index yet, or a library that does not load: build as below
+            pass
     fns = {
-        "grad_f": nlp_fn.factory("ecocacc_optimum_grad_f", ["x", "p"], ["f", "grad:f:x"]),
-        "jac_g": nlp_fn.factory("ecocacc_optimum_jac_g", ["x", "p"], ["g", "jac:g:x"]),
-        "hess_lag": nlp_fn.factory("ecocacc_optimum_hess_l", ["x", "p", "lam:f", "lam:g"],
+        "grad_f": nlp_fn.factory(names["grad_f"], ["x", "p"], ["f", "grad:f:x"]),
+        "jac_g": nlp_fn.factory(names["jac_g"], ["x", "p"], ["g", "jac:g:x"]),
+        "hess_lag": nlp_fn.factory(names["hess_lag"], ["x", "p", "lam:f", "lam:g"],
                                    ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]}),
     }
-    return {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+    out = {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
+    if index is not None and all(out[k] is not fns[k] for k in _DERIVATIVES):   # all three compiled: list them
+        try:
+            import tempfile
+
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".txt")
+            with os.fdopen(fd, "w") as fh:
+                fh.write("\n".join(str(library_path(fns[k])) for k in _DERIVATIVES))
+            os.replace(tmp, folder / index)   # atomic: a concurrent process reads the whole list or none
+        except OSError:   # a read-only cache folder: the next process hashes again
+            pass
+    return out
 
 
 def _phase(report, phase: str):
@@ -456,8 +582,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     nh = len(model.lbh)
     hrow = model.path(x, u, pk) if nh else ca.SX(0, 1)
     # cse: the stage energy repeats the step's RK4; merged, the Hessian has half the instructions
-    stage = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow],
-                        {"cse": True}).map(N, "serial")
+    stage1 = ca.Function("stage", [v, d, u, vt0, vt1], [x1[0], x1[1], e, hrow], {"cse": True})
+    stage = stage1.map(N, "serial")
 
     # Stage-ordered variables (fatrop's layout; IPOPT sees the same banded NLP):
     # stage k < N: [v_k, d_k | u_k, σg_k, σv_k]; stage N: [v_N, d_N | σg_N, σv_N]
@@ -565,7 +691,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
             if hit is None or hit[0] is not model:
                 if len(_COMPILED) >= 16:  # a sweep of many models: keep the memo small
                     _COMPILED.clear()
-                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn))
+                shape = (N, end_state is not None, float(gap_penalty), float(dv_penalty), nu, nh, vs_,
+                         tuple(us_), tuple(np.asarray(getattr(model, "h_scale", ()), float)), D_SCALE, COST_SCALE)
+                hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn, _index_key(stage1, shape)))
             opts = {**opts, **hit[1]}
         solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
         t_build = time.perf_counter() - t_build0
