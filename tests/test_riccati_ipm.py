@@ -85,8 +85,9 @@ def _qp_kkt(rti, dw, lam_a):
     viol = max(np.max(lba - Ad), np.max(Ad - uba), np.max(lbx - dw), np.max(dw - ubx), 0.0)
 
     def comp(lam, val, lo, hi):
-        gap = np.where(lam > 0, hi - val, val - lo)
-        return float(np.max(np.where(np.isfinite(gap), np.abs(lam) * np.abs(gap), np.abs(lam))))
+        gap = np.abs(np.where(lam > 0, hi - val, val - lo))
+        # an infinite bound: the multiplier itself (it must be 0); finite: the product
+        return float(np.max(np.abs(lam) * np.where(np.isfinite(gap), gap, 1.0)))
 
     return max(comp(lam_a, Ad, lba, uba), comp(lam_x, dw, lbx, ubx)), viol, float(0.5 * dw @ H @ dw + g @ dw)
 
