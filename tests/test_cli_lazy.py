@@ -46,3 +46,18 @@ def test_python_m_ecocacc_exits_with_the_commands_status(tmp_path):
     assert bad.returncode == 2 and bad.stderr.startswith("Error: ")
     ok = subprocess.run([sys.executable, "-m", "ecocacc", "--version"], cwd=ROOT, capture_output=True, text=True)
     assert ok.returncode == 0 and "version" in ok.stdout
+
+
+def test_cli_sets_one_blas_thread_before_numpy_unless_the_user_chose():
+    """THREADS_NOTE (ecocacc/cli/__init__.py): the command line asks for one BLAS thread before any library that
+    reads it is loaded (numpy is not loaded by then); a value the user set is kept."""
+    import os
+
+    code = ("import sys, os\nimport ecocacc.cli\n"
+            "print('numpy' in sys.modules, os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'])")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["False", "1", "1"]
+    env["OMP_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["False", "1", "2"]

@@ -17,10 +17,20 @@ click's usage block.
 from __future__ import annotations
 
 import importlib
+import os
 
-import click
+# THREADS_NOTE: one BLAS thread per process unless the user sets it. The libraries are loaded after this (lazy
+# subcommands), so it takes effect. IPOPT's linear algebra (MUMPS through OpenBLAS) ran a second, spinning
+# thread in `simulate configs/highway1.yaml`: the optimum's NLP 3.16 s wall for 6.02 s CPU, and with one thread
+# 2.86-3.03 s wall for the same CPU (benchmarks/bench_simulate.py --cache user, OMP_NUM_THREADS=1 or
+# OPENBLAS_NUM_THREADS=1, load 0.9; whole process 13.1 s wall / 17.0 s CPU against 11.1-12.3 / 11.6-13.2).
+# The problems are too small to gain from threads, and a sweep already runs one process per core.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from .common import main_group
+import click  # noqa: E402
+
+from .common import main_group  # noqa: E402
 
 # command name -> (module in ecocacc.cli, attribute, one-line help)
 LAZY: dict[str, tuple[str, str, str]] = {
