@@ -1,7 +1,7 @@
 """A run's figures drawn by helper processes, so that matplotlib's import overlaps the simulation.
 
 The ``ecocacc simulate`` program starts a :class:`BackgroundPlotter` before it simulates: a
-fresh Python process (``sys.executable``; two on a machine of more than two cores,
+fresh Python process (``sys.executable``; two on a machine of two cores or more,
 :func:`default_helpers`) imports :mod:`ecocacc.plots` (matplotlib: ~0.4 s of CPU that a run
 would otherwise wait for) while the closed loops run on the main process, then waits. When
 the run is written, :meth:`BackgroundPlotter.plot_run` sends each what the figures show
@@ -106,9 +106,12 @@ def serve() -> None:
 
 
 def default_helpers() -> int:
-    """One helper on a machine of two cores or fewer (the main process keeps a core while the helper imports),
-    two with more (the figures drawn side by side)."""
-    return 2 if (os.cpu_count() or 1) > 2 else 1
+    """Two helpers (the figures drawn side by side) on a machine of two cores or more, one on a single core.
+
+    On 2 cores two helpers do not slow the closed loops while they import, and the run's wait for its figures
+    halves: highway1, `benchmarks/bench_simulate.py --cache user`, two runs each alternating, load 0.6-0.85:
+    plots 0.61-0.69 s against 1.16-1.20 s with one helper, Eco-CACC loop 4.71-4.91 s against 4.88-5.15 s."""
+    return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
 class BackgroundPlotter:
