@@ -105,7 +105,7 @@ def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     out = {}
     from ecocacc.mpc import rti as rti_module
 
-    # the C step with HPIPM for every QP, as CasADi's graph (the default Riccati IPM: tests/test_riccati_ipm.py)
+    # the C step with HPIPM for every QP, as CasADi's graph (the default; the Riccati IPM option: tests/test_riccati_ipm.py)
     monkeypatch.setattr(rti_module, "QP_SOLVER", "hpipm")
     for mode in ("1", "0"):
         monkeypatch.setenv("ECOCACC_HPIPM_DIRECT", mode)

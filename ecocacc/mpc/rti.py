@@ -29,7 +29,7 @@ solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry.
   stage included (the concave kinetic price −½·bk·m·v_N²). A Riccati recursion needs the
   reduced Hessians R_k + B_kᵀ·P_{k+1}·B_k positive definite, not every stage block; on
   these OCPs that holds only with the active inequality rows (``RICCATI_NOTE``: on 10 of
-  the first 300 highway1 steps without them), so the Riccati IPM (the default) hands such QPs
+  the first 300 highway1 steps without them), so the Riccati IPM (an option) hands such QPs
   to HPIPM in the same call. Should a step not be solvable, it fails the KKT check below and IPOPT
   solves (counted).
 - ``"ldl"``: every stage block made positive definite by a modified LDLᵀ factorisation
@@ -48,7 +48,7 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
 created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
-soft constraints, ``HPIPM_SOFT``, are an option; by default the shifted QP is solved by the Riccati IPM of
+soft constraints, ``HPIPM_SOFT``, are an option; so is the shifted QP by the Riccati IPM of
 ``riccati_ipm.c``, ``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
@@ -93,9 +93,9 @@ QP_INTERFACE = "direct"
 # With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
-# "riccati" is the default (RICCATI_NOTE, last paragraphs: the same highway1, udds within the closed loop's spread, 0.67x
-# the controller step's thread CPU); "hpipm" is bench_solvers' rti:hpipm.
-QP_SOLVER = "riccati"
+# "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
+# tried (RICCATI_NOTE, last paragraph); "riccati" is bench_solvers' rti:riccati.
+QP_SOLVER = "hpipm"
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
                    "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
@@ -123,7 +123,7 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # moved by 0.1 m (11.9 / 12 / 12.1 m) gave HPIPM 1.003495 / 1.001618 / 1.002734 kWh and the IPM 1.001594 / 1.003490 /
 # 1.002500: means 1.002616 and 1.002528; the default below (largest complementarity) 1.003012 / 1.001813 / 1.004299,
 # mean 1.003041 (one run's standard deviation 0.0009-0.0012 kWh: no difference three runs resolve). The RTI's excess over IPOPT (~0.2 %) comes from the stops (benchmarks/
-# README.md), not from the QP solver. So the IPM is the default: tol_comp is on the LARGEST complementarity product
+# README.md), not from the QP solver. So the IPM was made the default (and is not, see the last paragraph): tol_comp is on the LARGEST complementarity product
 # (riccati_ipm.c tq_residuals; before: the mean, whose largest product reached 7.4e-7), with which the IPM's steps
 # are within 2e-8 of complementarity on the unshifted QP (tests/test_riccati_ipm.py); tol_stat = tol_comp = 1e-6
 # instead: the same highway1 CPU (2.10 against 2.03 ms, load 6-7) and cost 3e-5 relative away from HPIPM's step in
@@ -140,6 +140,13 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # - a warm-started barrier (t = max(slack, 1e-2), λ = max(last multiplier, μ/t), μ 1e-4..1): 381 of 398 at iter_max;
 # - inertia control (δI added to every stage block when a pivot is <= 0, raised 8x until it factorises, IPOPT-style):
 #   74 at iter_max, and 48 converged to KKT points whose new iterate had a stationarity of ~0.9 (HPIPM's ~1e-4).
+# Why HPIPM is the default again: with the IPM as the default the README's savings table lost 1.5 points on highway2
+# (Eco-CACC 13.1 % instead of 14.6 %, 82 % of the optimum's savings captured, below issue 8's 85 %). Whole highway2,
+# N = 100, bench_solvers.py --solvers rti,rti:hpipm, one process per initial gap (load ~1): controller-model energy
+# IPM / HPIPM 0.205960 / 0.202395 kWh at 12 m (+1.76 %), 0.205934 / 0.202445 at 11.9 m, 0.204990 / 0.201763 at 12.1 m;
+# largest |Δv| 2.04 / 1.68 m/s; of the IPM's 907 shifted QPs 356 failed (to HPIPM) and 401 had a step above
+# accept_stat. Not within a spread: the same in all three. So the IPM's steps are not HPIPM's where highway2's QPs are
+# convex only through their active rows, and it stays an option until they are.
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}

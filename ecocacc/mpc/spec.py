@@ -88,7 +88,7 @@ class EcoCACCSpec(Frozen):
     solver: Literal["rti", "ipopt", "fatrop", "sqp-ipqp"] = Field(
         "rti",
         description="NLP solver: rti (default: real-time iteration, one SQP step per sample on a stage-structured "
-        "QP solved by a Riccati interior point, HPIPM where it fails, IPOPT for the first step and as the fallback; "
+        "QP solved by HPIPM, IPOPT for the first step and as the fallback; "
         "ecocacc/mpc/rti.py), ipopt (full "
         "solve every step, robust), fatrop (structure-exploiting interior point), "
         "sqp-ipqp (CasADi sqpmethod, exact Hessian, no convexification, QPs by ipqp with sparse QR). "
