@@ -51,20 +51,26 @@ PLANT_EDGE_KINK_STEP_MPS = 0.005
 the 0.25 m/s grid gave away 0.6 % of the bmw-i3's edge in the interval of the kink."""
 
 
+def _over_torque(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float) -> np.ndarray:
+    """Per step i from ``v0[i]`` to ``v1[i]`` in ``dt_s`` at the drag of ``DRIVE_EDGE_GAP_M``: does the evaluator
+    flag it ``over_torque``? (One evaluator call on the trace of the separate pairs; the steps between pairs are
+    not read.)"""
+    from .chain import evaluate
+
+    trace = np.stack([v0, v1], axis=1).ravel()
+    res = evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), dt_s, preset, q)
+    return np.asarray(res.steps["over_torque"][0::2], bool)
+
+
 def edge_force_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                  dt_s: float, n: int) -> np.ndarray:
     """Per step i, the largest wheel force F in [0, 1.2·Tmax·gr/rw] whose step ``steps(F) = (v0, v1)``
     (speeds at its start and end, ``dt_s`` apart) the evaluator does not flag ``over_torque``, to
     ``DRIVE_EDGE_BISECTIONS`` bisections. ValueError when the bracket does not hold."""
-    from .chain import evaluate
-
     p = preset.vehicle
-    gaps = np.full(2 * n, DRIVE_EDGE_GAP_M)
 
     def over(force):
-        v0, v1 = steps(force)
-        trace = np.stack([v0, v1], axis=1).ravel()
-        return np.asarray(evaluate(trace, gaps, dt_s, preset, q).steps["over_torque"][0::2], bool)
+        return _over_torque(preset, q, *steps(force), dt_s)
 
     lo, hi = np.zeros(n), np.full(n, 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m)
     if over(lo).any() or not over(hi).all():
@@ -125,13 +131,10 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps,
                         f"evaluator ({q.source}); plant steps of {ts_s} s at gap {DRIVE_EDGE_GAP_M} m, t = 0")
     # the bound between knots rests on the edge's shape (module docstring of ecocacc.plant): check it
-    from .chain import evaluate
-
     vm = (vg[:-1, None] + np.array([0.25, 0.5, 0.75])[None, :] * np.diff(vg)[:, None]).ravel()
     vm = np.concatenate([vm, np.linspace(vg[-1], top, 5)[1:]])
     f = np.array([env.drive_force_N(float(v)) for v in vm])
-    trace = np.stack([vm, plant_step_speed(preset, vm, f, ts_s)], axis=1).ravel()
-    bad = np.asarray(evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), ts_s, preset, q).steps["over_torque"][0::2])
+    bad = _over_torque(preset, q, vm, plant_step_speed(preset, vm, f, ts_s), ts_s)
     if bad.any():
         raise ValueError(f"the plant's drive envelope between knots is outside the evaluator's at "
                          f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
