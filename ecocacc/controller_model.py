@@ -432,65 +432,42 @@ _TABLES: dict[str, Any] = {}
 
 
 def _surface_file(key: str, q):
-    """Where the code cache (:func:`ecocacc.mpc.codecache.cache_dir`) keeps the smoothed evaluator surface of
+    """Where the code cache (:func:`ecocacc.mpc.codecache.data_file`) keeps the smoothed evaluator surface of
     ``key``, or None (cache off). The name hashes everything the table is computed from: the vehicle and
     evaluator parameters, the motor map file, the source of the modules that compute it and the numpy, scipy
     and CasADi versions, so any change computes it anew (0.9 s, every Eco-CACC build with the evaluator model; 0.03 s from the cache).
     The drive envelope (:func:`evaluator_drive_envelope`, 0.1 s) is kept with it."""
-    import hashlib
-    from importlib.metadata import version
     from pathlib import Path
 
-    from .mpc.codecache import cache_dir
+    from .mpc.codecache import data_file
 
-    folder = cache_dir()
-    if folder is None:
-        return None
     root = Path(__file__).resolve().parent
-    h = hashlib.sha256(key.encode())
-    for pkg in ("numpy", "scipy"):
-        h.update(version(pkg).encode())
-    h.update(ca.__version__.encode())   # the B-spline is stored as CasADi's serialisation
     sources = [root / f for f in ("controller_model.py", "vehicle.py", "params.py", "powertrain.py", "errors.py")]
-    for f in sorted(sources + list((root / "qss").glob("*.py"))) + [q.motor.map_path()]:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return folder / f"evaluator_surface_{h.hexdigest()[:20]}.npz"
+    return data_file("evaluator_surface", key, sources + list((root / "qss").glob("*.py")) + [q.motor.map_path()])
 
 
 def _stored_surface(key: str, q):
     """(vg, fk, P, edge, drive envelope, B-spline) from the cache, or None (not there, cache off, unreadable). The B-spline is
     CasADi's serialisation of the one built from (vg, fk, P): its fit is 0.4 s, its deserialisation 4 ms."""
+    from .mpc.codecache import load_data
+
     try:
-        path = _surface_file(key, q)
-        if path is None or not path.exists():
+        z = load_data(_surface_file(key, q))
+        if z is None:
             return None
-        with np.load(path) as z:
-            spline = ca.Function.deserialize(z["spline"].tobytes().decode("ascii"))
-            return z["vg"], z["fk"], z["P"], z["edge"], z["drive"], spline
+        spline = ca.Function.deserialize(z["spline"].tobytes().decode("ascii"))
+        return z["vg"], z["fk"], z["P"], z["edge"], z["drive"], spline
     except Exception:  # noqa: BLE001 - a cache is an optimisation: compute the surface
         return None
 
 
 def _store_surface(key: str, q, arrays, spline) -> None:
-    import os
-    import tempfile
+    from .mpc.codecache import store_data
 
     try:
-        path = _surface_file(key, q)
-        if path is None:
-            return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **dict(zip(("vg", "fk", "P", "edge", "drive"), arrays)),
-                         spline=np.frombuffer(spline.serialize().encode("ascii"), dtype=np.uint8))
-            os.replace(tmp, path)   # atomic: a concurrent process sees the whole file or none
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    except Exception:  # noqa: BLE001 - read-only folder, full disk: the next run computes it again
+        store_data(_surface_file(key, q), {**dict(zip(("vg", "fk", "P", "edge", "drive"), arrays)),
+                                           "spline": np.frombuffer(spline.serialize().encode("ascii"), dtype=np.uint8)})
+    except Exception:  # noqa: BLE001 - an unreadable source or map file: the next run computes it again
         pass
 
 

@@ -44,6 +44,58 @@ def cache_dir() -> Path | None:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "ecocacc"
 
 
+def data_file(stem: str, key: str, files) -> Path | None:
+    """Where the cache keeps numerical data computed from ``key`` and the contents of ``files`` (the sources and
+    data files it is computed from), as ``{stem}_{hash}.npz``; None when the cache is off. The hash covers
+    ``key``, the numpy, scipy and CasADi versions and every file's name and bytes, so any change computes it anew."""
+    from importlib.metadata import version
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    h = hashlib.sha256(key.encode())
+    for pkg in ("numpy", "scipy"):
+        h.update(version(pkg).encode())
+    h.update(ca.__version__.encode())
+    for f in sorted(Path(f) for f in files):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return folder / f"{stem}_{h.hexdigest()[:20]}.npz"
+
+
+def load_data(path: Path | None) -> dict | None:
+    """The arrays of a :func:`data_file` (numpy's .npz), or None (no path, not there, unreadable)."""
+    import numpy as np
+
+    try:
+        if path is None or not path.exists():
+            return None
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    except Exception:  # noqa: BLE001 - a cache is an optimisation: the caller computes the data
+        return None
+
+
+def store_data(path: Path | None, arrays: dict) -> None:
+    """Write ``arrays`` to a :func:`data_file` atomically; nothing when the cache is off or cannot be written."""
+    import numpy as np
+
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)   # atomic: a concurrent process sees the whole file or none
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except Exception:  # noqa: BLE001 - read-only folder, full disk: the next run computes it again
+        pass
+
+
 def structure_hash(fun: ca.Function) -> str:
     flags = " ".join(CFLAGS)
     memo = getattr(fun, "_ecocacc_structure_hash", None)   # a Function never changes: hashed once per object
