@@ -68,8 +68,8 @@ that rises with speed (the rotor torque falls as drag takes more of the force) a
 whose power E·v rises with speed, so E is quasi-concave and E·v increasing, and both bounds are
 below E (checked on the evaluator at three points inside every interval when the envelope is
 built); they give away at most 0.04 % of the edge. A step with more drag, or later in the trip,
-needs less torque than the worst case. The table costs ~0.9 s of CPU once per process and
-(vehicle, evaluator parameters, Ts).
+needs less torque than the worst case. The table costs ~0.9-1.0 s of CPU once per (vehicle, evaluator
+parameters, Ts) and machine: it is kept in the code cache (a few milliseconds to read) and memoised per process.
 
 Regeneration keeps the motor envelope of eq. 4.5: the evaluator flags no braking step (its motor
 absorbs down to its regenerative edge, the friction brake takes the rest, unbounded there). At the

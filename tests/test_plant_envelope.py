@@ -162,3 +162,24 @@ def test_eco_cacc_safety_law_and_monitor_predict_with_the_runs_envelope():
     assert run.torque_limit_Nm(v) < bare.torque_limit_Nm(v)
     assert ctrl.safe.plant.torque_limit_Nm(v) == run.torque_limit_Nm(v)
     assert ctrl.monitor._plant.torque_limit_Nm(v) == run.torque_limit_Nm(v)
+
+
+def test_envelope_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
+    """The plant's envelope, stored in the code cache by one process, is read back by the next (memo cleared) as
+    the same knots and edges to the bit; with the cache off nothing is stored and it is computed again."""
+    import ecocacc.qss.envelope as env_mod
+
+    pr = preset("bmw-i3")
+    monkeypatch.setattr(env_mod, "_PLANT_ENVELOPES", {})
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path))
+    a = plant_envelope(pr, None, TS)
+    assert len(list(tmp_path.glob("plant_envelope_*.npz"))) == 1
+    monkeypatch.setattr(env_mod, "_PLANT_ENVELOPES", {})
+    b = plant_envelope(pr, None, TS)
+    assert b is not a
+    assert (b.speed_mps, b.drive_N, b.max_speed_mps, b.source) == (a.speed_mps, a.drive_N, a.max_speed_mps, a.source)
+    monkeypatch.setattr(env_mod, "_PLANT_ENVELOPES", {})
+    monkeypatch.setenv("ECOCACC_CACHE_DIR", "off")
+    c = plant_envelope(pr, None, TS)
+    assert c is not a and c.drive_N == a.drive_N
+    assert env_mod._envelope_file(("k",), qss_params_for(pr)) is None

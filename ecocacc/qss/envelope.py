@@ -103,8 +103,10 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     apply so that the evaluator (``qss_params``, default the preset's) accepts it, by :func:`edge_force_N` on
     the plant's own step (:func:`plant_step_speed`). The bound the plant takes between knots is checked on the
     evaluator at three points inside every interval (ValueError if it fails). Memoised per process
-    (vehicle, evaluator parameters, Ts): 0.3-0.5 s once.
+    (vehicle, evaluator parameters, Ts) and kept in the code cache (:func:`_envelope_file`): about 1 s of CPU
+    once (thesis 1.03 s, bmw-i3 0.91 s, quiet machine), a few milliseconds from the cache.
     """
+    from ..mpc.codecache import load_data, store_data
     from ..plant import PlantEnvelope
     from .params import qss_params_for
 
@@ -114,6 +116,14 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     if env is not None:
         return env
     p = preset.vehicle
+    source = f"evaluator ({q.source}); plant steps of {ts_s} s at gap {DRIVE_EDGE_GAP_M} m, t = 0"
+    path = _envelope_file(key, q)
+    stored = load_data(path)
+    if stored is not None:   # the knots and edges computed (and checked) below, as they were stored
+        env = PlantEnvelope(tuple(stored["speed_mps"].tolist()), tuple(stored["drive_N"].tolist()), p.max_speed_mps,
+                            source)
+        _PLANT_ENVELOPES[key] = env
+        return env
     # knots up to where a step at the bracket's top force (1.2·Tmax·gr/rw) still ends below the motor's speed
     # limit (beyond it the evaluator flags over_speed, not over_torque); above the last knot, its power bound
     a_top = 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m / p.mass_kg
@@ -128,8 +138,7 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
         return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s))
 
     edge = edge_force_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
-    env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps,
-                        f"evaluator ({q.source}); plant steps of {ts_s} s at gap {DRIVE_EDGE_GAP_M} m, t = 0")
+    env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps, source)
     # the bound between knots rests on the edge's shape (module docstring of ecocacc.plant): check it
     vm = (vg[:-1, None] + np.array([0.25, 0.5, 0.75])[None, :] * np.diff(vg)[:, None]).ravel()
     vm = np.concatenate([vm, np.linspace(vg[-1], top, 5)[1:]])
@@ -138,5 +147,22 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     if bad.any():
         raise ValueError(f"the plant's drive envelope between knots is outside the evaluator's at "
                          f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
+    store_data(path, {"speed_mps": vg, "drive_N": edge})
     _PLANT_ENVELOPES[key] = env
     return env
+
+
+def _envelope_file(key: tuple, q):
+    """Where the code cache keeps a plant envelope (:func:`ecocacc.mpc.codecache.data_file`), or None (cache off):
+    hashed with the vehicle, the evaluator parameters and Ts (``key``), the motor map file and the source of
+    the modules that compute it (the evaluator's, this one's, the vehicle's and the parameters')."""
+    from pathlib import Path
+
+    from ..mpc.codecache import data_file
+
+    root = Path(__file__).resolve().parent.parent
+    sources = [root / f for f in ("vehicle.py", "params.py", "errors.py")] + list((root / "qss").glob("*.py"))
+    try:
+        return data_file("plant_envelope", repr(key), sources + [q.motor.map_path()])
+    except OSError:   # an unreadable source or map file: computed, not kept
+        return None
