@@ -286,9 +286,12 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     if coarse_factor and coarse_factor > 1 and N // coarse_factor >= 2:
         # the windows start from (and end in the states of) the same NLP solved on a grid coarse_factor times
         # coarser: near the optimum everywhere, not the baseline's 12 m gap
-        vg, dg, ug, coarse = _coarse_start(model, P, VT, v0_mps, gap0_m, args, (vg, dg, ug), end_state, solver,
-                                           solver_options, on_iteration, coarse_factor, window_s, stride_s,
-                                           direct_up_to_s, window_max_iter, warm_duals, polish_max_iter)
+        vg, dg, ug, coarse = _coarse_start(model, P, VT, v0_mps, gap0_m, args, (vg, dg, ug), end_state,
+                                           on_iteration, coarse_factor,
+                                           dict(solver=solver, solver_options=solver_options, window_s=window_s,
+                                                stride_s=stride_s, direct_up_to_s=direct_up_to_s,
+                                                window_max_iter=window_max_iter, warm_duals=warm_duals,
+                                                polish_max_iter=polish_max_iter))
     args_win = args[:5] + (min(max_iter, window_max_iter or max_iter),) + args[6:]
     retries = 0
     starts = list(range(0, N, S))
@@ -367,10 +370,11 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     return plan
 
 
-def _coarse_start(model, P, VT, v0_mps, gap0_m, args, arrays, end_state, solver, solver_options, on_iteration,
-                  factor, window_s, stride_s, direct_up_to_s, window_max_iter, warm_duals, polish_max_iter):
+def _coarse_start(model, P, VT, v0_mps, gap0_m, args, arrays, end_state, on_iteration, factor, options: dict):
     """The windows' guess (speed, gap, inputs on the trace's grid) from the NLP on a grid ``factor`` times coarser.
 
+    ``options``: the caller's keyword arguments of :func:`solve_full_info` that the coarse solve takes too
+    (solver and its options, the windows' lengths, limits and warm starts).
     The same NLP (:func:`solve_full_info`, its windows and whole-trace solve) with the controller model's
     step ``factor``·Ts, on every ``factor``-th sample of the target, from the guess's samples there, ending
     in the end state (or, when N is not a multiple of ``factor``, in the guess's state at the last coarse
@@ -392,9 +396,7 @@ def _coarse_start(model, P, VT, v0_mps, gap0_m, args, arrays, end_state, solver,
     t0 = time.perf_counter()
     plan = solve_full_info(coarse_model, P[idx], VT[idx], v0_mps, gap0_m, *args,
                            guess={"speed_mps": vg[idx], "gap_m": dg[idx], "inputs": ug[idx[:-1]]}, end_state=end,
-                           solver=solver, solver_options=solver_options, on_iteration=report, window_s=window_s,
-                           stride_s=stride_s, direct_up_to_s=direct_up_to_s, window_max_iter=window_max_iter,
-                           warm_duals=warm_duals, polish_max_iter=polish_max_iter, coarse_factor=None)
+                           on_iteration=report, coarse_factor=None, **options)
     iters = plan.iterations + plan.extra.get("window_iterations", 0)
     info = {"coarse_iterations": int(iters), "coarse_time_s": time.perf_counter() - t0,
             "coarse_interval_iterations": int(plan.iterations * Nc + plan.extra.get("window_interval_iterations", 0)),
