@@ -115,12 +115,11 @@ def main(argv=None) -> int:
                 rti_module.HPIPM_SOFT = True
             elif v == "prune":  # the C step boxing only the variables with a finite bound
                 rti_module.HPIPM_BOX_ALL = False
-            elif v.startswith("accept="):   # the IPM's step goes to HPIPM above this stationarity (RICCATI_OPTIONS)
-                rti_module.QP_SOLVER = "riccati"
-                rti_module.RICCATI_OPTIONS = {**rti_module.RICCATI_OPTIONS, "accept_stat": float(v[7:])}
-            elif v.split("=")[0] in ("mu0", "iter_max", "tol_stat", "tol_comp"):
-                # the Riccati IPM with this option (rti.RICCATI_OPTIONS, RICCATI_NOTE), e.g. rti:tol_comp=1e-8
+            elif v.split("=")[0] in ("accept", "mu0", "iter_max", "tol_stat", "tol_comp"):
+                # the Riccati IPM with this option (rti.RICCATI_OPTIONS, RICCATI_NOTE), e.g. rti:tol_comp=1e-8;
+                # accept=x is its accept_stat (its step goes to HPIPM above this stationarity)
                 key, _, val = v.partition("=")
+                key = {"accept": "accept_stat"}.get(key, key)
                 rti_module.QP_SOLVER = "riccati"
                 rti_module.RICCATI_OPTIONS = {**rti_module.RICCATI_OPTIONS, key: float(val)}
             elif v.startswith("it="):
