@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, "
+                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
@@ -126,6 +126,10 @@ def main(argv=None) -> int:
                 opts["iter_max"] = int(v[3:])
             elif v.startswith("mode="):
                 opts["mode"] = v[5:]
+            elif v.startswith("cond="):   # HPIPM's partial condensing of the shifted QP into this many blocks (0: none;
+                # the condensing by the classical Riccati algorithm: the square-root one needs positive definite blocks)
+                opts["part_cond"] = int(v[5:])
+                opts["part_cond_ric_alg"] = 0
             else:
                 raise SystemExit(f"unknown solver variant {v!r} in {label!r}")
         rti_module.HPIPM_OPTIONS_SHIFTED = opts

@@ -83,6 +83,41 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
         assert rti.info[0] < 1e-9 and rti.info[1] <= float(ref["info"][1]) + 1e-6
 
 
+@pytest.mark.parametrize("blocks", [34, 7])
+def test_partial_condensing_keeps_the_primal_step(direct, blocks):
+    """HPIPM on the partially condensed shifted QP (``part_cond``, rti.py DIRECT_NOTE) takes the same primal
+    iterates as on the stage-wise QP: from a perturbed optimum its new iterate and the multipliers of the rows and
+    bounds are the default step's to rounding (1e-9); only the dynamics multipliers π, which HPIPM's expansion
+    recovers from the states' stationarity instead of iterating them, differ (by HPIPM's stationarity, ~1e-4)."""
+    from ecocacc.mpc import rti as rti_module
+
+    ctrl = _controller("evaluator", 10.0)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    g, vt = _ramp(n)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    rti.w[rti.iu[:, 0]] *= 1.02
+    rti.lam[:] += 0.01 * np.random.default_rng(0).standard_normal(rti.ng)
+    rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
+    out = []
+    for opts in (rti_module.HPIPM_OPTIONS_SHIFTED,
+                 dict(rti_module.HPIPM_OPTIONS_SHIFTED, part_cond=blocks, part_cond_ric_alg=0)):
+        rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
+        bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, np.zeros(rti.nz), np.zeros(rti.ng), np.zeros(4),
+                np.zeros(rti.nz))
+        step = rti.c_step_variant(opts)
+        assert step.bind(*bufs)() in (0, 1)
+        out.append((bufs[4], bufs[5].reshape(n, rti.ngs), bufs[6], step.iterations))
+    (w0, l0, i0, it0), (w1, l1, i1, it1) = out
+    assert np.abs(w0 - rti.w).max() > 1e-3 and it1 == it0       # a real step, the same iterations
+    np.testing.assert_allclose(w1, w0, atol=1e-9)
+    np.testing.assert_allclose(l1[:, rti.nx:], l0[:, rti.nx:], atol=1e-9 * np.abs(l0).max())
+    assert np.abs(l1[:, :rti.nx] - l0[:, :rti.nx]).max() < 1e-2 * np.abs(l0[:, :rti.nx]).max()
+    assert i1[0] < 1e-9 and i1[3] == pytest.approx(i0[3], rel=1e-9)
+    assert i1[1] < 1e-2   # the new iterate's stationarity (the KKT check's) stays at HPIPM's accuracy
+
+
 def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     """150 steps of highway 1 (evaluator power model, N = 100): the C step and CasADi's graph give the same
     trajectory (energy to 1e-5 relative, speeds to 5 mm/s: HPIPM mostly stops at its iteration limit, where a 1e-9 difference of the QP data moves its iterate a little) and the same counters."""

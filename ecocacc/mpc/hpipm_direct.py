@@ -110,7 +110,7 @@ class HpipmQP:
     """
 
     def __init__(self, lib, nx, nu, ng, idxbx, idxbu, mode="speed", iter_max=15, warm_start=0,
-                 itref_corr_max=-1, tol=(0.0, 0.0, 0.0, 0.0, -1.0)):
+                 itref_corr_max=-1, tol=(0.0, 0.0, 0.0, 0.0, -1.0, 0.0, -1.0)):
         self.lib = lib
         N = len(nx) - 1
         self.N = N
@@ -198,7 +198,7 @@ def compiled_symbols(fun) -> tuple[object, int, int]:
 def _options(opts: dict) -> tuple[int, int, int, int, np.ndarray]:
     o = dict(opts)
     tol = np.array([float(o.pop(k, 0.0)) for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")]
-                   + [float(o.pop("ric_alg", -1))])
+                   + [float(o.pop("ric_alg", -1)), float(o.pop("part_cond", 0)), float(o.pop("part_cond_ric_alg", -1))])
     mode = MODES[o.pop("mode", "speed")]
     it = int(o.pop("iter_max", 15))
     ws = int(o.pop("warm_start", 0))

@@ -23,6 +23,7 @@
 #include "hpipm_d_ocp_qp_dim.h"
 #include "hpipm_d_ocp_qp_ipm.h"
 #include "hpipm_d_ocp_qp_sol.h"
+#include "hpipm_d_part_cond.h"
 
 #define NMAX_STAGE 64   /* largest nx, nu, nb or ng of a stage (stack buffers) */
 
@@ -38,6 +39,16 @@ typedef struct {
     struct d_ocp_qp_ipm_arg arg;
     struct d_ocp_qp_ipm_ws ws;
     void *mem, *dim_mem, *ws_mem;
+    /* partial condensing (tol[5] = N2 > 0 blocks): HPIPM's IPM solves the partially condensed QP (qp2) and the
+     * solution is expanded back into sol; arg and ws are then of the condensed dimensions (dim2) */
+    int N2;
+    struct d_ocp_qp_dim dim2;
+    struct d_ocp_qp qp2;
+    struct d_ocp_qp_sol sol2;
+    struct d_part_cond_qp_arg pc_arg;
+    struct d_part_cond_qp_ws pc_ws;
+    int *block_size;
+    void *pc_mem, *pc_ws_mem;
     int *idx;
     int last_iter;
     int last_status;
@@ -46,7 +57,9 @@ typedef struct {
 static size_t align64(size_t n) { return (n + 63) & ~(size_t)63; }
 
 /* options: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, warm_start, itref_corr_max (<0: default),
- * tolerances tol[0..3] = stat, eq, ineq, comp (<= 0: default), tol[4] = Riccati algorithm (< 0: default). Box indices: idxbx/idxbu concatenated over stages. */
+ * tolerances tol[0..3] = stat, eq, ineq, comp (<= 0: default), tol[4] = Riccati algorithm (< 0: default), tol[5] = N2,
+ * the blocks of HPIPM's partial condensing (<= 0 or >= N: none), tol[6] = the condensing's Riccati algorithm (< 0:
+ * HPIPM's default, square root). Box indices: idxbx/idxbu concatenated over stages. */
 void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, const int *nbu, const int *ng,
                            const int *ns, const int *idxbx_all, const int *idxbu_all, int mode, int iter_max, int warm_start,
                            int itref_corr_max, const double *tol) {
@@ -80,16 +93,47 @@ void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, 
     s->dim_mem = dim_mem;
     d_ocp_qp_dim_create(N, &s->dim, dim_mem);
     d_ocp_qp_dim_set_all(s->nx, s->nu, s->nbx, s->nbu, s->ng, s->ns, &s->dim);
+    int N2 = tol && tol[5] > 0 && tol[5] < N ? (int)tol[5] : 0;
+    s->N2 = N2;
+    struct d_ocp_qp_dim *dim_ipm = &s->dim;   /* the dimensions HPIPM's IPM works on */
+    size_t pc_size = 0, qp2_size = 0, sol2_size = 0, dim2_size = 0, pcws_size = 0;
+    if (N2) {   /* the partially condensed problem's dimensions, then its memory beside the full QP's */
+        s->block_size = calloc(N2 + 1, sizeof(int));
+        dim2_size = align64(d_ocp_qp_dim_memsize(N2));
+        s->pc_mem = malloc(dim2_size + 64);
+        if (!s->block_size || !s->pc_mem) return NULL;
+        d_ocp_qp_dim_create(N2, &s->dim2, s->pc_mem);
+        d_part_cond_qp_compute_block_size(N, N2, s->block_size);
+        d_part_cond_qp_compute_dim(&s->dim, s->block_size, &s->dim2);
+        dim_ipm = &s->dim2;
+        pc_size = align64(d_part_cond_qp_arg_memsize(N2));
+        qp2_size = align64(d_ocp_qp_memsize(&s->dim2));
+        sol2_size = align64(d_ocp_qp_sol_memsize(&s->dim2));
+    }
     size_t qp_size = align64(d_ocp_qp_memsize(&s->dim));
     size_t sol_size = align64(d_ocp_qp_sol_memsize(&s->dim));
-    size_t arg_size = align64(d_ocp_qp_ipm_arg_memsize(&s->dim));
+    size_t arg_size = align64(d_ocp_qp_ipm_arg_memsize(dim_ipm));
     s->mem = NULL;
-    char *m = malloc(qp_size + sol_size + arg_size + 64);
+    char *m = malloc(qp_size + sol_size + arg_size + pc_size + qp2_size + sol2_size + 64);
     if (!m || !dim_mem) return NULL;
     s->mem = m;
     d_ocp_qp_create(&s->dim, &s->qp, m);
     d_ocp_qp_sol_create(&s->dim, &s->sol, m + qp_size);
-    d_ocp_qp_ipm_arg_create(&s->dim, &s->arg, m + qp_size + sol_size);
+    d_ocp_qp_ipm_arg_create(dim_ipm, &s->arg, m + qp_size + sol_size);
+    if (N2) {
+        char *m2 = m + qp_size + sol_size + arg_size;
+        d_part_cond_qp_arg_create(N2, &s->pc_arg, m2);
+        d_part_cond_qp_arg_set_default(&s->pc_arg);
+        if (tol[6] >= 0) d_part_cond_qp_arg_set_ric_alg((int)tol[6], &s->pc_arg);
+        d_ocp_qp_create(&s->dim2, &s->qp2, m2 + pc_size);
+        d_ocp_qp_sol_create(&s->dim2, &s->sol2, m2 + pc_size + qp2_size);
+        pcws_size = d_part_cond_qp_ws_memsize(&s->dim, s->block_size, &s->dim2, &s->pc_arg);
+        void *pcw = malloc(pcws_size + 64);
+        s->pc_ws_mem = pcw;
+        if (!pcw) return NULL;
+        d_part_cond_qp_ws_create(&s->dim, s->block_size, &s->dim2, &s->pc_arg, &s->pc_ws, pcw);
+    }
+    (void)dim2_size;
     d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->arg);
     d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &s->arg);
     d_ocp_qp_ipm_arg_set_warm_start(&warm_start, &s->arg);
@@ -102,11 +146,11 @@ void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, 
         if (tol[3] > 0) { t = tol[3]; d_ocp_qp_ipm_arg_set_tol_comp(&t, &s->arg); }
         if (tol[4] >= 0) { int v = (int)tol[4]; d_ocp_qp_ipm_arg_set_ric_alg(&v, &s->arg); }   /* 0 classical, 1 square root */
     }
-    size_t ws_size = d_ocp_qp_ipm_ws_memsize(&s->dim, &s->arg);
+    size_t ws_size = d_ocp_qp_ipm_ws_memsize(dim_ipm, &s->arg);
     void *ws_mem = malloc(ws_size + 64);
     s->ws_mem = ws_mem;
     if (!ws_mem) return NULL;
-    d_ocp_qp_ipm_ws_create(&s->dim, &s->arg, &s->ws, ws_mem);
+    d_ocp_qp_ipm_ws_create(dim_ipm, &s->arg, &s->ws, ws_mem);
     d_ocp_qp_set_all_zero(&s->qp);
     for (int k = 0; k <= N; k++) {
         if (nbx[k]) d_ocp_qp_set_idxbx(k, s->idxbx[k], &s->qp);
@@ -131,7 +175,13 @@ int ecocacc_hpipm_data_size(void *h) {
 /* One solve. Returns HPIPM's status (0 success, 1 max iterations, 2 min step, 3 NaN, 4 inconsistent eq). */
 /* HPIPM on the QP set in s; its status (and iterations in last_iter) */
 static int hpipm_run(shim_t *s) {
-    d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
+    if (s->N2) {   /* partial condensing: condense, solve the condensed QP, expand its solution */
+        d_part_cond_qp_cond(&s->qp, &s->qp2, &s->pc_arg, &s->pc_ws);
+        d_ocp_qp_ipm_solve(&s->qp2, &s->sol2, &s->arg, &s->ws);
+        d_part_cond_qp_expand_sol(&s->qp, &s->sol2, &s->sol, &s->pc_arg, &s->pc_ws);
+    } else {
+        d_ocp_qp_ipm_solve(&s->qp, &s->sol, &s->arg, &s->ws);
+    }
     d_ocp_qp_ipm_get_status(&s->ws, &s->last_status);
     d_ocp_qp_ipm_get_iter(&s->ws, &s->last_iter);
     return s->last_status;
@@ -200,6 +250,9 @@ void ecocacc_hpipm_free(void *h) {
     shim_t *s = h;
     if (!s) return;
     free(s->ws_mem);
+    free(s->pc_ws_mem);
+    free(s->pc_mem);
+    free(s->block_size);
     free(s->mem);
     free(s->dim_mem);
     free(s->idxbx);

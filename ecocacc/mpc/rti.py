@@ -437,7 +437,8 @@ class RtiOcp:
             ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
                      "hpipm": {k: v for k, v in (HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS).items()
-                               if k != "ric_alg"},   # the C step's only (hpipm_direct._options)
+                               if k not in ("ric_alg", "part_cond", "part_cond_ric_alg")},   # the C step's only
+                                                                                                # (hpipm_direct._options)
                      "error_on_fail": False, "inf": HPIPM_INF_SHIFTED if shift is not None else HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
             qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
