@@ -52,6 +52,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--cond", default="50,34,25",
+                    help="comma-separated block counts of HPIPM's partial condensing for the main step (rti:cond=N2)")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
     sc = load_scenario(args.scenario)
@@ -118,6 +120,9 @@ def main(argv=None) -> int:
             other = ("riccati" if rti_module.QP_SOLVER == "hpipm" else "hpipm")
             steps.insert(1, (f"main, QP by {other}", rti.c_step_variant(
                 rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS if other == "riccati" else None)))
+            for n2 in (int(a) for a in args.cond.split(",") if a.strip()):   # HPIPM on the partially condensed QP
+                steps.insert(2, (f"main, {n2} blocks (cond)", rti.c_step_variant(
+                    dict(rti_module.HPIPM_OPTIONS_SHIFTED, part_cond=n2, part_cond_ric_alg=0))))
         for label, c_step in steps:
             if c_step is None:
                 continue
@@ -131,7 +136,7 @@ def main(argv=None) -> int:
             st = c_step.ipm_stats
             qp = ("Riccati IPM" if st["last_by_ipm"] else "HPIPM" + (" (IPM failed)" if st["to_hpipm"] else "")
                   + (" (IPM step rejected)" if st["rejected"] else ""))
-            print(f"    C {label:26s}: stage functions + shift {pm[0]:.3f}, QP blocks {pm[1]:.3f}, {qp} "
+            print(f"    C {label:28s}: stage functions + shift {pm[0]:.3f}, QP blocks {pm[1]:.3f}, {qp} "
                   f"{pm[2]:.3f} ({int(np.median(its))} iterations, {1e3 * pm[2] / max(np.median(its), 1):.0f} us "
                   f"each), correction + KKT {pm[3]:.3f}, new iterate's stationarity {bufs[6][1]:.1e}")
         rti._w_in[:], rti._lam_in[:] = w, lam

@@ -133,7 +133,6 @@ void *ecocacc_hpipm_create(int N, const int *nx, const int *nu, const int *nbx, 
         if (!pcw) return NULL;
         d_part_cond_qp_ws_create(&s->dim, s->block_size, &s->dim2, &s->pc_arg, &s->pc_ws, pcw);
     }
-    (void)dim2_size;
     d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)mode, &s->arg);
     d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &s->arg);
     d_ocp_qp_ipm_arg_set_warm_start(&warm_start, &s->arg);

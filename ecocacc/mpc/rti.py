@@ -91,6 +91,24 @@ QP_INTERFACE = "direct"
 # stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
 # highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
 # With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
+# Partial condensing (an option: "part_cond": N2 blocks and "part_cond_ric_alg": 0 in HPIPM_OPTIONS_SHIFTED,
+# bench_solvers rti:cond=N2; hpipm_shim.c hpipm_run): HPIPM condenses the 100 stages into N2 blocks, solves that QP
+# and expands its solution. Its primal iterates are the stage-wise QP's (new iterate within 1e-13, the rows' and
+# bounds' multipliers within 1e-11, tests/test_rti_direct.py); the dynamics multipliers pi are recovered by the
+# expansion from the states' stationarity instead of being iterated, so they differ by HPIPM's own inaccuracy
+# (~2e-4 scaled, against 0.16 from a tight solution for both). The condensing must use the classical Riccati
+# algorithm: HPIPM's default square-root one needs positive definite blocks, and with it the new iterate's
+# stationarity was 0.1-0.4 instead of 1e-4. Per HPIPM iteration with the casadi wheel's BLASFEO (GENERIC) 144-148 us
+# at 34-50 blocks against 167-175 stage-wise, 166-171 at 25, 193 at 20, 346 at 10, 809 at 5 (the dense blocks' flops
+# take over): the QP 0.83-0.86x, the whole C step 0.86-0.88x (bench_rti_parts.py, highway1 steps 150 and 1000). The
+# closed loop: whole highway1 0.497821 kWh with 25, 34 and the default (identical to 6 digits), but the first 3000
+# udds steps moved by +0.011 % (34 blocks), -0.017 % (25) and +0.28 % (50) against the default's 0.385316 kWh (one
+# run each, load 3-10; fallback steps 0 / 0 / 0 against 1): the udds closed loop follows a 2e-4 change of pi as it
+# follows any change of the QP's details, so this is not "the same closed loop" and stays an option. Condensing the
+# unshifted robust retry: 0.90-0.97x its QP, step 5e-6 away from the stage-wise one: not used. A BLASFEO built for
+# this CPU (HASWELL target: acados' HPIPM from the comma-deps-acados wheel, measured outside the project, since that
+# wheel vendors casadi 3.7) gave 162 us per stage-wise iteration (the same: HPIPM's per-stage overhead, not flops,
+# dominates at nx = 2) and 111 us at 25 blocks.
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
 # "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
