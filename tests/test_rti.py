@@ -387,3 +387,36 @@ def test_rti_failed_step_gets_a_second_iteration(monkeypatch):
     extra = ctrl.summary_extra()
     assert extra["rti_second_iterations"] == 1 and extra["rti_steps"] == 1
     assert extra["rti_convex_steps"] == 0 and extra["rti_fallback_steps"] == 0
+
+
+def test_stage_functions_with_common_subexpressions_merged_are_bit_identical(monkeypatch):
+    """rti.py STAGE_NOTE: the stage, KKT and shift functions built with CasADi's common-subexpression elimination
+    (fewer instructions) give every output bit for bit as without it, at every stage of an optimal plan."""
+    from ecocacc.controller_model import build_controller_model
+    from ecocacc.mpc import rti as rti_module
+
+    spec = EcoCACCSpec(horizon_s=5.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    g, vt = _ramp(n, v0=25.0, a=-0.2, gap=3.0)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    funs = {}
+    for cse in (False, True):
+        monkeypatch.setattr(rti_module, "STAGE_FUNCTION_OPTIONS", {"cse": cse})
+        funs[cse] = (*rti._stage_functions("exact")[:2], rti._shift_function())
+    assert funs[True][0].n_instructions() < 0.8 * funs[False][0].n_instructions()
+    nst, ngs, nx = rti.nst, rti.ngs, rti.nx
+    w, lam = rti.w, rti.lam + 0.1   # nonzero multipliers of every row: the Hessian's constraint terms count
+    E1 = np.array([3.0, 0.5, 0.5, 2.0])
+    for k in range(n):
+        args = [w[k * nst:k * nst + nx], w[k * nst + nx:(k + 1) * nst], w[(k + 1) * nst:(k + 1) * nst + nx],
+                [g[k], vt[k], vt[k + 1]], [g[k + 1]], lam[k * ngs:(k + 1) * ngs]]
+        for i in range(2):
+            for a, b in zip(funs[False][i].call(args), funs[True][i].call(args)):
+                np.testing.assert_array_equal(np.array(a), np.array(b))
+        h, _, jac, lba, _ = (np.array(o).ravel() for o in funs[True][0].call(args))
+        for a, b in zip(funs[False][2].call([E1, h, jac, lba]), funs[True][2].call([E1, h, jac, lba])):
+            np.testing.assert_array_equal(np.array(a), np.array(b))
