@@ -35,20 +35,27 @@ def _controller(model_kind: str, horizon_s: float) -> EcoCACC:
     return EcoCACC("eco", spec, THESIS.vehicle, THESIS.power_model, TS)   # two inputs, robust mode
 
 
-@pytest.mark.parametrize("model_kind,horizon_s", [("evaluator", 10.0), ("thesis", 5.0)])
-def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
-    """From a perturbed optimum, each of the step variants (main, unshifted retry, convexified) gives the
-    new iterate, multipliers, KKT residuals and cost of CasADi's graph on the same data (HPIPM stops on its
-    tolerances in both: agreement to ~1e-8, not to rounding)."""
-    ctrl = _controller(model_kind, horizon_s)
+def _perturbed_optimum(ctrl: EcoCACC):
+    """The controller's RTI loaded with IPOPT's optimum on a decelerating ramp, first inputs +2 %, multipliers
+    perturbed; returns (rti, N, g, vt)."""
     rti, n = ctrl.rti, ctrl.horizon_steps
-    assert rti.direct
     g, vt = _ramp(n)
     exact = ctrl.ocp.solve(25.0, g, vt)
     assert exact.success
     ctrl._load_rti(exact)
     rti.w[rti.iu[:, 0]] *= 1.02
     rti.lam[:] += 0.01 * np.random.default_rng(0).standard_normal(rti.ng)
+    return rti, n, g, vt
+
+
+@pytest.mark.parametrize("model_kind,horizon_s", [("evaluator", 10.0), ("thesis", 5.0)])
+def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
+    """From a perturbed optimum, each of the step variants (main, unshifted retry, convexified) gives the
+    new iterate, multipliers, KKT residuals and cost of CasADi's graph on the same data (HPIPM stops on its
+    tolerances in both: agreement to ~1e-8, not to rounding)."""
+    ctrl = _controller(model_kind, horizon_s)
+    assert ctrl.rti.direct
+    rti, n, g, vt = _perturbed_optimum(ctrl)
     rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
     rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
     variants = [(rti._eval, rti.step_fun), (rti._eval_c, rti.step_fun_convex)]
@@ -91,14 +98,7 @@ def test_partial_condensing_keeps_the_primal_step(direct, blocks):
     recovers from the states' stationarity instead of iterating them, differ (by HPIPM's stationarity, ~1e-4)."""
     from ecocacc.mpc import rti as rti_module
 
-    ctrl = _controller("evaluator", 10.0)
-    rti, n = ctrl.rti, ctrl.horizon_steps
-    g, vt = _ramp(n)
-    exact = ctrl.ocp.solve(25.0, g, vt)
-    assert exact.success
-    ctrl._load_rti(exact)
-    rti.w[rti.iu[:, 0]] *= 1.02
-    rti.lam[:] += 0.01 * np.random.default_rng(0).standard_normal(rti.ng)
+    rti, n, g, vt = _perturbed_optimum(_controller("evaluator", 10.0))
     rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
     out = []
     for opts in (rti_module.HPIPM_OPTIONS_SHIFTED,

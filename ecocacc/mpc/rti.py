@@ -170,8 +170,9 @@ HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
 # STAGE_NOTE: the stage, KKT, terminal and shift functions are built with CasADi's common-subexpression elimination:
-# the stage function (Hessian, gradient and Jacobian of one stage, mostly the evaluator power's B-spline and its
-# second derivatives) has 1643 instead of 2401 SX instructions, the KKT function 541 instead of 677; it merges
+# the stage function (Hessian, gradient and Jacobian of one stage) has 1643 instead of 2401 SX instructions (of them,
+# measured alone with CSE: the stage energy with its gradient and exact Hessian 1187, the dynamics with its Jacobian
+# 361 and its Lagrangian Hessian 657), the KKT function 541 instead of 677; it merges
 # repeated identical operations only, so every output is bit for bit the same (tests/test_rti.py).
 STAGE_FUNCTION_OPTIONS = {"cse": True}
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
