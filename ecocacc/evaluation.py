@@ -46,7 +46,7 @@ ENERGY_COLUMNS = (
     "t_s", "wheel_force_N", "brake_force_N", "motor_torque_Nm", "motor_speed_radps", "motor_torque_limit_Nm",
     "motor_efficiency", "motor_power_W", "battery_power_W", "battery_current_A", "battery_voltage_V",
     "battery_chem_power_W", "soc", "cd", "speed_mean_mps", "accel_mps2", "gap_mean_m", "climate_power_W",
-    *ENERGY_TERMS, "battery_chem_J", "battery_terminal_J", "regen_J", "over_torque",
+    *ENERGY_TERMS, "battery_chem_J", "battery_terminal_J", "regen_J", "over_torque", "over_brake",
 )
 
 

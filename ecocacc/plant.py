@@ -10,7 +10,9 @@ brake force to [0, Fb_max], the motor torque to the regenerative limit (the
 motor envelope of eq. 4.5) and to the drive limit. The drive limit is the
 plant's :class:`PlantEnvelope` when it has one: what the backward evaluator's
 motor can deliver (``PLANT_ENVELOPE_NOTE`` below); without one, the motor
-envelope of eq. 4.5 (``Tmax`` up to base speed, then ``Pmax/ω``). The speed never goes below zero: when the car would stop inside
+envelope of eq. 4.5 (``Tmax`` up to base speed, then ``Pmax/ω``). With an
+envelope the total braking force is bounded too, by what the evaluator's
+motor and friction brake can take. The speed never goes below zero: when the car would stop inside
 a step, the stopping instant is found by bisection on the RK4 sub-step and
 the car stays at rest for the rest of the step unless the motor force
 overcomes brake and rolling resistance (which, at rest, are static forces
@@ -71,16 +73,27 @@ built); they give away at most 0.04 % of the edge. A step with more drag, or lat
 needs less torque than the worst case. The table costs ~0.9-1.0 s of CPU once per (vehicle, evaluator
 parameters, Ts) and machine: it is kept in the code cache (a few milliseconds to read) and memoised per process.
 
-Regeneration keeps the motor envelope of eq. 4.5: the evaluator flags no braking step (its motor
-absorbs down to its regenerative edge, the friction brake takes the rest, unbounded there). At the
-plant's full braking (−T_lim and Fb_max) the evaluator's friction brake can exceed Fb_max where its
-regenerative edge is below T_lim·gr/rw: below 3 m/s (the regeneration fade; thesis at 0.8 m/s:
-8333 N against 6000) and, for the bmw-i3, everywhere (its 83.5 N·m regenerative cap: 16.35 kN
-against 11.3 kN at 5-15 m/s; its wheel inertia, which the plant's mass leaves out, adds 1.6 %).
-Measured (ecocacc simulate, this branch): the offline optimum's final stops on highway2, urban,
-stopgo and hwfet (−700 N·m and 6000 N below 1 m/s) need 8320-8333 N of friction brake at the
-evaluator; no other controller exceeds 6000 N. Not bounded yet: it needs a decision on whether the
-evaluator checks its friction brake against Fb_max and the plant's total braking follows it.
+Braking: the plant's motor regenerates down to eq. 4.5's limit and its friction brake gives up to Fb_max, but
+the evaluator's motor absorbs less where its regenerative edge is below T_lim·gr/rw, and gives the friction
+brake the rest: below 3 m/s (the regeneration fade; thesis at 0.8 m/s: 8333 N of friction brake against
+Fb_max 6000) and, for the bmw-i3, everywhere (its 83.5 N·m regenerative cap: 16.35 kN against 11.3 kN at
+5-15 m/s; its wheel inertia, which the plant's mass leaves out, adds 1.6 %). The offline optimum's final stops
+on highway2, urban, stopgo and hwfet did this (8320-8333 N); the bmw-i3's full braking did it at every speed,
+so its full-braking stops were 24-28 % shorter than its brakes allow (from 5-25 m/s: 0.99 against 1.37 m,
+25.3 against 33.4 m; thesis 0.3-7 %). The evaluator now counts such steps
+(``over_brake_steps``, a problem of the run: :mod:`ecocacc.plausibility`), and the plant bounds the total
+braking force (motor and friction brake together) by the evaluator's braking edge B(v_i):
+:func:`ecocacc.qss.envelope.brake_edge_N` reads, per start speed of the same grid, the largest braking force of
+a plant step of Ts the evaluator accepts with its friction brake within Fb_max, at the worst case (the smallest
+drag, and the cold as well as the warm car: the warm driveline's parasitic drag absorbs less), less 1e-7;
+``inf`` where the car stops within the step whatever the force (below 0.5 m/s on the thesis car). Between
+knots the plant takes min(B_i, B_i+1), beyond the last knot B_n·v_n/v (checked on the evaluator at three
+points inside every interval when the envelope is built). :meth:`Plant.saturate` takes an excess off the
+motor's regeneration first, then off the brake force. Figures (thesis): B = 6000 N below 0.9 m/s, rising
+through the fade to 8346 N at 4 m/s, 8344-8346 N up to 25 m/s (above eq. 4.5's 8333: no change there), then
+falling with the motor's power (8008 N at 30 m/s); bmw-i3: 11.1 kN at 1 m/s, 13.33 kN at 3-20 m/s (against
+18.2 kN of its actuators). The emergency monitor's braking capacity follows (``BRAKING_CAPACITY_NOTE`` in
+:mod:`ecocacc.mpc.safety`).
 
 Cost per step: the limit at a speed is a bisect in the knot list and three float operations, kept
 in the one-entry cache below.
@@ -88,17 +101,41 @@ in the one-entry cache below.
 
 
 class PlantEnvelope:
-    """The plant's drive limit per start speed (``PLANT_ENVELOPE_NOTE``): knots ``speed_mps`` (increasing, from 0)
-    with the evaluator's edge ``drive_N`` (largest wheel force of a plant step) at each; ``max_speed_mps``: the
-    motor's speed limit (no drive above it). Made by :func:`ecocacc.qss.envelope.plant_envelope`."""
+    """The plant's limits per start speed (``PLANT_ENVELOPE_NOTE``): knots ``speed_mps`` (increasing, from 0)
+    with the evaluator's edges at each: ``drive_N`` (largest wheel force of a plant step) and ``brake_N`` (largest
+    total braking force, motor and friction brake together, a magnitude; ``inf``: none beyond the actuators';
+    None: no braking edge at all); ``max_speed_mps``: the motor's speed limit (no drive above it). Made by
+    :func:`ecocacc.qss.envelope.plant_envelope`."""
 
-    __slots__ = ("speed_mps", "drive_N", "max_speed_mps", "source")
+    __slots__ = ("speed_mps", "drive_N", "max_speed_mps", "source", "brake_N", "safety_cache")
 
-    def __init__(self, speed_mps: tuple[float, ...], drive_N: tuple[float, ...], max_speed_mps: float, source: str):
+    def __init__(self, speed_mps: tuple[float, ...], drive_N: tuple[float, ...], max_speed_mps: float, source: str,
+                 brake_N: tuple[float, ...] | None = None):
         if len(speed_mps) < 2 or len(speed_mps) != len(drive_N) or speed_mps[0] != 0.0:
             raise ValueError("a plant envelope needs ≥ 2 knots from speed 0, one edge force per knot")
+        if brake_N is not None and (len(brake_N) != len(speed_mps) or not all(b >= 0.0 for b in brake_N)):
+            raise ValueError("a plant envelope's braking edge needs one force ≥ 0 per knot")
         self.speed_mps, self.drive_N = tuple(map(float, speed_mps)), tuple(map(float, drive_N))
         self.max_speed_mps, self.source = float(max_speed_mps), source
+        self.brake_N = None if brake_N is None else tuple(map(float, brake_N))
+        self.safety_cache = None   # the emergency monitor's braking-capacity table (ecocacc.mpc.safety), built once
+
+    def brake_force_N(self, speed_mps: float) -> float:
+        """Largest total braking force (a magnitude) a plant step from this speed may apply: the edge at a knot,
+        between knots the smaller of its two, beyond the last knot B_n·v_n/v (``PLANT_ENVELOPE_NOTE``); ``inf``
+        without a braking edge."""
+        b = self.brake_N
+        if b is None:
+            return math.inf
+        v, s = speed_mps, self.speed_mps
+        i = bisect_right(s, v) - 1
+        if i < 0:
+            return b[0]
+        if i == len(s) - 1:
+            return b[i] if v == s[i] else b[i] * s[i] / v
+        if v == s[i]:
+            return b[i]
+        return min(b[i], b[i + 1])
 
     def drive_force_N(self, speed_mps: float) -> float:
         """Largest wheel force a plant step from this speed may apply: the edge at a knot, between knots
@@ -230,20 +267,32 @@ class Plant:
         self._rolling_N = float(rolling_resistance_N(p))
         self._rk4_flat = _compiled_rk4(self)
 
-    def torque_limits_Nm(self, speed_mps: float) -> tuple[float, float]:
-        """(drive, regenerative) torque limits at this speed, both ≥ 0. The last (vehicle, envelope, speed)
-        is kept for every plant: a baseline's own plant model and the closed loop's plant ask for the same
-        speed in turn."""
+    def _limits(self, speed_mps: float) -> tuple[float, float, float]:
+        """(drive torque, regenerative torque, total braking force) limits at this speed, all ≥ 0. The last
+        (vehicle, envelope, speed) is kept for every plant: a baseline's own plant model and the closed loop's
+        plant ask for the same speed in turn."""
         at = _LIMIT_AT[0]
         if at is not None and at[2] == speed_mps and at[0] is self.p and at[1] is self.envelope:
             return at[3]
         p = self.p
         regen = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
-        drive = regen if self.envelope is None else \
-            min(regen, self.envelope.drive_force_N(speed_mps) * (p.wheel_radius_m / p.gear_ratio))
-        lims = (drive, regen)
-        _LIMIT_AT[0] = (p, self.envelope, speed_mps, lims)   # holds the objects: their ids are never reused meanwhile
+        env = self.envelope
+        drive = regen if env is None else min(regen, env.drive_force_N(speed_mps) * (p.wheel_radius_m / p.gear_ratio))
+        braking = math.inf if env is None else env.brake_force_N(speed_mps)
+        lims = (drive, regen, braking)
+        _LIMIT_AT[0] = (p, env, speed_mps, lims)   # holds the objects: their ids are never reused meanwhile
         return lims
+
+    def torque_limits_Nm(self, speed_mps: float) -> tuple[float, float]:
+        """(drive, regenerative) torque limits at this speed, both ≥ 0."""
+        return self._limits(speed_mps)[:2]
+
+    def braking_limit_N(self, speed_mps: float) -> float:
+        """The largest total braking force (motor and friction brake, a magnitude) at this speed: the envelope's
+        braking edge (``PLANT_ENVELOPE_NOTE``) and the actuators' (regenerative limit and Fb_max), the smaller."""
+        p = self.p
+        _, regen, braking = self._limits(speed_mps)
+        return min(braking, regen * p.gear_ratio / p.wheel_radius_m + p.brake_force_max_N)
 
     def torque_limit_Nm(self, speed_mps: float) -> float:
         """The drive limit at this vehicle speed, as a float: the envelope's (``PLANT_ENVELOPE_NOTE``), or without
@@ -255,10 +304,21 @@ class Plant:
         return self.torque_limits_Nm(speed_mps)[1]
 
     def saturate(self, speed_mps: float, torque_Nm: float, brake_N: float) -> tuple[float, float]:
-        """Torque within [−regenerative limit, drive limit] at this speed; brake in [0, Fb_max]."""
-        drive, regen = self.torque_limits_Nm(speed_mps)
+        """Torque within [−regenerative limit, drive limit] at this speed; brake in [0, Fb_max]; their total
+        braking force within the envelope's braking edge, the motor's regeneration given up first, then brake
+        force (``PLANT_ENVELOPE_NOTE``)."""
+        drive, regen, braking = self._limits(speed_mps)
+        p = self.p
         torque = min(max(torque_Nm, -regen), drive)
-        brake = min(max(brake_N, 0.0), self.p.brake_force_max_N)
+        brake = min(max(brake_N, 0.0), p.brake_force_max_N)
+        k = p.gear_ratio / p.wheel_radius_m
+        excess = brake - torque * k - braking   # > 0: more braking than the evaluator's car has
+        if excess > 0.0:
+            if torque < 0.0:
+                lift = min(excess, -torque * k)
+                torque += lift / k
+                excess -= lift
+            brake = max(brake - excess, 0.0)
         return torque, brake
 
     def _deriv(self, tau, s, v, torque, brake, target: TargetMotion):

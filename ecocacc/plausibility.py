@@ -69,6 +69,7 @@ ENVELOPE_PROBLEMS = (
      "the battery could not deliver the power needed on {steps} (energy figures are not physical)"),
     ("qss_over_torque_steps", "{steps} need more motor torque than the envelope"),
     ("qss_over_speed_steps", "{steps} above the motor speed limit"),
+    ("qss_over_brake_steps", "{steps} need more friction brake force than the brakes have (Fb_max)"),
     ("qss_over_battery_current_steps", "{steps} beyond the battery's current limits"),
 )
 """The evaluator's envelope counters of a summary and the warning each non-zero count gives."""

@@ -20,7 +20,7 @@ from .optimum.controller import OfflineOptimalSpec
 
 
 def run_envelope(preset, scenario):
-    """The plant's drive envelope of a run: what the scenario's evaluator can deliver
+    """The plant's envelope of a run: what the scenario's evaluator can deliver and take in braking
     (:func:`ecocacc.qss.envelope.plant_envelope`, memoised). Every controller's own plant model, the
     closed loop's plant and the Eco-CACC's emergency monitor take this one."""
     from .qss.envelope import plant_envelope

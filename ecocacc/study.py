@@ -426,6 +426,19 @@ def study_table(study: Study, out: Path) -> pd.DataFrame:
     return df
 
 
+def _run_envelope(summary: dict[str, Any], vehicle):
+    """The plant envelope the run's closed loops had (:func:`ecocacc.registry.run_envelope`), rebuilt from its
+    summary's vehicle and evaluator parameters; None for a folder written before they were recorded."""
+    from .params import PowerModelParams, VehiclePreset
+    from .qss.envelope import plant_envelope
+    from .qss.params import QSSParams
+
+    if "evaluator_params" not in summary:
+        return None
+    preset = VehiclePreset(vehicle=vehicle, power_model=PowerModelParams(), evaluator=summary.get("evaluator_preset"))
+    return plant_envelope(preset, QSSParams(**summary["evaluator_params"]), float(summary["ts_s"]))
+
+
 def safety_figures(folder: Path, summary: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
     """SAFETY_COLUMNS of every controller of one run folder that has a ``dmin_m`` (its emergency monitor).
 
@@ -439,6 +452,7 @@ def safety_figures(folder: Path, summary: dict[str, Any] | None = None) -> dict[
         summary = json.loads((folder / "summary.json").read_text())
     raw = yaml.safe_load((folder / "scenario.yaml").read_text()) or {}
     vehicle = VehicleParams(**summary["vehicle_params"])
+    envelope = _run_envelope(summary, vehicle)
     ts = pd.read_parquet(folder / "timeseries.parquet",
                          columns=["controller", "gap_m", "ego_speed_mps", "target_speed_mps", "command_source"])
     figures: dict[str, dict[str, Any]] = {}
@@ -452,7 +466,7 @@ def safety_figures(folder: Path, summary: dict[str, Any] | None = None) -> dict[
         margin = dmin - GAP_TOLERANCE_M
         gap = c["gap_m"].to_numpy(float)
         k = first_impossible_sample(gap, c["ego_speed_mps"].to_numpy(float), c["target_speed_mps"].to_numpy(float),
-                                    float(summary["ts_s"]), margin, vehicle)
+                                    float(summary["ts_s"]), margin, vehicle, envelope)
         upto = len(gap) if k is None else k
         figures[name] = {"emergency_steps": int((c["command_source"] == "emergency").sum()),
                          "gap_rule_shortfall_m": float(max(0.0, margin - gap[:upto].min())) if upto else 0.0}

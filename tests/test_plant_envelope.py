@@ -177,7 +177,8 @@ def test_envelope_from_the_cache_is_the_computed_one(tmp_path, monkeypatch):
     monkeypatch.setattr(env_mod, "_PLANT_ENVELOPES", {})
     b = plant_envelope(pr, None, TS)
     assert b is not a
-    assert (b.speed_mps, b.drive_N, b.max_speed_mps, b.source) == (a.speed_mps, a.drive_N, a.max_speed_mps, a.source)
+    assert (b.speed_mps, b.drive_N, b.brake_N, b.max_speed_mps, b.source) == \
+        (a.speed_mps, a.drive_N, a.brake_N, a.max_speed_mps, a.source)
     monkeypatch.setattr(env_mod, "_PLANT_ENVELOPES", {})
     monkeypatch.setenv("ECOCACC_CACHE_DIR", "off")
     c = plant_envelope(pr, None, TS)

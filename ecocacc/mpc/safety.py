@@ -34,7 +34,8 @@ gap must not shrink further.
 Ratio: a_req over the braking capacity a_cap(v_e) = (Fb_max +
 T_lim(ω)·gr/rw + cr·m·g)/m, drag ignored (conservative; T_lim only grows
 as the car slows, so the capacity at the present speed holds for the whole
-stop).
+stop). With the run's plant envelope, whose braking edge fades at low speed,
+the capacity of ``BRAKING_CAPACITY_NOTE`` (:func:`braking_capacity_mps2`).
 
 The check (:meth:`EmergencyMonitor.update` with ``command``): the ego's
 state after one step of the command is predicted with the plant's own model
@@ -72,6 +73,7 @@ released below ``leave`` (hysteresis) or at rest.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,10 +95,94 @@ choice: more than the largest deceleration of the standard cycles' targets (UDDS
 1 − enter reserve."""
 
 
-def braking_capacity_mps2(speed_mps: float, p: VehicleParams) -> float:
-    """Deceleration of full braking (friction brake + regenerative limit + rolling), drag ignored."""
-    lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
-    return (p.brake_force_max_N + lim * p.gear_ratio / p.wheel_radius_m + float(rolling_resistance_N(p))) / p.mass_kg
+BRAKING_CAPACITY_NOTE = """
+With the plant's envelope (:class:`ecocacc.plant.PlantEnvelope`) the car's total braking force B(v) is the
+evaluator's braking edge where it is below the actuators' (``PLANT_ENVELOPE_NOTE``): it falls where the
+regeneration fades at low speed (thesis: 6000 N below 0.9 m/s against 8346 N at 4-25 m/s) and, above base
+speed, with the motor's power. So the deceleration at the present speed no longer holds for the whole stop,
+and the monitor's constant-deceleration gap formula (:func:`min_gap_m`) takes a capacity a_cap(v) that is
+conservative for any target motion:
+
+- a_low(u): a lower bound of the plant's full-braking deceleration (B + rolling)/m, drag ignored, per knot
+  interval (the plant's B there is at least the smaller knot's, the actuators' at least the upper end's),
+  lowered to the largest unimodal minorant's shape (non-decreasing up to its peak, non-increasing beyond);
+- D(v) = ∫₀^v u/a_low(u) du: the stopping distance of an ego braking at a_low (exact per interval);
+- a_cap(v) = min(a_low(v), v²/(2·D(v))).
+
+Why it holds: compare the ego braking at a_low(v(t)) (the real one brakes at least as hard, so it is never
+ahead of it) with one braking at the constant a_cap. Their distance δ(t) starts at 0 with δ' = 0; δ'' =
+a_low(v(t)) − a_cap, and because a_low is unimodal in speed, δ'' first rises, then falls and changes sign at
+most once (from + to −): δ is convex, then concave. It ends at v²/(2a_cap) − D(v) ≥ 0, so it is ≥ 0
+throughout: the constant-deceleration ego is never behind the real one, and every gap the formula predicts
+is a lower bound. Without an envelope (eq. 4.5's plant) the torque limit only grows as the car slows and the
+capacity at the present speed is the one below.
+"""
+
+
+def braking_capacity_mps2(speed_mps: float, p: VehicleParams, envelope: PlantEnvelope | None = None) -> float:
+    """Deceleration of full braking that holds for the whole stop, drag ignored: without an envelope
+    (friction brake + regenerative limit + rolling)/m at this speed; with the plant's envelope the capacity of
+    ``BRAKING_CAPACITY_NOTE``."""
+    if envelope is None or envelope.brake_N is None:
+        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
+        return (p.brake_force_max_N + lim * p.gear_ratio / p.wheel_radius_m + float(rolling_resistance_N(p))) / p.mass_kg
+    cached = envelope.safety_cache
+    if cached is None or cached[0] is not p:
+        cached = envelope.safety_cache = (p, _CapacityTable(envelope, p))
+    return cached[1].at(float(speed_mps))
+
+
+class _CapacityTable:
+    """a_low per knot interval, the stopping distance D at the knots (``BRAKING_CAPACITY_NOTE``)."""
+
+    def __init__(self, envelope: PlantEnvelope, p: VehicleParams):
+        self.p, self.env = p, envelope
+        u = envelope.speed_mps
+        self.u = u
+        raw = [self._decel(min(min(envelope.brake_N[i], envelope.brake_N[i + 1]), self._actuators_N(u[i + 1])))
+               for i in range(len(u) - 1)]
+        width = [u[i + 1] - u[i] for i in range(len(raw))]
+        low = max((self._unimodal(raw, k) for k in range(len(raw))),
+                  key=lambda m: sum(c * w for c, w in zip(m, width)))
+        self.low = low
+        dist = [0.0]
+        for i, c in enumerate(low):
+            dist.append(dist[-1] + (u[i + 1] ** 2 - u[i] ** 2) / (2.0 * c))
+        self.dist = dist
+
+    @staticmethod
+    def _unimodal(raw: list[float], peak: int) -> list[float]:
+        """The largest minorant of ``raw`` that is non-decreasing up to index ``peak`` and non-increasing beyond.
+        Any peak gives a valid bound; the table keeps the one with the largest area (the fade at low speed and
+        the power limit at high speed pull the minorant down least there)."""
+        low = list(raw)
+        for i in range(peak - 1, -1, -1):
+            low[i] = min(low[i], low[i + 1])
+        for i in range(peak + 1, len(low)):
+            low[i] = min(low[i], low[i - 1])
+        return low
+
+    def _actuators_N(self, v: float) -> float:
+        p = self.p
+        return float(motor_torque_limit_Nm(motor_speed_radps(v, p), p)) * p.gear_ratio / p.wheel_radius_m \
+            + p.brake_force_max_N
+
+    def _decel(self, force_N: float) -> float:
+        p = self.p
+        return (force_N + float(rolling_resistance_N(p))) / p.mass_kg
+
+    def at(self, v: float) -> float:
+        u, low = self.u, self.low
+        if v <= 0.0:
+            return low[0]
+        i = bisect_right(u, v) - 1
+        if i < len(low):
+            c = low[i]
+            d = self.dist[i] + (v * v - u[i] * u[i]) / (2.0 * c)
+        else:   # beyond the last knot the plant's B is B_n·u_n/v, non-increasing: its value at v bounds [u_n, v]
+            c = min(low[-1], self._decel(min(self.env.brake_force_N(v), self._actuators_N(v))))
+            d = self.dist[-1] + (v * v - u[-1] * u[-1]) / (2.0 * c)
+        return min(c, v * v / (2.0 * d))
 
 
 def _travel(v0: float, a: float, t: float) -> float:
@@ -164,7 +250,8 @@ class EmergencyMonitor:
     leave: float = 0.4
     decel_rise_mps2: float = DECEL_RISE_MPS2
     envelope: PlantEnvelope | None = None
-    """The plant's drive envelope (:class:`ecocacc.plant.Plant`); None: the motor envelope of eq. 4.5."""
+    """The plant's envelope (:class:`ecocacc.plant.Plant`: drive and braking edges); None: the motor envelope of
+    eq. 4.5."""
     _plant: Plant = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -184,7 +271,7 @@ class EmergencyMonitor:
 
     def ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float) -> float:
         a_req = required_deceleration_mps2(gap_m, ego_speed_mps, target_speed_mps, target_decel_mps2, self.margin_m)
-        return a_req / braking_capacity_mps2(ego_speed_mps, self.vehicle)
+        return a_req / braking_capacity_mps2(ego_speed_mps, self.vehicle, self.envelope)
 
     def predicted_ratio(self, gap_m: float, ego_speed_mps: float, target_speed_mps: float, target_decel_mps2: float,
                         torque_Nm: float, brake_N: float, reserve: bool = False) -> float:
@@ -260,7 +347,7 @@ class EmergencyMonitor:
 
 
 def first_impossible_sample(gap_m, ego_speed_mps, target_speed_mps, ts_s: float, margin_m: float,
-                            vehicle: VehicleParams) -> int | None:
+                            vehicle: VehicleParams, envelope: PlantEnvelope | None = None) -> int | None:
     """First sample of a run whose measured state leaves no way to keep ``margin_m`` (even full braking).
 
     The target's deceleration is measured as the monitor measures it (speed
@@ -272,6 +359,7 @@ def first_impossible_sample(gap_m, ego_speed_mps, target_speed_mps, ts_s: float,
     vt = np.asarray(target_speed_mps, dtype=float)
     for k in range(len(gap)):
         a_t = max((vt[k - 1] - vt[k]) / ts_s, 0.0) if k else 0.0
-        if required_deceleration_mps2(gap[k], ve[k], vt[k], a_t, margin_m) > braking_capacity_mps2(ve[k], vehicle):
+        if required_deceleration_mps2(gap[k], ve[k], vt[k], a_t, margin_m) > braking_capacity_mps2(ve[k], vehicle,
+                                                                                                  envelope):
             return k
     return None

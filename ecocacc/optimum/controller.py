@@ -196,8 +196,9 @@ class OfflineOptimal:
                 out[f"optimum_{key}"] = float(x[key])
         return out
 
-    def _split(self, delta_N: float, torque0: float, brake0: float, lim: float) -> tuple[float, float]:
-        """Planned (torque0, brake0) with a wheel-force correction delta: brake first while braking."""
+    def _split(self, delta_N: float, torque0: float, brake0: float, drive: float, regen: float) -> tuple[float, float]:
+        """Planned (torque0, brake0) with a wheel-force correction delta: brake first while braking; the torque
+        within [−regen, drive] (the plant's limits at the step's speed)."""
         scale = self.p.gear_ratio / self.p.wheel_radius_m
         if brake0 > 0.0:
             brake = brake0 - delta_N
@@ -211,11 +212,11 @@ class OfflineOptimal:
                 torque = torque0
         else:
             torque, brake = torque0 + delta_N / scale, 0.0
-        if torque > lim:
-            torque = lim
-        elif torque < -lim:
-            brake = min(brake + (-lim - torque) * scale, self.p.brake_force_max_N)
-            torque = -lim
+        if torque > drive:
+            torque = drive
+        elif torque < -regen:
+            brake = min(brake + (-regen - torque) * scale, self.p.brake_force_max_N)
+            torque = -regen
         return torque, brake
 
     def step(self, t: float, obs: Observation) -> Command:
@@ -247,24 +248,25 @@ class OfflineOptimal:
         T0, F0 = float(plan.torque_Nm[j]), float(plan.brake_N[j])
         err = float(self.plan_pos_m[j] - obs.ego_pos_m)
         v_des = max(float(plan.speed_mps[j + 1]) + self.gain * err, 0.0)
-        from ..vehicle import motor_speed_radps, motor_torque_limit_Nm
-
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(obs.ego_speed_mps, self.p), self.p))
+        v0 = obs.ego_speed_mps
+        lim = self.plant.torque_limits_Nm(v0)   # (drive, regenerative): the run's envelope
         vt1 = float(self.trace.speed_mps[min(obs.k + 1, self.trace.steps)])
         motion = TargetMotion(obs.target_pos_m, obs.target_speed_mps, vt1)
         status = "ok"
         if v_des <= 1e-9 and obs.ego_speed_mps <= 0.0 and T0 * self.p.gear_ratio / self.p.wheel_radius_m <= F0 + 1e-9:
-            torque, brake = self._split(0.0, T0, F0, lim)
+            torque, brake = self._split(0.0, T0, F0, *lim)
         else:
             v_aim = max(v_des, 1e-7)
 
             def residual(delta):
-                tq, br = self._split(delta, T0, F0, lim)
+                tq, br = self._split(delta, T0, F0, *lim)
                 return self.plant.step(obs.ego_pos_m, obs.ego_speed_mps, tq, br, motion).speed_mps - v_aim
 
-            big = 2.0 * (lim * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
+            big = 2.0 * (max(lim) * self.p.gear_ratio / self.p.wheel_radius_m + self.p.brake_force_max_N)
             delta, status = force_root(residual, self.p.mass_kg, self.ts, -big, big)
-            torque, brake = self._split(delta, T0, F0, lim)
+            torque, brake = self._split(delta, T0, F0, *lim)
+        # the command is what the plant applies (its total braking may be below the actuators' sum)
+        torque, brake = self.plant.saturate(v0, torque, brake)
         slack = plan.max_slack > self.spec.slack_tol
         if slack and status == "ok":
             status = "slack"

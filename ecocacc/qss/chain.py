@@ -180,6 +180,8 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     over_torque = np.abs(t_motor) > np.minimum(lim_mean, np.maximum(lim_start, lim_end)) + tol
     over_speed = np.maximum(w_end[:-1], w_end[1:]) > p.motor_speed_max_radps * (1 + 1e-12)
     over_torque &= ~over_speed
+    # friction brake beyond its limit (never clipped): more braking than the car's brakes and motor can give
+    over_brake = brake_force > p.brake_force_max_N * (1 + 1e-9)
 
     # --- battery
     p_term = p_elec + aux
@@ -236,6 +238,7 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
         "regen_J": regen_power * ts_s,
         "over_torque": over_torque,
         "over_speed": over_speed,
+        "over_brake": over_brake,
         "over_battery_power": bat.over_power,
         "over_battery_current": bat.over_current,
     }
@@ -266,6 +269,7 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
     counts = {
         "over_torque_steps": int(np.sum(over_torque)),
         "over_speed_steps": int(np.sum(over_speed)),
+        "over_brake_steps": int(np.sum(over_brake)),
         "over_battery_power_steps": int(np.sum(bat.over_power)),
         "over_battery_current_steps": int(np.sum(bat.over_current)),
         "nonpositive_gap_steps": int(np.sum(vb.gap_mean_m <= 0)) if g is not None and not nominal_drag else 0,
@@ -277,6 +281,11 @@ def evaluate(speed_mps, gap_m, ts_s: float, preset: VehiclePreset, qss_params: Q
                         f"(first at t = {steps['t_s'][i]:.1f} s: {t_motor[i]:.1f} Nm > {lim_mean[i]:.1f} Nm); not clipped")
     if counts["over_speed_steps"]:
         messages.append(f"{counts['over_speed_steps']} steps above the motor speed limit {p.motor_speed_max_radps:.1f} rad/s")
+    if counts["over_brake_steps"]:
+        i = int(np.flatnonzero(over_brake)[0])
+        messages.append(f"{counts['over_brake_steps']} steps need more friction brake force than Fb_max "
+                        f"(first at t = {steps['t_s'][i]:.1f} s: {brake_force[i]:.0f} N > "
+                        f"{p.brake_force_max_N:.0f} N); not clipped")
     if counts["over_battery_power_steps"]:
         messages.append(f"{counts['over_battery_power_steps']} steps beyond the battery's maximum power Voc²/4R")
     if counts["nonpositive_gap_steps"]:

@@ -20,9 +20,14 @@ Worst case: the edge is read at the smallest drag (the slipstream at a vanishing
 can give) and at the start of a trip (t = 0: the cold parasitic drag, the driveline's warm-up).
 A step with more drag (a longer gap) or later in the trip needs less torque for the same force.
 
-Regeneration is not bounded here: the evaluator gives the motor what it can absorb (envelope,
-regenerative cap, fade, battery charge power) and the friction brake the rest, so it flags no
-braking step (see :mod:`ecocacc.plant` on what that leaves open).
+The braking edge: the evaluator gives the motor what it can absorb (envelope, regenerative cap,
+fade, battery charge power) and the friction brake the rest, and counts a step whose friction
+brake exceeds ``Fb_max`` (``over_brake_steps``). :func:`brake_edge_N` finds, by the same bisection,
+the largest total braking force (motor and friction brake together) of a plant step the evaluator
+accepts, at its worst case: the smallest drag again (the least of the braking the road takes, so
+the most the car's brakes must), and the warm car as well as the cold one (a warm driveline's
+parasitic drag absorbs less; both are read, the smaller edge kept). :func:`plant_envelope` keeps it
+per start speed beside the drive edge (``PLANT_ENVELOPE_NOTE`` in :mod:`ecocacc.plant`).
 """
 
 from __future__ import annotations
@@ -51,15 +56,43 @@ PLANT_EDGE_KINK_STEP_MPS = 0.005
 the 0.25 m/s grid gave away 0.6 % of the bmw-i3's edge in the interval of the kink."""
 
 
-def _over_torque(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float) -> np.ndarray:
+BRAKE_EDGE_WARM_S = 36_000.0
+"""The warm car of the braking edge's worst case: 10 h after key-on, where every warm-up term of the evaluator
+(``exp(−t/τ)``, τ of minutes) has decayed."""
+
+
+def _flagged(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float, flag: str,
+             t0_s: float = 0.0) -> np.ndarray:
     """Per step i from ``v0[i]`` to ``v1[i]`` in ``dt_s`` at the drag of ``DRIVE_EDGE_GAP_M``: does the evaluator
-    flag it ``over_torque``? (One evaluator call on the trace of the separate pairs; the steps between pairs are
-    not read.)"""
+    flag it ``flag`` (a boolean step column: ``over_torque``, ``over_brake``)? One evaluator call on the trace of
+    the separate pairs from time ``t0_s``; the steps between pairs are not read."""
     from .chain import evaluate
 
     trace = np.stack([v0, v1], axis=1).ravel()
-    res = evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), dt_s, preset, q)
-    return np.asarray(res.steps["over_torque"][0::2], bool)
+    res = evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), dt_s, preset, q, t0_s=t0_s)
+    return np.asarray(res.steps[flag][0::2], bool)
+
+
+def _over_torque(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float) -> np.ndarray:
+    """Per step: does the evaluator flag it ``over_torque`` (:func:`_flagged`, the cold car at t = 0)?"""
+    return _flagged(preset, q, v0, v1, dt_s, "over_torque")
+
+
+def _over_brake(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float) -> np.ndarray:
+    """Per step: does the evaluator flag it ``over_brake``, cold (t = 0) or warm (``BRAKE_EDGE_WARM_S``)?"""
+    return (_flagged(preset, q, v0, v1, dt_s, "over_brake")
+            | _flagged(preset, q, v0, v1, dt_s, "over_brake", BRAKE_EDGE_WARM_S))
+
+
+def _bisect(over: Callable[[np.ndarray], np.ndarray], ok: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """``DRIVE_EDGE_BISECTIONS`` bisections between forces ``ok`` (not flagged) and ``bad`` (flagged); the last
+    force not flagged."""
+    for _ in range(DRIVE_EDGE_BISECTIONS):
+        mid = 0.5 * (ok + bad)
+        flagged = over(mid)
+        bad = np.where(flagged, mid, bad)
+        ok = np.where(flagged, ok, mid)
+    return ok
 
 
 def edge_force_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
@@ -75,17 +108,32 @@ def edge_force_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[n
     lo, hi = np.zeros(n), np.full(n, 1.2 * p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m)
     if over(lo).any() or not over(hi).all():
         raise ValueError("the evaluator's motor envelope is not bracketed by [0, 1.2·Tmax·gr/rw]")
-    for _ in range(DRIVE_EDGE_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        bad = over(mid)
-        hi = np.where(bad, mid, hi)
-        lo = np.where(bad, lo, mid)
-    return lo
+    return _bisect(over, lo, hi)
+
+
+def brake_edge_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                 dt_s: float, n: int) -> np.ndarray:
+    """Per step i, the largest total braking force B ≥ 0 (motor and friction brake together, a magnitude: the
+    step's wheel force is −B) in [0, 1.2·(Tmax·gr/rw + Fb_max)] whose step ``steps(−B)`` the evaluator does not
+    flag ``over_brake`` (cold or warm, :func:`_over_brake`), to ``DRIVE_EDGE_BISECTIONS`` bisections; ``inf`` where
+    even the bracket's top is not flagged (a car that stops within the step whatever the force). ValueError when
+    a step without braking is flagged."""
+    p = preset.vehicle
+
+    def over(force):
+        return _over_brake(preset, q, *steps(force), dt_s)
+
+    lo, hi = np.zeros(n), np.full(n, -1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
+                                              + p.brake_force_max_N))
+    if over(lo).any():
+        raise ValueError("the evaluator flags a step without braking as over its friction brake")
+    free = ~over(hi)
+    return np.where(free, np.inf, -_bisect(over, lo, hi))
 
 
 def plant_step_speed(preset: VehiclePreset, v0, force_N, ts_s: float):
     """End speed of one plant step (eq. 4.11, RK4, :func:`ecocacc.vehicle.rk4_step`) from ``v0`` under a constant
-    drive force, at the drag of ``DRIVE_EDGE_GAP_M`` (the worst case of :mod:`ecocacc.qss.envelope`); numpy. A car
+    wheel force (negative: braking; the plant's step depends on the motor's and the brake's sum only), at the drag of ``DRIVE_EDGE_GAP_M`` (the worst case of :mod:`ecocacc.qss.envelope`); numpy. A car
     that the force cannot keep moving ends at rest (the plant's rule: resistance never pushes backwards)."""
     p = preset.vehicle
     cd = drag_coefficient(DRIVE_EDGE_GAP_M, p)
@@ -98,11 +146,12 @@ _PLANT_ENVELOPES: dict = {}
 
 
 def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
-    """The plant's drive envelope (:class:`ecocacc.plant.PlantEnvelope`): per start speed of a grid (0 to the
-    motor's speed limit, ``PLANT_EDGE_SPEED_STEP_MPS``), the largest wheel force a plant step of ``ts_s`` may
-    apply so that the evaluator (``qss_params``, default the preset's) accepts it, by :func:`edge_force_N` on
-    the plant's own step (:func:`plant_step_speed`). The bound the plant takes between knots is checked on the
-    evaluator at three points inside every interval (ValueError if it fails). Memoised per process
+    """The plant's envelope (:class:`ecocacc.plant.PlantEnvelope`): per start speed of a grid (0 to the motor's
+    speed limit, ``PLANT_EDGE_SPEED_STEP_MPS``), the largest wheel force a plant step of ``ts_s`` may apply so
+    that the evaluator (``qss_params``, default the preset's) accepts it, by :func:`edge_force_N` on the plant's
+    own step (:func:`plant_step_speed`), and the largest total braking force, by :func:`brake_edge_N`. The
+    bounds the plant takes between knots are checked on the evaluator at three points inside every interval
+    (ValueError if one fails). Memoised per process
     (vehicle, evaluator parameters, Ts) and kept in the code cache (:func:`_envelope_file`): about 1 s of CPU
     once (thesis 1.03 s, bmw-i3 0.91 s, quiet machine), a few milliseconds from the cache.
     """
@@ -121,7 +170,7 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     stored = load_data(path)
     if stored is not None:   # the knots and edges computed (and checked) below, as they were stored
         env = PlantEnvelope(tuple(stored["speed_mps"].tolist()), tuple(stored["drive_N"].tolist()), p.max_speed_mps,
-                            source)
+                            source, tuple(stored["brake_N"].tolist()))
         _PLANT_ENVELOPES[key] = env
         return env
     # knots up to where a step at the bracket's top force (1.2·Tmax·gr/rw) still ends below the motor's speed
@@ -138,16 +187,20 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
         return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s))
 
     edge = edge_force_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
-    env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps, source)
-    # the bound between knots rests on the edge's shape (module docstring of ecocacc.plant): check it
+    brake = brake_edge_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
+    env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps, source, tuple(brake.tolist()))
+    # the bounds between knots rest on the edges' shapes (PLANT_ENVELOPE_NOTE of ecocacc.plant): check them
     vm = (vg[:-1, None] + np.array([0.25, 0.5, 0.75])[None, :] * np.diff(vg)[:, None]).ravel()
     vm = np.concatenate([vm, np.linspace(vg[-1], top, 5)[1:]])
     f = np.array([env.drive_force_N(float(v)) for v in vm])
-    bad = _over_torque(preset, q, vm, plant_step_speed(preset, vm, f, ts_s), ts_s)
-    if bad.any():
-        raise ValueError(f"the plant's drive envelope between knots is outside the evaluator's at "
-                         f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
-    store_data(path, {"speed_mps": vg, "drive_N": edge})
+    b = np.array([env.brake_force_N(float(v)) for v in vm])
+    b = np.minimum(b, 1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m + p.brake_force_max_N))
+    for what, over, force in (("drive", _over_torque, f), ("braking", _over_brake, -b)):
+        bad = over(preset, q, vm, plant_step_speed(preset, vm, force, ts_s), ts_s)
+        if bad.any():
+            raise ValueError(f"the plant's {what} envelope between knots is outside the evaluator's at "
+                             f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
+    store_data(path, {"speed_mps": vg, "drive_N": edge, "brake_N": brake})
     _PLANT_ENVELOPES[key] = env
     return env
 
