@@ -84,8 +84,8 @@ so its full-braking stops were 24-28 % shorter than its brakes allow (from 5-25 
 (``over_brake_steps``, a problem of the run: :mod:`ecocacc.plausibility`), and the plant bounds the total
 braking force (motor and friction brake together) by the evaluator's braking edge B(v_i):
 :func:`ecocacc.qss.envelope.brake_edge_N` reads, per start speed of the same grid, the largest braking force of
-a plant step of Ts the evaluator accepts with its friction brake within Fb_max, at the worst case (the smallest
-drag, and the cold as well as the warm car: the warm driveline's parasitic drag absorbs less), less 1e-7;
+a plant step of Ts the evaluator accepts with its friction brake within Fb_max, at the worst case (the largest
+drag, cd0: the wheels' inertia makes more drag ask more of the brakes; and the cold as well as the warm car: the warm driveline's parasitic drag absorbs less), less 1e-7;
 ``inf`` where the car stops within the step whatever the force (below 0.5 m/s on the thesis car). Between
 knots the plant takes min(B_i, B_i+1), beyond the last knot B_n·v_n/v (checked on the evaluator at three
 points inside every interval when the envelope is built). :meth:`Plant.saturate` takes an excess off the

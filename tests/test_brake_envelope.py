@@ -12,18 +12,18 @@ from ecocacc.params import preset
 from ecocacc.plant import Plant, PlantEnvelope, TargetMotion
 from ecocacc.plausibility import result_problems
 from ecocacc.qss import evaluate, qss_params_for
-from ecocacc.qss.envelope import DRIVE_EDGE_GAP_M, plant_envelope, plant_step_speed
+from ecocacc.qss.envelope import BRAKE_EDGE_GAP_M, plant_envelope, plant_step_speed
 
 TS = 0.1
 
 
 def _flags(pr, v0s, forces):
     """The evaluator's over_brake flag and friction brake force of one plant step per start speed under a total
-    wheel force (a trace of separate pairs at the worst-case drag; the steps between pairs discarded)."""
+    wheel force (a trace of separate pairs at the worst-case drag, cd0; the steps between pairs discarded)."""
     v0s = np.asarray(v0s, float)
-    v1 = plant_step_speed(pr, v0s, np.asarray(forces, float), TS)
+    v1 = plant_step_speed(pr, v0s, np.asarray(forces, float), TS, BRAKE_EDGE_GAP_M)
     trace = np.stack([v0s, v1], 1).ravel()
-    res = evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), TS, pr, qss_params_for(pr))
+    res = evaluate(trace, None, TS, pr, qss_params_for(pr))
     return np.asarray(res.steps["over_brake"][0::2], bool), np.asarray(res.steps["brake_force_N"][0::2])
 
 
@@ -131,3 +131,22 @@ def test_capacity_without_a_braking_edge_is_eq_4_5s():
         assert braking_capacity_mps2(v, p, bare) == braking_capacity_mps2(v, p, None)
     with pytest.raises(ValueError):
         PlantEnvelope(env.speed_mps, env.drive_N, env.max_speed_mps, env.source, (-1.0,) * len(env.speed_mps))
+
+
+@pytest.mark.parametrize("name", ["thesis", "bmw-i3"])
+@pytest.mark.parametrize("gap", [0.5, 7.4, 50.0])
+def test_full_braking_of_the_plant_is_accepted_at_any_gap(name, gap):
+    """The plant's own full-braking step (its RK4 with the drag of the actual gap behind a target that keeps its
+    speed), evaluated at that gap, is never over Fb_max: urban's Eco-CACC stops at 7.4 m ended 1e-3 N over it
+    while the edge was read at the slipstream's smallest drag instead of the largest."""
+    pr = preset(name)
+    p = pr.vehicle
+    plant = Plant(p, TS, plant_envelope(pr, None, TS))
+    v0s = np.linspace(0.05, p.max_speed_mps - 1.0, 120)
+    pairs, gaps = [], []
+    for v0 in v0s:
+        r = plant.step(0.0, float(v0), -1e6, 1e6, TargetMotion(gap, float(v0), float(v0)))
+        pairs += [v0, r.speed_mps]
+        gaps += [gap, gap + v0 * TS - r.pos_m]
+    res = evaluate(np.array(pairs), np.array(gaps), TS, pr, qss_params_for(pr))
+    assert not np.asarray(res.steps["over_brake"][0::2]).any()

@@ -136,6 +136,18 @@ def test_no_baseline_needs_more_torque_than_the_evaluator_has(config):
     res = _run(config, {"fixed-gap", "time-gap", "idm", "cacc"})
     for name, s in res.summaries.items():
         assert s["qss_over_torque_steps"] == 0, (config, name)
+        assert s["qss_over_brake_steps"] == 0, (config, name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["urban.yaml", "stopgo.yaml"])
+def test_eco_cacc_and_optimum_stay_within_the_evaluators_brakes(config):
+    """The optimum's final stops needed 8320-8333 N of friction brake against 6000 N before the plant took the
+    evaluator's braking edge, and urban's Eco-CACC 6000.001 N while the edge was read at the smallest drag."""
+    res = _run(config, {"eco-cacc", "offline-optimal"})
+    for name, s in res.summaries.items():
+        assert s["qss_over_brake_steps"] == 0, (config, name)
+        assert s["qss_over_torque_steps"] == 0, (config, name)
 
 
 @pytest.mark.slow
@@ -144,6 +156,7 @@ def test_no_baseline_over_torque_whole_cycles(config):
     res = _run(config, {"fixed-gap", "time-gap", "idm", "cacc"})
     for name, s in res.summaries.items():
         assert s["qss_over_torque_steps"] == 0, (config, name)
+        assert s["qss_over_brake_steps"] == 0, (config, name)
 
 
 def test_eco_cacc_safety_law_and_monitor_predict_with_the_runs_envelope():

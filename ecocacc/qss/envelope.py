@@ -24,8 +24,8 @@ The braking edge: the evaluator gives the motor what it can absorb (envelope, re
 fade, battery charge power) and the friction brake the rest, and counts a step whose friction
 brake exceeds ``Fb_max`` (``over_brake_steps``). :func:`brake_edge_N` finds, by the same bisection,
 the largest total braking force (motor and friction brake together) of a plant step the evaluator
-accepts, at its worst case: the smallest drag again (the least of the braking the road takes, so
-the most the car's brakes must), and the warm car as well as the cold one (a warm driveline's
+accepts, at its worst case: the largest drag (no slipstream, ``BRAKE_EDGE_GAP_M``: through the wheels'
+inertia more drag asks more of the brakes), and the warm car as well as the cold one (a warm driveline's
 parasitic drag absorbs less; both are read, the smaller edge kept). :func:`plant_envelope` keeps it
 per start speed beside the drive edge (``PLANT_ENVELOPE_NOTE`` in :mod:`ecocacc.plant`).
 """
@@ -61,15 +61,22 @@ BRAKE_EDGE_WARM_S = 36_000.0
 (``exp(−t/τ)``, τ of minutes) has decayed."""
 
 
+BRAKE_EDGE_GAP_M = np.inf
+"""The braking edge is read at the largest drag (no slipstream, cd0): the evaluator's wheel force of a plant step
+is (m_eff/m)·F − (m_eff/m − 1)·(drag + rolling), so the more drag, the more its brakes must take (the wheels'
+inertia, which the plant's mass leaves out; measured: 1e-3 N over Fb_max at urban's stops when read at 1 mm)."""
+
+
 def _flagged(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float, flag: str,
-             t0_s: float = 0.0) -> np.ndarray:
-    """Per step i from ``v0[i]`` to ``v1[i]`` in ``dt_s`` at the drag of ``DRIVE_EDGE_GAP_M``: does the evaluator
-    flag it ``flag`` (a boolean step column: ``over_torque``, ``over_brake``)? One evaluator call on the trace of
-    the separate pairs from time ``t0_s``; the steps between pairs are not read."""
+             gap_m: float = DRIVE_EDGE_GAP_M, t0_s: float = 0.0) -> np.ndarray:
+    """Per step i from ``v0[i]`` to ``v1[i]`` in ``dt_s`` at the drag of ``gap_m`` (inf: none of the slipstream):
+    does the evaluator flag it ``flag`` (a boolean step column: ``over_torque``, ``over_brake``)? One evaluator
+    call on the trace of the separate pairs from time ``t0_s``; the steps between pairs are not read."""
     from .chain import evaluate
 
     trace = np.stack([v0, v1], axis=1).ravel()
-    res = evaluate(trace, np.full(trace.size, DRIVE_EDGE_GAP_M), dt_s, preset, q, t0_s=t0_s)
+    gaps = None if np.isinf(gap_m) else np.full(trace.size, gap_m)
+    res = evaluate(trace, gaps, dt_s, preset, q, t0_s=t0_s)
     return np.asarray(res.steps[flag][0::2], bool)
 
 
@@ -79,9 +86,10 @@ def _over_torque(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s:
 
 
 def _over_brake(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: float) -> np.ndarray:
-    """Per step: does the evaluator flag it ``over_brake``, cold (t = 0) or warm (``BRAKE_EDGE_WARM_S``)?"""
-    return (_flagged(preset, q, v0, v1, dt_s, "over_brake")
-            | _flagged(preset, q, v0, v1, dt_s, "over_brake", BRAKE_EDGE_WARM_S))
+    """Per step: does the evaluator flag it ``over_brake`` at ``BRAKE_EDGE_GAP_M``, cold (t = 0) or warm
+    (``BRAKE_EDGE_WARM_S``)?"""
+    return (_flagged(preset, q, v0, v1, dt_s, "over_brake", BRAKE_EDGE_GAP_M)
+            | _flagged(preset, q, v0, v1, dt_s, "over_brake", BRAKE_EDGE_GAP_M, BRAKE_EDGE_WARM_S))
 
 
 def _bisect(over: Callable[[np.ndarray], np.ndarray], ok: np.ndarray, bad: np.ndarray) -> np.ndarray:
@@ -131,12 +139,13 @@ def brake_edge_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[n
     return np.where(free, np.inf, -_bisect(over, lo, hi))
 
 
-def plant_step_speed(preset: VehiclePreset, v0, force_N, ts_s: float):
+def plant_step_speed(preset: VehiclePreset, v0, force_N, ts_s: float, gap_m: float = DRIVE_EDGE_GAP_M):
     """End speed of one plant step (eq. 4.11, RK4, :func:`ecocacc.vehicle.rk4_step`) from ``v0`` under a constant
-    wheel force (negative: braking; the plant's step depends on the motor's and the brake's sum only), at the drag of ``DRIVE_EDGE_GAP_M`` (the worst case of :mod:`ecocacc.qss.envelope`); numpy. A car
+    wheel force (negative: braking; the plant's step depends on the motor's and the brake's sum only), at the drag
+    of ``gap_m`` (the drive edge's worst case ``DRIVE_EDGE_GAP_M``; inf: cd0, the braking edge's); numpy. A car
     that the force cannot keep moving ends at rest (the plant's rule: resistance never pushes backwards)."""
     p = preset.vehicle
-    cd = drag_coefficient(DRIVE_EDGE_GAP_M, p)
+    cd = drag_coefficient(gap_m, p)
     torque = np.asarray(force_N, float) * (p.wheel_radius_m / p.gear_ratio)
     v1 = rk4_step(lambda t, y: (acceleration_mps2(y[0], cd, torque, 0.0, p),), 0.0, (np.asarray(v0, float),), ts_s)[0]
     return np.maximum(v1, 0.0)
@@ -183,11 +192,11 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     kink = np.arange(max(corner - a_top * ts_s, 0.0), min(corner, top), PLANT_EDGE_KINK_STEP_MPS)
     vg = np.unique(np.concatenate([np.arange(0.0, top, PLANT_EDGE_SPEED_STEP_MPS), kink]))
 
-    def steps_from(v0):
-        return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s))
+    def steps_from(v0, gap_m=DRIVE_EDGE_GAP_M):
+        return lambda force: (v0, plant_step_speed(preset, v0, force, ts_s, gap_m))
 
     edge = edge_force_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
-    brake = brake_edge_N(preset, q, steps_from(vg), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
+    brake = brake_edge_N(preset, q, steps_from(vg, BRAKE_EDGE_GAP_M), ts_s, len(vg)) * (1.0 - PLANT_EDGE_MARGIN)
     env = PlantEnvelope(tuple(vg.tolist()), tuple(edge.tolist()), p.max_speed_mps, source, tuple(brake.tolist()))
     # the bounds between knots rest on the edges' shapes (PLANT_ENVELOPE_NOTE of ecocacc.plant): check them
     vm = (vg[:-1, None] + np.array([0.25, 0.5, 0.75])[None, :] * np.diff(vg)[:, None]).ravel()
@@ -195,8 +204,9 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     f = np.array([env.drive_force_N(float(v)) for v in vm])
     b = np.array([env.brake_force_N(float(v)) for v in vm])
     b = np.minimum(b, 1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m + p.brake_force_max_N))
-    for what, over, force in (("drive", _over_torque, f), ("braking", _over_brake, -b)):
-        bad = over(preset, q, vm, plant_step_speed(preset, vm, force, ts_s), ts_s)
+    for what, over, force, gap in (("drive", _over_torque, f, DRIVE_EDGE_GAP_M),
+                                   ("braking", _over_brake, -b, BRAKE_EDGE_GAP_M)):
+        bad = over(preset, q, vm, plant_step_speed(preset, vm, force, ts_s, gap), ts_s)
         if bad.any():
             raise ValueError(f"the plant's {what} envelope between knots is outside the evaluator's at "
                              f"{vm[bad][0]:.3f} m/s ({p.name}, {q.source})")
