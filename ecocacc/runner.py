@@ -79,7 +79,8 @@ def selected_controllers(scenario: Scenario, only: Sequence[str] | None) -> list
 
 def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = None,
                  evaluate: bool = True, only: Sequence[str] | None = None,
-                 on_controller: Callable[[str], None] | None = None) -> RunResult:
+                 on_controller: Callable[[str], None] | None = None, jobs: int = 1,
+                 display=None) -> RunResult:
     """Simulate the controllers of ``scenario``; kinematic summaries filled.
 
     ``only`` restricts the run to those controllers (and the baseline). With
@@ -89,6 +90,13 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     ``problems`` and ``plausible``
     (:mod:`ecocacc.plausibility`). ``on_controller(name)`` is called before
     each controller's run (for per-controller progress).
+
+    ``jobs`` > 1 runs the heavy controllers side by side in forked worker
+    processes (:mod:`ecocacc.jobs`, JOBS_NOTE), with the same results to the
+    bit; 1 (the default, and what a sweep's worker runs) runs them one after
+    the other here. ``display`` (an :class:`ecocacc.cli.progress.Progress`)
+    shows every controller's progress, those of the workers too; it takes
+    the place of ``progress`` and ``on_controller``.
     """
     trajectories: dict[str, Trajectory] = {}
     summaries: dict[str, dict] = {}
@@ -99,25 +107,36 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     # that is not a multiple of Ts) stops the run at once, not after minutes.
     controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
     interrupt.check()
-    for name, ctrl in controllers.items():
-        if on_controller is not None:
-            on_controller(name)
+
+    def run_one(name: str, report: Callable[[int], None] | None) -> tuple[Trajectory, dict]:
+        ctrl = controllers[name]
         # an optimum's build has already run the baseline exactly as here (its initial guess)
         traj = recorded_baseline(scenario, name) if name == scenario.baseline else None
         if traj is not None:
-            if progress is not None:
-                progress(traj.steps)
+            if report is not None:
+                report(traj.steps)
         else:
             traj = simulate(ctrl, scenario.trace, scenario.preset,
                             reference if name == scenario.baseline else forecast,
                             scenario.spec.target.initial_gap_m, scenario.spec.ego.initial_speed_mps,
-                            progress=progress, envelope=run_envelope(scenario.preset, scenario))
-        trajectories[name] = traj
-        summaries[name] = {"type": scenario.controllers[name].type,
-                           **kinematic_summary(traj, controller_model(ctrl))}
+                            progress=report, envelope=run_envelope(scenario.preset, scenario))
+        summary = {"type": scenario.controllers[name].type, **kinematic_summary(traj, controller_model(ctrl))}
         extra = getattr(ctrl, "summary_extra", None)   # controller-specific counters (e.g. rti_fallback_steps)
         if extra is not None:
-            summaries[name].update(extra())
+            summary.update(extra())
+        return traj, summary
+
+    if display is not None:
+        progress, on_controller = display.update, display.start
+    done = _run_lanes(controllers, scenario, run_one, jobs, display)
+    if done is None:  # one lane: here, one after the other
+        done = {}
+        for name in controllers:
+            if on_controller is not None:
+                on_controller(name)
+            done[name] = run_one(name, progress)
+    for name in controllers:  # scenario order, whichever lane ran them
+        trajectories[name], summaries[name] = done[name]
     # "by the controller's own model": the baseline's trajectory priced by each controller's model
     base = trajectories.get(scenario.baseline)
     for name, ctrl in controllers.items():
@@ -145,3 +164,65 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     return RunResult(scenario, MappingProxyType(trajectories),
                      MappingProxyType({n: MappingProxyType(s) for n, s in summaries.items()}),
                      MappingProxyType(frames), MappingProxyType(dict(energies)))
+
+
+def _run_lanes(controllers: dict, scenario: Scenario, run_one, jobs: int, display) -> dict | None:
+    """The controllers run in :func:`ecocacc.jobs.lanes`, the first here, the others in forked workers;
+    None when there is one lane (or the process cannot fork: other threads run)."""
+    from . import jobs as job_lanes
+
+    groups = job_lanes.lanes({n: scenario.controllers[n].type for n in controllers}, jobs)
+    if len(groups) < 2 or not job_lanes.can_fork():
+        return None
+    workers: list = []
+    busy = [False]
+
+    def show(message: tuple) -> None:
+        kind, name, *rest = message
+        if kind in ("count", "status") and name not in display.items:  # its start was not read in time
+            display.start(name, concurrent=True)
+        if kind == "start":
+            display.start(name, concurrent=True)
+        elif kind == "count":
+            display.set(rest[0], name=name)
+        elif kind == "status":
+            display.status(rest[1], force=rest[0], name=name)
+        elif kind == "finish":
+            display.finish(name)
+
+    def poll() -> None:  # the workers' progress, whenever the display is called here (never re-entered)
+        if busy[0]:
+            return
+        busy[0] = True
+        try:
+            for w in workers:
+                w.read_progress(show)
+        finally:
+            busy[0] = False
+
+    try:
+        for group in groups[1:]:
+            workers.append(job_lanes.Worker(group, run_one, progress=display is not None))
+        if display is not None:
+            display.poll = poll
+        done = {}
+        for name in groups[0]:
+            if display is not None:
+                display.start(name, concurrent=True)
+            done[name] = run_one(name, (lambda n, _name=name: display.update(n, name=_name))
+                                 if display is not None else None)
+            if display is not None:
+                display.finish(name)
+        if display is not None:
+            display.poll = None
+        done.update(job_lanes.wait(workers, show if display is not None else None))
+        if display is not None:
+            for group in groups[1:]:
+                for name in group:
+                    display.finish(name)  # (done already unless a worker's last message was not read in time)
+        return done
+    finally:
+        if display is not None:
+            display.poll = None
+        for w in workers:
+            w.stop()

@@ -9,6 +9,7 @@ import click
 
 from ..errors import InputError
 from ..interrupt import handling_signals
+from ..jobs import WorkerError
 
 
 IN_PROGRAM = False
@@ -26,6 +27,7 @@ class UserError(click.ClickException):
 
 
 INTERRUPTED_EXIT = 130
+WORKER_EXIT = 1
 
 
 def handle_errors(fn):
@@ -46,6 +48,9 @@ def handle_errors(fn):
         except KeyboardInterrupt:
             click.echo("Interrupted: stopped, nothing was written.", err=True)
             raise click.exceptions.Exit(INTERRUPTED_EXIT) from None
+        except WorkerError as exc:  # a worker of simulate --jobs died (ecocacc.jobs): one line, nothing written
+            click.echo(f"Error: {exc}", err=True)
+            raise click.exceptions.Exit(WORKER_EXIT) from None
 
     return wrapper
 

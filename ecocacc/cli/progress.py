@@ -11,12 +11,20 @@ a second writes two lines, not eleven). Runs shorter than ``min_steps`` in total
 A long computation inside one step (the optimum's whole-trace NLP) reports
 through :func:`active` and :meth:`Progress.status`: a status line on a
 terminal, off it a log line at most every 30 s (and the first and last).
+
+Controllers that run at the same time (``simulate --jobs``, :mod:`ecocacc.runner`): each is started
+with ``start(name, concurrent=True)``, counted and given a status by name (``update(n, name=...)``,
+``status(text, name=...)``) and ended with :meth:`Progress.finish`. Off a terminal their lines
+interleave, each named as above; on a terminal the one line shows every running controller side by
+side (``label/eco [####----] 40% 880/2200 3s ETA 4s | optimal: NLP ...``) and a controller that
+finishes leaves its own finished bar on a line above.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from typing import TextIO
 
 LOG_EVERY_FRACTION = 0.1
@@ -41,8 +49,22 @@ def _fmt_s(seconds: float) -> str:
     return f"{seconds}s"
 
 
+@dataclass
+class _Item:
+    """One controller's count and clock."""
+
+    name: str
+    unit: str
+    total: int
+    t0: float
+    done: int = 0
+    last_log_t: float = 0.0
+    last_log_frac: float = 0.0
+    status: str | None = None
+
+
 class Progress:
-    """``with Progress(label, {controller: steps}) as p``: ``p.start(name)``, ``p.update(n)``; both no-ops when off."""
+    """``with Progress(label, {controller: steps}) as p``: ``p.start(name)``, ``p.update(n)``; all no-ops when off."""
 
     def __init__(self, label: str, steps: dict[str, int], enabled: bool = True, stream: TextIO | None = None,
                  min_steps: int = 2000, tty: bool | None = None, clock=time.monotonic):
@@ -52,14 +74,16 @@ class Progress:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else tty
         self.enabled = enabled and sum(self.steps.values()) >= min_steps
         self.clock = clock
-        self.name: str | None = None
-        self.unit = "steps"
-        self.done = 0
-        self.total = 0
-        self.t0 = 0.0
+        self.items: dict[str, _Item] = {}
+        """The controllers started and not finished, in starting order (the last is the present one)."""
         self._last_draw = 0.0
-        self._last_log_t = 0.0
-        self._last_log_frac = 0.0
+        self.poll = None
+        """Called first by ``update`` and ``status`` while workers run (their messages shown: ecocacc.jobs)."""
+
+    @property
+    def name(self) -> str | None:
+        """The controller started last and not finished (the one ``update`` counts without a name)."""
+        return next(reversed(self.items)) if self.items else None
 
     def __enter__(self) -> "Progress":
         if self.enabled:
@@ -69,107 +93,142 @@ class Progress:
     def __exit__(self, exc_type, exc, tb) -> None:
         if self in _ACTIVE:
             _ACTIVE.remove(self)
-        if self.enabled and self.name is not None and exc_type is None:
-            self._finish()
-        elif self.enabled and self.tty and self.name is not None:
+        if self.enabled and self.items and exc_type is None:
+            for name in list(self.items):
+                self.finish(name)
+        elif self.enabled and self.tty and self.items:
             self.stream.write("\n")
             self.stream.flush()
 
     # ------------------------------------------------------------------
-    def start(self, name: str, total: int | None = None, unit: str = "steps") -> None:
-        if self.enabled and self.name is not None:
-            self._finish()
-        self.name = name
-        self.unit = unit
-        self.total = int(total if total is not None else self.steps.get(name, 0))
-        self.done = 0
-        self.t0 = self._last_log_t = self._last_draw = self.clock()
-        self._last_log_frac = 0.0
+    def start(self, name: str, total: int | None = None, unit: str = "steps", concurrent: bool = False) -> None:
+        """Count ``name`` from now; without ``concurrent`` the controllers still running are finished first."""
+        if self.enabled and not concurrent:
+            for other in list(self.items):
+                self.finish(other)
+        now = self.clock()
+        self.items.pop(name, None)
+        self.items[name] = _Item(name, unit, int(total if total is not None else self.steps.get(name, 0)), now,
+                                 last_log_t=now)
+        self._last_draw = now
         if self.enabled and not self.tty:
-            self._log("started")
+            self._log(self.items[name], "started")
 
-    def update(self, n: int) -> None:
-        if not self.enabled or self.name is None:
+    def _item(self, name: str | None) -> _Item | None:
+        """The item ``name`` (the present one without a name, or when ``name`` has not been started)."""
+        if self.poll is not None:
+            self.poll()
+        if not self.enabled:
+            return None
+        return self.items.get(name) if name in self.items else self.items.get(self.name)
+
+    def update(self, n: int, name: str | None = None) -> None:
+        item = self._item(name)
+        if item is None:
             return
-        self.done = min(self.done + int(n), self.total) if self.total else self.done + int(n)
+        item.done = min(item.done + int(n), item.total) if item.total else item.done + int(n)
         now = self.clock()
         if self.tty:
             if now - self._last_draw >= REDRAW_S:
                 self._draw(now)
         else:
-            frac = self.done / self.total if self.total else 0.0
-            if self.total and self.done >= self.total:
+            frac = item.done / item.total if item.total else 0.0
+            if item.total and item.done >= item.total:
                 return  # the 'done' line follows
-            if now - self.t0 < LOG_AFTER_S:
+            if now - item.t0 < LOG_AFTER_S:
                 return
-            if frac - self._last_log_frac >= LOG_EVERY_FRACTION - 1e-12 or now - self._last_log_t >= LOG_EVERY_S:
-                self._log(None)
-                self._last_log_frac = frac
-                self._last_log_t = now
+            if frac - item.last_log_frac >= LOG_EVERY_FRACTION - 1e-12 or now - item.last_log_t >= LOG_EVERY_S:
+                self._log(item, None)
+                item.last_log_frac = frac
+                item.last_log_t = now
 
     __call__ = update
 
-    def set(self, done: int, total: int | None = None) -> None:
-        """Set the count of the present item directly (``done`` of ``total``)."""
+    def set(self, done: int, total: int | None = None, name: str | None = None) -> None:
+        """Set the count of the present item (or of ``name``) directly (``done`` of ``total``)."""
+        item = self._item(name)
+        if item is None:
+            return
         if total is not None:
-            self.total = int(total)
-        if self.enabled and self.name is not None:
-            self.update(int(done) - self.done)
+            item.total = int(total)
+        self.update(int(done) - item.done, name=item.name)
 
-    def status(self, text: str, force: bool = False) -> None:
-        """A status of the present item (e.g. solver iterations) without changing its count.
+    def status(self, text: str, force: bool = False, name: str | None = None) -> None:
+        """A status of the present item (or of ``name``: e.g. solver iterations) without changing its count.
 
         Terminal: the item's line shows ``text`` (redrawn at most every 0.2 s). Off a terminal:
         one log line at most every 30 s; ``force`` logs it anyway (first and last status)."""
-        if not self.enabled or self.name is None:
+        item = self._item(name)
+        if item is None:
             return
+        item.status = text
         now = self.clock()
         if self.tty:
             if force or now - self._last_draw >= REDRAW_S:
-                self.stream.write(f"\r{self.label}/{self.name}: {text} ({_fmt_s(now - self.t0)} elapsed)   ")
-                self.stream.flush()
-                self._last_draw = now
-        elif force or now - self._last_log_t >= LOG_EVERY_S:
-            self.stream.write(f"{self.label}/{self.name}: {text}\n")
+                self._draw(now)
+        elif force or now - item.last_log_t >= LOG_EVERY_S:
+            self.stream.write(f"{self.label}/{item.name}: {text}\n")
             self.stream.flush()
-            self._last_log_t = now
+            item.last_log_t = now
+
+    def finish(self, name: str) -> None:
+        """``name`` is done: its last line (a full bar on a terminal, ``done, N steps in T`` off it)."""
+        item = self.items.get(name)
+        if item is None:
+            return
+        if not self.enabled:
+            del self.items[name]
+            return
+        now = self.clock()
+        if self.tty:
+            item.done = item.total or item.done
+            item.status = None
+            others = [i for i in self.items.values() if i is not item]
+            self.stream.write(f"\r{self._segment(item, now, 24)}" + " " * self._pad(others, now) + "\n")
+            del self.items[name]
+            if self.items:
+                self._draw(now)
+        else:
+            count = f", {item.done} {item.unit}" if item.total != 1 else ""
+            self.stream.write(f"{self.label}/{item.name}: done{count} in {_fmt_s(now - item.t0)}\n")
+            del self.items[name]
+        self.stream.flush()
 
     # ------------------------------------------------------------------
-    def _eta(self, now: float) -> str:
-        if not self.done or not self.total:
+    def _eta(self, item: _Item, now: float) -> str:
+        if not item.done or not item.total:
             return "ETA --"
-        rate = (now - self.t0) / self.done
-        return f"ETA {_fmt_s(rate * (self.total - self.done))}"
+        rate = (now - item.t0) / item.done
+        return f"ETA {_fmt_s(rate * (item.total - item.done))}"
 
-    def _text(self, now: float) -> str:
-        pct = 100.0 * self.done / self.total if self.total else 0.0
-        return (f"{self.label}/{self.name}: {pct:3.0f}% ({self.done}/{self.total} {self.unit}), "
-                f"{_fmt_s(now - self.t0)} elapsed, {self._eta(now)}")
+    def _text(self, item: _Item, now: float) -> str:
+        pct = 100.0 * item.done / item.total if item.total else 0.0
+        return (f"{self.label}/{item.name}: {pct:3.0f}% ({item.done}/{item.total} {item.unit}), "
+                f"{_fmt_s(now - item.t0)} elapsed, {self._eta(item, now)}")
+
+    def _segment(self, item: _Item, now: float, width: int) -> str:
+        if item.status is not None:
+            return f"{self.label}/{item.name}: {item.status} ({_fmt_s(now - item.t0)} elapsed)"
+        frac = item.done / item.total if item.total else 0.0
+        bar = "#" * int(round(width * frac)) + "-" * (width - int(round(width * frac)))
+        return (f"{self.label}/{item.name} [{bar}] {100.0 * frac:3.0f}% {item.done}/{item.total} "
+                f"{_fmt_s(now - item.t0)} {self._eta(item, now)}")
+
+    def _line(self, items, now: float) -> str:
+        width = 24 if len(items) <= 1 else 12
+        return " | ".join(self._segment(i, now, width) for i in items)
+
+    def _pad(self, others, now: float) -> int:
+        """Spaces that blank what the line of every running controller showed beyond a shorter one."""
+        return 3 + (len(self._line(others, now)) + 3 if others else 0)
 
     def _draw(self, now: float) -> None:
-        width = 24
-        frac = self.done / self.total if self.total else 0.0
-        bar = "#" * int(round(width * frac)) + "-" * (width - int(round(width * frac)))
-        pct = 100.0 * frac
-        self.stream.write(f"\r{self.label}/{self.name} [{bar}] {pct:3.0f}% {self.done}/{self.total} "
-                          f"{_fmt_s(now - self.t0)} {self._eta(now)}   ")
+        self.stream.write(f"\r{self._line(list(self.items.values()), now)}   ")
         self.stream.flush()
         self._last_draw = now
 
-    def _log(self, what: str | None) -> None:
+    def _log(self, item: _Item, what: str | None) -> None:
         now = self.clock()
-        text = f"{self.label}/{self.name}: {what}" if what else self._text(now)
+        text = f"{self.label}/{item.name}: {what}" if what else self._text(item, now)
         self.stream.write(text + "\n")
         self.stream.flush()
-
-    def _finish(self) -> None:
-        now = self.clock()
-        if self.tty:
-            self.done = self.total or self.done
-            self._draw(now)
-            self.stream.write("\n")
-        else:
-            count = f", {self.done} {self.unit}" if self.total != 1 else ""
-            self.stream.write(f"{self.label}/{self.name}: done{count} in {_fmt_s(now - self.t0)}\n")
-        self.stream.flush()
-        self.name = None

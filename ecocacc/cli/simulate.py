@@ -35,14 +35,17 @@ def parse_only(only: str | None) -> list[str] | None:
 @click.option("--only", default=None, metavar="NAME[,NAME...]",
               help="Run only these controllers of the scenario (the baseline always runs).")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Run up to N controllers side by side in worker processes (the Eco-CACC's loop beside the "
+                   "optimum's NLP); same results. Default: the cores this process may use. 1: one after the other.")
 @click.option("--strict", is_flag=True,
               help="Exit with status 1 when a result is impossible or unsafe (collision, battery could not "
                    "deliver, envelope exceeded); the run folder is still written.")
 @overwrite_option
 @quiet_option
 @handle_errors
-def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool, strict: bool, overwrite: bool,
-             quiet: bool):
+def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool, jobs: int | None, strict: bool,
+             overwrite: bool, quiet: bool):
     """Run every controller of SCENARIO in closed loop behind its target.
 
     Writes summary.json, timeseries.parquet and plots/ into the run folder,
@@ -56,6 +59,7 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
       ecocacc simulate configs/udds.yaml --only eco
     """
     from ..background_plots import BackgroundPlotter, default_helpers
+    from ..jobs import available_cores
     from ..report import write_run
     from ..runner import run_scenario, selected_controllers
     from ..scenario import load_scenario
@@ -71,7 +75,7 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
         if not no_plots and common.IN_PROGRAM:
             plotter = stack.enter_context(BackgroundPlotter(helpers=default_helpers()))
         with Progress(sc.name, {n: sc.trace.steps for n in names}, enabled=not quiet) as bar:
-            result = run_scenario(sc, progress=bar.update, only=names, on_controller=bar.start)
+            result = run_scenario(sc, only=names, jobs=jobs or available_cores(), display=bar)
         write_run(result, out, plots=plotter.plot_run if plotter is not None else not no_plots, overwrite=overwrite)
     base = sc.baseline
     implausible = []

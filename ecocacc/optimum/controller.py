@@ -150,10 +150,10 @@ class OfflineOptimal:
         n = len(target_pos) - 1 - obs.k
         on_iteration = None
         if bar is not None:
-            bar.status(f"solving the whole-trace NLP ({n} intervals, {s.solver})", force=True)
+            bar.status(f"solving the whole-trace NLP ({n} intervals, {s.solver})", force=True, name=self.name)
 
             def on_iteration(it: int, infeasibility: float, phase: str) -> None:
-                bar.status(f"NLP {phase}: iteration {it}, infeasibility {infeasibility:.1e}")
+                bar.status(f"NLP {phase}: iteration {it}, infeasibility {infeasibility:.1e}", name=self.name)
 
         self.plan = solve_full_info(
             self.model, target_pos[obs.k:], self.trace.speed_mps[obs.k:],
@@ -164,7 +164,7 @@ class OfflineOptimal:
             on_iteration=on_iteration)
         if bar is not None:
             bar.status(f"NLP {self.plan.status}, {self.plan.iterations} iterations, "
-                       f"{self.plan.solve_time_s:.0f} s", force=True)
+                       f"{self.plan.solve_time_s:.0f} s", force=True, name=self.name)
         self._k0 = obs.k
         self._target_pos = target_pos
         if self.plan.success:
