@@ -288,7 +288,7 @@ def wait(workers: Iterable[Worker], on_message: Callable[[tuple], None] | None) 
             w = fds[fd]
             if fd == w.progress_fd:
                 w.read_progress(on_message or ignore)
-            elif w.read_result():
+            elif fd == w.result_fd and w.read_result():  # (not a pipe closed since the select)
                 w.read_progress(on_message or ignore)  # its last messages (written before its answer)
                 busy.discard(w)
     results: dict[str, Any] = {}

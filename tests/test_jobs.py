@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -257,3 +258,33 @@ def test_progress_of_controllers_side_by_side():
     drawn = tty.getvalue().split("\r")
     assert any(d.startswith("sc/eco [") and "| sc/optimal: NLP iteration 3" in d for d in drawn), drawn
     assert tty.getvalue().endswith("\n") and tty.getvalue().count("\n") == 2  # each bar finished on its line
+
+
+def test_answer_and_progress_pipes_closing_in_the_same_select(monkeypatch):
+    """The worker's two pipes both at their end in one select, the answer's listed first: the progress pipe,
+    closed while the answer's end is read, is not read again (the race of a loaded machine, forced here: the
+    progress pipe is shown ready only once the answer pipe is at its end)."""
+    import fcntl
+    import termios
+
+    real = jobs.select.select
+
+    def unread(fd: int) -> int:
+        return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+    def late_progress(r, w, x, timeout):
+        time.sleep(0.2)  # the worker has written what it will write
+        ready = real(r, w, x, 0)[0]
+        answer = r[0]
+        at_end = answer in ready and unread(answer) == 0
+        return [fd for fd in ready if fd == answer or at_end], [], []
+
+    monkeypatch.setattr(jobs.select, "select", late_progress)
+
+    def run_one(name, report):
+        report(50)
+        return np.arange(25_000.0)  # 200 kB: several reads of the answer pipe
+
+    w = jobs.Worker(["a"], run_one, progress=True)
+    got = jobs.wait([w], lambda m: None)
+    assert np.array_equal(got["a"], np.arange(25_000.0))
