@@ -42,12 +42,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PHASE_ORDER = ["imports", "load scenario", "build *", "optimum: baseline run", "closed loop *",
-               "optimum: NLP", "summaries (runner)", "evaluator", "writing", "plots", "plots: *"]
-SUB_ROWS = ("optimum:", "plots:")  # parts of the row above (or beside it): not added up
+               "optimum: NLP", "jobs: *", "summaries (runner)", "evaluator", "writing", "plots", "plots: *"]
+SUB_ROWS = ("optimum:", "plots:", "jobs:")  # parts of the row above (or beside it): not added up
+WORKER = " (worker)"  # a phase of a worker's lane (simulate --jobs): beside the main process's, not added up
 
 
 # ---------------------------------------------------------------- child: one timed simulate
-def _child(config: str, out: str, plots: bool) -> None:
+def _child(config: str, out: str, plots: bool, jobs: str) -> None:
     t_start, c_start = time.perf_counter(), time.process_time()
     phases: dict[str, list[float]] = {}
 
@@ -100,7 +101,13 @@ def _child(config: str, out: str, plots: bool) -> None:
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
     if plots:  # the main process's wait for the helpers (and whatever it draws itself if one fails)
-        plots_mod.BackgroundPlotter.plot_run = timed(lambda *a, **k: "plot_run", plots_mod.BackgroundPlotter.plot_run)
+        start_plots = plots_mod.BackgroundPlotter.start
+
+        def start(self, *a, **k):  # sending the figures' input, and the wait for them after the tables
+            finish = timed(lambda *a, **k: "plot_run", start_plots)(self, *a, **k)
+            return timed(lambda *a, **k: "plot_run", finish)
+
+        plots_mod.BackgroundPlotter.start = start
         wait_for_helpers = plots_mod.BackgroundPlotter._ask
 
         def ask(self, *a, **k):  # the helpers' own CPU (children CPU before and after: not a compiler's)
@@ -114,10 +121,35 @@ def _child(config: str, out: str, plots: bool) -> None:
 
         plots_mod.BackgroundPlotter._ask = ask
     report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
+    import ecocacc.jobs as jobs_mod  # simulate --jobs: the phases of a worker's lane come back with its answer
+
+    worker_init, worker_answer = jobs_mod.Worker.__init__, jobs_mod.Worker.answer
+
+    def init(self, names, run_one, *a, **k):
+        def run_one_timed(name, report):  # in the worker: its phases are its own copy of the dict
+            before = {n: list(v) for n, v in phases.items()}
+            c0 = time.process_time()
+            value = run_one(name, report)
+            delta = {n: [w - before.get(n, [0.0, 0.0])[0], c - before.get(n, [0.0, 0.0])[1]]
+                     for n, (w, c) in phases.items() if [w, c] != before.get(n)}
+            delta["worker process's CPU"] = [0.0, time.process_time() - c0]
+            return value, delta
+        worker_init(self, names, run_one_timed, *a, **k)
+
+    def answer(self):
+        got = worker_answer(self)
+        for name, (_, delta) in got.items():
+            for n, (w, c) in delta.items():
+                add(f"{n} (worker)" if not n.startswith("worker") else f"jobs: {n}", w, c)
+        return {name: value for name, (value, _) in got.items()}
+
+    jobs_mod.Worker.__init__, jobs_mod.Worker.answer = init, answer
+    jobs_mod.wait = timed(lambda *a, **k: "jobs: wait for the workers", jobs_mod.wait)
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
     cli.program_setup()  # as the ecocacc program (ecocacc.cli.run): helper processes, the collector's thresholds
-    args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"])
+    args = ["simulate", config, "-o", out, "--quiet"] + ([] if plots else ["--no-plots"]) + \
+        ([] if jobs == "default" else ["--jobs", jobs])
     t0 = time.perf_counter()
     try:
         cli.main(args, standalone_mode=False)
@@ -146,7 +178,7 @@ def _order(name: str) -> tuple[int, str]:
     return len(PHASE_ORDER), name
 
 
-def run_one(config: str, cache_env: str | None, plots: bool) -> dict:
+def run_one(config: str, cache_env: str | None, plots: bool, jobs: str = "default") -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     if cache_env is not None:
@@ -156,7 +188,7 @@ def run_one(config: str, cache_env: str | None, plots: bool) -> dict:
         load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
         r0 = os.times()
-        p = subprocess.run([sys.executable, __file__, "--child", config, out, "1" if plots else "0"],
+        p = subprocess.run([sys.executable, __file__, "--child", config, out, "1" if plots else "0", jobs],
                            env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         r1 = os.times()
@@ -177,6 +209,9 @@ def main() -> None:
     ap.add_argument("configs", nargs="*", default=["configs/highway1.yaml"])
     ap.add_argument("--cache", default="cold,warm", help="cold, warm and/or user (comma-separated, in order)")
     ap.add_argument("--no-plots", action="store_true", help="simulate --no-plots")
+    ap.add_argument("--jobs", default="default",
+                    help="simulate --jobs for each run, comma-separated to alternate them (e.g. 1,2: every "
+                         "config and cache state run once with each, in that order); default: simulate's own")
     args = ap.parse_args()
     states = [s.strip() for s in args.cache.split(",") if s.strip()]
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} (cores {os.cpu_count()}); "
@@ -184,25 +219,28 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory(prefix="ecocacc-bench-cache-") as cache:
         for cfg in args.configs:
-            for state in states:
+            for state, jobs in ((st, j) for st in states for j in args.jobs.split(",")):
                 env = None if state == "user" else cache if state in ("cold", "warm") else None
                 if state == "cold":  # empty the shared temporary cache: this run builds everything
                     for f in Path(cache).iterdir():
                         f.unlink()
-                d = run_one(cfg, env, not args.no_plots)
+                d = run_one(cfg, env, not args.no_plots, jobs.strip())
                 results.append((cfg, state, d))
                 builds = sum("compiling" in ln for ln in d["stderr"].splitlines())
-                print(f"\n{Path(cfg).stem}, code cache {state} ({builds} builds): whole process {d['wall_s']:.2f} s "
+                print(f"\n{Path(cfg).stem}, code cache {state}, --jobs {jobs} ({builds} builds): whole process {d['wall_s']:.2f} s "
                       f"wall, {d['cpu_s']:.2f} s CPU; load average {d['load'][0]:.2f} -> {d['load'][1]:.2f}")
                 print(f"  {'phase':28s} {'wall s':>8s} {'CPU s':>8s}")
                 for name in sorted(d["phases"], key=_order):
                     w, c = d["phases"][name]
-                    indent = "    " if name.startswith(SUB_ROWS) else "  "
+                    indent = "    " if name.startswith(SUB_ROWS) or name.endswith(WORKER) else "  "
                     print(f"{indent}{name:{30 - len(indent)}s} {w:8.2f} {c:8.2f}")
                 inside = d["total_in_process"]
-                accounted = sum(w for n, (w, _) in d["phases"].items() if not n.startswith(SUB_ROWS))
-                cpu_acc = sum(c for n, (_, c) in d["phases"].items() if not n.startswith(SUB_ROWS))
-                helpers_cpu = d["phases"].get("plots: helper processes' CPU", [0.0, 0.0])[1]
+                added = [n for n in d["phases"] if not n.startswith(SUB_ROWS) and not n.endswith(WORKER)]
+                accounted = sum(d["phases"][n][0] for n in added) + d["phases"].get("jobs: wait for the workers",
+                                                                                    [0.0, 0.0])[0]
+                cpu_acc = sum(d["phases"][n][1] for n in added)
+                helpers_cpu = (d["phases"].get("plots: helper processes' CPU", [0.0, 0.0])[1]
+                               + d["phases"].get("jobs: worker process's CPU", [0.0, 0.0])[1])
                 print(f"  {'rest of the command':28s} {inside[0] - accounted:8.2f} {inside[1] - cpu_acc:8.2f}")
                 print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} "
                       f"{d['cpu_s'] - inside[1] - helpers_cpu:8.2f}")
@@ -213,7 +251,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 5 and sys.argv[1] == "--child":
-        _child(sys.argv[2], sys.argv[3], sys.argv[4] == "1")
+    if len(sys.argv) == 6 and sys.argv[1] == "--child":
+        _child(sys.argv[2], sys.argv[3], sys.argv[4] == "1", sys.argv[5])
     else:
         main()

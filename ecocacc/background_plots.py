@@ -27,7 +27,7 @@ import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Callable
 
 # what the plot functions of ecocacc.plots read
 _TRAJ_COLUMNS = ("t_s", "target_speed_mps", "ego_speed_mps", "gap_m", "solve_time_s")
@@ -132,12 +132,20 @@ class BackgroundPlotter:
 
     def plot_run(self, result, folder: Path) -> list[Path]:
         """The figures of ``result`` in ``folder`` (:func:`ecocacc.plots.plot_run`), drawn by the helpers if they can."""
+        return self.start(result, folder)()
+
+    def start(self, result, folder: Path) -> Callable[[], list[Path]]:
+        """Send the helpers their figures now; the function returned waits for them (:meth:`plot_run` in two halves).
+
+        :func:`ecocacc.report.write_run` writes the run's tables in between, while the helpers draw
+        (highway1: the tables' ~0.2 s taken off the wait for the figures)."""
         import threading
 
         folder = Path(folder)
         names = run_figures(result)
         procs, self.procs = self.procs, []
         answers: list[list[Path] | None] = [None] * len(procs)
+        threads = []
         if procs:
             groups = share_out(names, len(procs))
             data = plot_input(result)
@@ -149,16 +157,20 @@ class BackgroundPlotter:
             threads = [threading.Thread(target=ask, args=(i,), daemon=True) for i in range(len(procs))]
             for t in threads:
                 t.start()
+
+        def finish() -> list[Path]:
             for t in threads:
                 t.join()
-        drawn = {p.name: p for a in answers if a for p in a}
-        self.drawn_by_helpers = [n for n in names if n in drawn]
-        missing = [n for n in names if n not in drawn]
-        if missing:
-            from .plots import plot_run
+            drawn = {p.name: p for a in answers if a for p in a}
+            self.drawn_by_helpers = [n for n in names if n in drawn]
+            missing = [n for n in names if n not in drawn]
+            if missing:
+                from .plots import plot_run
 
-            drawn.update({p.name: p for p in plot_run(result, folder, only=missing)})
-        return [drawn[n] for n in names]
+                drawn.update({p.name: p for p in plot_run(result, folder, only=missing)})
+            return [drawn[n] for n in names]
+
+        return finish
 
     def _ask(self, proc: subprocess.Popen, payload: bytes, names: list[str]) -> list[Path] | None:
         try:

@@ -12,7 +12,7 @@ import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import pandas as pd
 
@@ -89,21 +89,27 @@ def timeseries_frame(result: RunResult) -> pd.DataFrame:
     return pd.concat([t.to_pandas() for t in result.trajectories.values()], ignore_index=True)
 
 
-def write_run(result: RunResult, out: Path, plots: bool | Callable[[RunResult, Path], object] = True,
+def write_run(result: RunResult, out: Path, plots: bool | Callable[[RunResult, Path], object] | Any = True,
               overwrite: bool = False) -> Path:
     """Write summary.json, timeseries.parquet, the evaluator's tables, a copy of the scenario and plots.
 
     ``out`` must be new or empty, or a previous simulate run folder with ``overwrite``. ``plots``:
     True draws the figures here (:func:`ecocacc.plots.plot_run`); a callable ``(result, folder)``
-    draws them instead (:class:`ecocacc.background_plots.BackgroundPlotter`'s ``plot_run``).
+    draws them instead (:class:`ecocacc.background_plots.BackgroundPlotter`'s ``plot_run``); an object
+    with ``start(result, folder)`` (a BackgroundPlotter) has them drawn while the tables are written
+    (``start`` returns the function that waits for them).
     """
     with atomic_dir(out, "simulate", overwrite) as tmp:
+        start = getattr(plots, "start", None)
+        finish = start(result, tmp / "plots") if start is not None else None
         timeseries_frame(result).to_parquet(tmp / "timeseries.parquet", index=False)
         for name, frame in result.frames.items():
             frame.to_parquet(tmp / f"{name}.parquet", index=False)
         write_json(tmp / "summary.json", result.summary())
         (tmp / "scenario.yaml").write_text(result.scenario.path.read_text())
-        if callable(plots):
+        if finish is not None:
+            finish()
+        elif callable(plots):
             plots(result, tmp / "plots")
         elif plots:
             from .plots import plot_run

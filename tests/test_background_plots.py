@@ -51,10 +51,12 @@ def test_the_program_draws_the_same_figures_as_the_command_in_process(scenario, 
         assert (tmp_path / "helper" / "plots" / name).read_bytes() == (tmp_path / "here" / "plots" / name).read_bytes()
 
 
-def test_two_helpers_draw_every_figure(scenario, tmp_path):
+@pytest.mark.parametrize("form", ["plot_run", "start"])
+def test_two_helpers_draw_every_figure(scenario, tmp_path, form):
+    """Called after the tables are written (plot_run), or started before them and waited for after (the plotter)."""
     result = run_scenario(load_scenario(scenario))
     with bp.BackgroundPlotter(helpers=2) as plotter:
-        write_run(result, tmp_path / "run", plots=plotter.plot_run)
+        write_run(result, tmp_path / "run", plots=plotter.plot_run if form == "plot_run" else plotter)
     assert plotter.drawn_by_helpers == bp.run_figures(result)
     assert all((tmp_path / "run" / "plots" / n).stat().st_size > 10_000 for n in bp.run_figures(result))
 
@@ -63,7 +65,7 @@ def test_a_failing_helper_leaves_the_figures_to_the_main_process(scenario, tmp_p
     monkeypatch.setattr(bp, "_SERVE", "import sys; sys.stdin.buffer.read(); sys.exit(1)  # {root}")
     result = run_scenario(load_scenario(scenario))
     with bp.BackgroundPlotter(helpers=2) as plotter:
-        write_run(result, tmp_path / "run", plots=plotter.plot_run)
+        write_run(result, tmp_path / "run", plots=plotter)
     assert plotter.drawn_by_helpers == []
     assert sorted(p.name for p in (tmp_path / "run" / "plots").iterdir()) == sorted(bp.run_figures(result))
 

@@ -76,7 +76,7 @@ def simulate(scenario: Path, out: Path | None, only: str | None, no_plots: bool,
             plotter = stack.enter_context(BackgroundPlotter(helpers=default_helpers()))
         with Progress(sc.name, {n: sc.trace.steps for n in names}, enabled=not quiet) as bar:
             result = run_scenario(sc, only=names, jobs=jobs or available_cores(), display=bar)
-        write_run(result, out, plots=plotter.plot_run if plotter is not None else not no_plots, overwrite=overwrite)
+        write_run(result, out, plots=plotter if plotter is not None else not no_plots, overwrite=overwrite)
     base = sc.baseline
     implausible = []
     for name, s in result.summaries.items():
