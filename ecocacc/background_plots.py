@@ -4,7 +4,9 @@ The ``ecocacc simulate`` program starts a :class:`BackgroundPlotter` before it s
 fresh Python process (``sys.executable``; two on a machine of two cores or more,
 :func:`default_helpers`) imports :mod:`ecocacc.plots` (matplotlib: ~0.4 s of CPU that a run
 would otherwise wait for) while the closed loops run on the main process, then waits. When
-the run is written, :meth:`BackgroundPlotter.plot_run` sends each what the figures show
+the run is written, :meth:`BackgroundPlotter.start` (called by :func:`ecocacc.report.write_run` before
+it writes the tables, waited for after them; :meth:`BackgroundPlotter.plot_run` does both at once)
+sends each what the figures show
 (:func:`plot_input`: the columns, plans and evaluator steps the plot functions read, pickled
 through a pipe) and its share of the figure names; each draws its figures with the same code
 (:func:`ecocacc.plots.plot_run`) into the run's temporary folder, and the main process waits
