@@ -98,6 +98,7 @@ def _child(config: str, out: str, plots: bool, jobs: str) -> None:
     metrics.model_energy_J = timed(lambda *a, **k: "summaries (runner)", metrics.model_energy_J)
     runner.simulate = timed(lambda ctrl, *a, **k: f"closed loop {ctrl.name}", runner.simulate)
     runner.evaluate_trajectories = timed(lambda *a, **k: "evaluator", runner.evaluate_trajectories)
+    runner.prepare_evaluator = timed(lambda *a, **k: "evaluator", runner.prepare_evaluator)  # its imports (--jobs)
     opt_ctrl.baseline_run = timed(lambda *a, **k: "optimum: baseline run", opt_ctrl.baseline_run)
     opt_nlp.solve_full_info = timed(lambda *a, **k: "optimum: NLP", opt_nlp.solve_full_info)
     if plots:  # the main process's wait for the helpers (and whatever it draws itself if one fails)

@@ -161,6 +161,13 @@ class Evaluation:
     messages: Mapping[str, tuple[str, ...]]
 
 
+def prepare() -> None:
+    """Import what :func:`evaluate` needs and imports on first use (the motor map's scipy interpolator:
+    ~0.4 s of CPU on a quiet machine, most of highway1's evaluator phase), so that a process with nothing
+    else to do (waiting for the workers of ``simulate --jobs``: :func:`ecocacc.runner.run_scenario`) pays it."""
+    from scipy.interpolate import RegularGridInterpolator  # noqa: F401 - ecocacc.qss.motor's, imported early
+
+
 def evaluate(trajectories: Mapping[str, Trajectory], baseline: str | None,
              qss_params: QSSParams | None = None) -> Evaluation:
     """Evaluate every trajectory (pure: nothing passed in is changed); savings against ``baseline``."""

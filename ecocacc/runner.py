@@ -12,6 +12,7 @@ from . import interrupt
 from .errors import InputError
 from .closedloop import Trajectory, simulate
 from .evaluation import evaluate as evaluate_trajectories
+from .evaluation import prepare as prepare_evaluator
 from .forecast import make_forecast, unimpaired
 from .metrics import kinematic_summary
 from .optimum.controller import recorded_baseline
@@ -128,7 +129,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
 
     if display is not None:
         progress, on_controller = display.update, display.start
-    done = _run_lanes(controllers, scenario, run_one, jobs, display)
+    done = _run_lanes(controllers, scenario, run_one, jobs, display, prepare_evaluator if evaluate else None)
     if done is None:  # one lane: here, one after the other
         done = {}
         for name in controllers:
@@ -166,9 +167,12 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
                      MappingProxyType(frames), MappingProxyType(dict(energies)))
 
 
-def _run_lanes(controllers: dict, scenario: Scenario, run_one, jobs: int, display) -> dict | None:
+def _run_lanes(controllers: dict, scenario: Scenario, run_one, jobs: int, display,
+               while_waiting: Callable[[], None] | None = None) -> dict | None:
     """The controllers run in :func:`ecocacc.jobs.lanes`, the first here, the others in forked workers;
-    None when there is one lane (or the process cannot fork: other threads run)."""
+    None when there is one lane (or the process cannot fork: other threads run). ``while_waiting`` is
+    called once this process's lane is done, before it waits for the workers (the evaluator's imports:
+    a core otherwise idle while the workers run on; just before the evaluator needs them otherwise)."""
     from . import jobs as job_lanes
 
     groups = job_lanes.lanes({n: scenario.controllers[n].type for n in controllers}, jobs)
@@ -213,6 +217,8 @@ def _run_lanes(controllers: dict, scenario: Scenario, run_one, jobs: int, displa
                                  if display is not None else None)
             if display is not None:
                 display.finish(name)
+        if while_waiting is not None:
+            while_waiting()
         if display is not None:
             display.poll = None
         done.update(job_lanes.wait(workers, show if display is not None else None))
