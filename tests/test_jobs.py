@@ -288,3 +288,17 @@ def test_answer_and_progress_pipes_closing_in_the_same_select(monkeypatch):
     w = jobs.Worker(["a"], run_one, progress=True)
     got = jobs.wait([w], lambda m: None)
     assert np.array_equal(got["a"], np.arange(25_000.0))
+
+
+def test_a_sweep_worker_runs_its_scenario_in_one_job(tmp_path, monkeypatch):
+    """No forks inside a sweep's worker (`ecocacc sweep` already runs one scenario per core): run_scenario's
+    default is one job."""
+    from ecocacc.study import execute_run
+
+    def no_fork(self, *a, **k):
+        raise AssertionError("a sweep's run forked a worker")
+
+    monkeypatch.setattr(jobs.Worker, "__init__", no_fork)
+    s = _setup(tmp_path)
+    res = execute_run("r1", str(s), str(tmp_path / "study"), plots=False)
+    assert res["status"] == "ok", res
