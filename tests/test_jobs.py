@@ -8,7 +8,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import signal
 import struct
 import subprocess
@@ -24,19 +23,12 @@ from click.testing import CliRunner
 from ecocacc import jobs
 from ecocacc.cli import main
 
-from .paths import TRACES
+from .test_cli_simulate import GOOD
+from .test_cli_simulate import _setup as setup_scenario
+from .paths import trace_csv
+from .test_safety import MPC_SCENARIO, stopped_by_signal
 
-SHORT = """\
-name: par
-target:
-  trace: trace.csv
-  window_s: [300, 340]
-  initial_gap_m: 12
-vehicle: thesis
-ts_s: 0.1
-baseline: acc
-controllers:
-  acc: {type: fixed-gap, gap_m: 12}
+SHORT = GOOD.replace("  initial_gap_m: 12", "  window_s: [300, 340]\n  initial_gap_m: 12") + """\
   eco: {type: eco-cacc, horizon_s: 5}
   idm: {type: idm}
   optimal: {type: offline-optimal}
@@ -44,9 +36,7 @@ controllers:
 
 
 def _setup(tmp_path, text=SHORT):
-    (tmp_path / "s.yaml").write_text(text)
-    shutil.copy(TRACES / "hwfet.csv", tmp_path / "trace.csv")
-    return tmp_path / "s.yaml"
+    return setup_scenario(tmp_path, text)
 
 
 def _timing(key: str) -> bool:
@@ -163,17 +153,7 @@ def test_worker_crash_is_one_line_error_not_a_hang(tmp_path, monkeypatch):
     assert not (tmp_path / "o").exists()
 
 
-TWO_HEAVY = """\
-name: intr
-target:
-  trace: trace.csv
-  initial_gap_m: 12
-baseline: acc
-controllers:
-  acc: {type: fixed-gap, gap_m: 12}
-  eco: {type: eco-cacc, horizon_s: 10}
-  optimal: {type: offline-optimal}
-"""
+TWO_HEAVY = MPC_SCENARIO + "  optimal: {type: offline-optimal}\n"
 
 
 def _processes_naming(text: str) -> list[int]:
@@ -188,16 +168,19 @@ def _processes_naming(text: str) -> list[int]:
     return pids
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_stops_a_parallel_run_with_130_nothing_written_no_worker_left(tmp_path, sig):
+@pytest.mark.parametrize("sig, group", [(signal.SIGINT, False), (signal.SIGTERM, False), (signal.SIGINT, True)],
+                         ids=["SIGINT", "SIGTERM", "ctrl-c"])
+def test_signal_stops_a_parallel_run_with_130_nothing_written_no_worker_left(tmp_path, sig, group):
+    """To the main process only (it ends its worker), or to the whole process group as Ctrl-C in a terminal."""
     t = np.arange(0, 600.1, 1.0)
     v = 15 + 5 * np.sin(t / 15)
-    (tmp_path / "trace.csv").write_text("t_s,speed_mps\n" + "".join(f"{a},{b}\n" for a, b in zip(t, v)))
+    (tmp_path / "trace.csv").write_text(trace_csv(t, v))
     (tmp_path / "s.yaml").write_text(TWO_HEAVY)
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "ecocacc", "simulate", "s.yaml", "-o", str(out), "--jobs", "2"],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
     lines = []
     while True:  # both running: the main process's eco and the worker's optimum
         line = proc.stderr.readline()
@@ -210,15 +193,7 @@ def test_signal_stops_a_parallel_run_with_130_nothing_written_no_worker_left(tmp
     assert any(ln.startswith("intr/optimal: solving") for ln in lines), "".join(lines)
     assert len(_processes_naming(str(out))) == 2  # the command and its worker
     time.sleep(2.0)
-    proc.send_signal(sig)  # to the main process only (Ctrl-C in a terminal signals the worker too)
-    try:
-        _, err = proc.communicate(timeout=60)  # a hang guard; it stops within a second or two
-    finally:
-        proc.kill()
-    assert proc.returncode == 130, err
-    assert "Interrupted" in err and "Traceback" not in err
-    assert not out.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
+    stopped_by_signal(proc, sig, out, tmp_path, group=group)
     assert _processes_naming(str(out)) == []  # the worker ended with it
 
 

@@ -424,7 +424,16 @@ def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
             break
     assert any(ln.startswith("intr/eco:") for ln in lines), "".join(lines)
     time.sleep(3.0)
-    proc.send_signal(sig)
+    stopped_by_signal(proc, sig, out, tmp_path)
+
+
+def stopped_by_signal(proc, sig, out, folder, group: bool = False) -> None:
+    """Send ``sig`` to the running command ``proc`` (``group``: to its process group, as Ctrl-C in a terminal
+    does; it must lead its own session): it exits 130 within a minute, says so, writes nothing."""
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     try:
         _, err = proc.communicate(timeout=60)  # a hang guard; it stops within a second or two
     finally:
@@ -432,7 +441,7 @@ def test_signal_stops_an_mpc_run_with_130_and_nothing_written(tmp_path, sig):
     assert proc.returncode == 130, err
     assert "Interrupted" in err and "Traceback" not in err
     assert not out.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.yaml", "trace.csv"]
+    assert sorted(p.name for p in folder.iterdir()) == ["s.yaml", "trace.csv"]
 
 
 # ---------------------------------------------------------------------------------------------
