@@ -85,7 +85,11 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
 
 def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     """150 steps of highway 1 (evaluator power model, N = 100): the C step and CasADi's graph give the same
-    trajectory (energy to 1e-5 relative, speeds to 5 mm/s: HPIPM mostly stops at its iteration limit, where a 1e-9 difference of the QP data moves its iterate a little) and the same counters."""
+    trajectory (energy to 5e-5 relative, speeds to 5 mm/s: HPIPM mostly stops at its iteration limit, where a 1e-9
+    difference of the QP data moves its iterate a little, ~2e-7 scaled; the three steps the line search shortens
+    (rti.py LINESEARCH_NOTE, at 0.9-1.1 s) leave the iterate off the QP's solution and the next steps carry that
+    difference further: 1.9e-5 in energy, 1.5 mm/s in speed, against 1.5e-7 and 0.05 mm/s with every step taken
+    in full) and the same counters."""
     from ecocacc.closedloop import simulate
     from ecocacc.forecast import make_forecast
     from ecocacc.metrics import kinematic_summary
@@ -120,7 +124,7 @@ def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):
     c_counts, casadi_counts = dict(out["1"][1]), dict(out["0"][1])
     assert c_counts.pop("rti_unshifted_steps") <= 20 and casadi_counts.pop("rti_unshifted_steps") <= 20
     assert c_counts == casadi_counts
-    assert out["1"][0] == pytest.approx(out["0"][0], rel=1e-5)
+    assert out["1"][0] == pytest.approx(out["0"][0], rel=5e-5)
     np.testing.assert_allclose(out["1"][2], out["0"][2], atol=5e-3)
 
 

@@ -111,6 +111,7 @@ class EcoCACC:
         self._rti_failed_from = None
         if self.rti is not None:
             self.rti.initialised = False
+            self.rti.ls_stats[:] = 0
         self.safe.reset()
         self.monitor.reset()
 
@@ -245,6 +246,7 @@ class EcoCACC:
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
             self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
+        rti.globalise()
         dt = time.perf_counter() - t_solve
         rti.accept()
         self.rti_steps += 1
@@ -327,7 +329,8 @@ class EcoCACC:
             return {}
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
                 "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
-                "rti_second_iterations": int(self.rti_second_iterations)}
+                "rti_second_iterations": int(self.rti_second_iterations),
+                "rti_shortened_steps": int(self.rti.ls_stats[0])}
 
 
 class _RtiPlan(Mapping):

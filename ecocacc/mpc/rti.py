@@ -147,6 +147,15 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # largest |Δv| 2.04 / 1.68 m/s; of the IPM's 907 shifted QPs 356 failed (to HPIPM) and 401 had a step above
 # accept_stat. Not within a spread: the same in all three. So the IPM's steps are not HPIPM's where highway2's QPs are
 # convex only through their active rows, and it stays an option until they are.
+# the globalised step (LINESEARCH_NOTE)
+LINESEARCH = True
+LINESEARCH_ALPHAS = (1.0, 0.5, 0.25, 0.125)   # step sizes tried, largest first
+LINESEARCH_ARMIJO = 1e-4                      # sufficient decrease: merit(α) ≤ merit(0) + η·α·(its slope)
+LINESEARCH_NU_FACTOR = 1.1                    # penalty weight of each row: factor·|its QP multiplier| + min
+LINESEARCH_NU_MIN = 1e-3
+LINESEARCH_MIN_STEP = 0.05                    # only steps with a larger |Δw|∞ (scaled) are searched
+LINESEARCH_NONDESCENT_DECREASE = False        # not a descent direction: search for a simple decrease (else full step)
+LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease: the shortest (else the full step)
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
@@ -298,6 +307,13 @@ class RtiOcp:
                          ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"])
         ev = ca.Function("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
                          [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"])
+        # the exact-penalty merit of the globalised step (LINESEARCH_NOTE): the stage's cost, its rows' violations
+        # weighted per row by nu (the dynamics rows are equalities, lb = ub = 0) and the cost's slope along dz
+        nu_w = SX.sym("nu", self.ngs)
+        dz = SX.sym("dz", self.nst)
+        merit = ca.Function("ecocacc_rti_stage_merit", [x, u, x1, p, gn, nu_w, dz],
+                            [cost, ca.dot(nu_w, ca.fmax(lb - rows, 0) + ca.fmax(rows - ub, 0)), ca.dot(gradz, dz)],
+                            ["x", "u", "x1", "p", "gn", "nu", "dz"], ["cost", "pen", "slope"])
         xN = SX.sym("xN", nx)
         pN = SX.sym("pN", 3)
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
@@ -306,7 +322,7 @@ class RtiOcp:
         HN = ca.vec(ca.densify(_modified_ldl(HN) if hessian == "ldl" else HN))
         term = ca.Function("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
                            ["h", "grad", "cost"])
-        return qp, ev, term
+        return qp, ev, term, merit
 
     def _shift_function(self) -> ca.Function:
         """One backward step of the curvature shift (SHIFT_NOTE), stage k from E_{k+1}.
@@ -339,6 +355,45 @@ class RtiOcp:
         return ca.Function("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
                            ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"])
 
+    def _merit_function(self, merit_stage: ca.Function, term: ca.Function, compile_code: bool):
+        """The merit of the globalised step (LINESEARCH_NOTE) along a step, one compiled call with zero-copy
+        buffers: in (w0, dw, nu, p, α pair), out the cost and the weighted violation at w0 + α·dw for both α, and
+        the cost's slope ∇f(w0 + α₁·dw)·dw. Returns (buffer's evaluator, alphas, cost, pen, slope arrays)."""
+        N, nx, nst, ngs = self.N, self.nx, self.nst, self.ngs
+        MX = ca.MX
+        W0, D, NU, PAR = MX.sym("w0", self.nz), MX.sym("dw", self.nz), MX.sym("nu", self.ng), MX.sym("p", 2 * N + 2)
+        A = MX.sym("alpha", 2)
+        G, VT = PAR[:N + 1], PAR[N + 1:]
+        P = ca.vertcat(G[:N].T, VT[:N].T, VT[1:].T)
+        pN = ca.vertcat(G[N], VT[N], VT[N])
+        smap = merit_stage.map(N, "serial")
+        NUs = ca.reshape(NU, ngs, N)
+        Dz = ca.reshape(D[:N * nst], nst, N)
+        costs, pens, slope = [], [], None
+        for i in range(2):
+            w = W0 + A[i] * D
+            Z = ca.reshape(w[:N * nst], nst, N)
+            X1 = ca.horzcat(Z[:nx, 1:], w[N * nst:])
+            c, pen, sl = smap(Z[:nx, :], Z[nx:, :], X1, P, G[1:].T, NUs, Dz)
+            _, gN, cN = term(w[N * nst:], pN)
+            costs.append(ca.sum2(c) + cN)
+            pens.append(ca.sum2(pen))
+            if slope is None:
+                slope = ca.sum2(sl) + ca.dot(gN, D[N * nst:])
+        fun = ca.Function("ecocacc_rti_merit", [W0, D, NU, PAR, A], [ca.vertcat(*costs), ca.vertcat(*pens), slope],
+                          ["w0", "dw", "nu", "p", "alpha"], ["cost", "pen", "slope"])
+        if compile_code:
+            fun = compiled(fun, "the Eco-CACC RTI stage functions")
+        buf, ev = fun.buffer()
+        self._ls_w0, self._ls_d, self._ls_nu = np.zeros(self.nz), np.zeros(self.nz), np.zeros(self.ng)
+        out = (np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(1))   # alphas, cost, pen, slope
+        for i, a in enumerate((self._ls_w0, self._ls_d, self._ls_nu, self._p, out[0])):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(out[1:]):
+            buf.set_res(i, memoryview(a))
+        self._ls_buf = buf   # keeps the buffer (and so the arrays' views) alive
+        return (ev,) + out
+
     def _build(self, compile_code: bool) -> None:
         m, N, nx, nst, ngs = self.model, self.N, self.nx, self.nst, self.ngs
         self.xs = np.asarray(m.x_scale, dtype=float)
@@ -351,8 +406,8 @@ class RtiOcp:
             hs[i] = max(fin) if fin else 1.0
         # the model's own row scale when it has one (then the multipliers match the IPOPT OCP's)
         self.h_scale = np.atleast_1d(np.asarray(getattr(m, "h_scale", hs), dtype=float)) if self.nh else hs
-        stage, stage_kkt, term = self._stage_functions(STAGE_HESSIAN)
-        stage_c, _, term_c = self._stage_functions("ldl", "_ldl")
+        stage, stage_kkt, term, merit_stage = self._stage_functions(STAGE_HESSIAN)
+        stage_c, _, term_c, _ = self._stage_functions("ldl", "_ldl")
         # the shift needs the input block of M positive definite; with one input (the evaluator power
         # model's wheel force, curvature from the battery power) it is; the two-input models have a
         # friction brake with no curvature at all, and HPIPM's robust mode on the exact blocks serves them
@@ -490,6 +545,9 @@ class RtiOcp:
         self.direct = False
         self.step_extra = np.zeros(2)   # C step: [new iterate finite (1/0), its largest slack]
         self._accepted_slack = None
+        self._merit = self._merit_function(merit_stage, raw["term"], compile_code)
+        self.linesearch = LINESEARCH
+        self.ls_stats = np.zeros(4, dtype=np.int64)   # globalised steps: shortened, not a descent direction, none found, searched
         if compile_code and QP_INTERFACE == "direct":
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
             lbw_c[:nx] = ubw_c[:nx] = 0.0          # x0 = [v0, 0]: set in the C step
@@ -703,6 +761,56 @@ class RtiOcp:
         definite (modified LDL): a convex QP whatever the exact Hessian was, a shorter step."""
         self._eval_c()
         return self.info
+
+    def globalise(self) -> float:
+        """Shorten the last step (``w_out``/``lam_out`` from ``_w_in``/``_lam_in``) by a backtracking line search
+        on the exact-penalty merit (LINESEARCH_NOTE); returns the step size taken (1: the full step)."""
+        if not self.linesearch or not self.info[2] > LINESEARCH_MIN_STEP:
+            return 1.0
+        ev, alphas, cost, pen, slope = self._merit
+        nx = self.nx
+        w0, d, nu = self._ls_w0, self._ls_d, self._ls_nu
+        np.copyto(w0, self._w_in)
+        w0[:nx] = self.w_out[:nx]          # the initial state is the measurement's in every trial point
+        np.subtract(self.w_out, w0, out=d)
+        np.abs(self.lam_out, out=nu)
+        nu *= LINESEARCH_NU_FACTOR
+        nu += LINESEARCH_NU_MIN
+        alphas[0], alphas[1] = 0.0, LINESEARCH_ALPHAS[0]
+        ev()
+        phi0 = cost[0] + pen[0]
+        dphi = slope[0] - pen[0]           # directional derivative of the merit along the QP's step
+        self.ls_stats[3] += 1
+        if not dphi < 0.0:                 # not a descent direction (indefinite QP)
+            self.ls_stats[1] += 1
+            if not LINESEARCH_NONDESCENT_DECREASE:
+                return 1.0                 # the full step, as without the search
+            dphi = 0.0                     # the first step size that decreases the merit at all
+        trials = list(LINESEARCH_ALPHAS)
+        alpha, phi = trials.pop(0), [cost[1] + pen[1]]
+        while phi[0] > phi0 + LINESEARCH_ARMIJO * alpha * dphi:
+            phi.pop(0)
+            if not trials:
+                alpha = None
+                break
+            if not phi:                    # the next two step sizes in one call
+                alphas[0] = trials[0]
+                alphas[1] = trials[1] if len(trials) > 1 else trials[0]
+                ev()
+                phi = [cost[0] + pen[0], cost[1] + pen[1]]
+            alpha = trials.pop(0)
+        if alpha is None:
+            self.ls_stats[2] += 1
+            alpha = LINESEARCH_ALPHAS[-1] if LINESEARCH_NONE_SHORTEST else 1.0
+        if alpha < 1.0:
+            self.ls_stats[0] += 1
+            w_out, lam_out = self.w_out, self.lam_out
+            w_out[nx:] = w0[nx:] + alpha * d[nx:]
+            lam_out -= self._lam_in
+            lam_out *= alpha
+            lam_out += self._lam_in
+            self.step_extra[1] = float(self._stages(w_out)[:, self.nx + self.nu:].max())
+        return alpha
 
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""

@@ -1,0 +1,96 @@
+"""The RTI's globalised step (rti.py LINESEARCH_NOTE): the exact-penalty merit and the backtracking on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecocacc.mpc.spec import EcoCACCSpec
+from ecocacc.params import preset
+
+ca = pytest.importorskip("casadi")
+from ecocacc.controller_model import build_controller_model  # noqa: E402
+from ecocacc.mpc import rti as rti_module  # noqa: E402
+from ecocacc.mpc.controller import EcoCACC  # noqa: E402
+
+TS = 0.1
+THESIS = preset("thesis")
+
+
+def _ramp(n, v0, a, gap):
+    t = np.arange(n + 1) * TS
+    return gap + v0 * t + 0.5 * a * t * t, v0 + a * t
+
+
+@pytest.fixture(scope="module")
+def stepped():
+    """An RTI with the evaluator model after one step from a perturbed IPOPT optimum (a decelerating target
+    1 m beyond dmin): its starting point, new iterate and data."""
+    spec = EcoCACCSpec(horizon_s=5.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    g, vt = _ramp(n, 25.0, -0.2, 3.0)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    ctrl._load_rti(exact)
+    rti.w[rti.iu[:, 0]] *= 1.1
+    rti.step(25.0, g, vt)
+    return rti, g, vt
+
+
+def test_merit_is_the_step_cost_and_its_slope(stepped):
+    """The merit's cost at α = 0 and 1 is the stage and terminal cost at the start and at the new iterate (the
+    C step's own figure), its penalty with unit weights the sum of the rows' violations (≥ the largest, which
+    the KKT check reports), and the slope the cost's derivative along the step (central difference)."""
+    rti, g, vt = stepped
+    ev, alphas, cost, pen, slope = rti._merit
+    w_new = rti.w_out.copy()
+    np.copyto(rti._ls_w0, rti._w_in)
+    np.subtract(w_new, rti._ls_w0, out=rti._ls_d)
+    rti._ls_nu[:] = 1.0
+    alphas[:] = (0.0, 1.0)
+    ev()
+    assert np.abs(rti._ls_d).max() > 1e-2                  # a real step
+    assert cost[1] == pytest.approx(rti.info[3], rel=1e-12)
+    assert pen[1] >= rti.info[0] * (1 - 1e-12) and pen[1] <= rti.ng * rti.info[0] + 1e-15
+    assert pen[0] > 1e-3 > pen[1]                           # the start violates the rows of the new x0
+    c0, s0 = cost[0], slope[0]
+    h = 1e-6
+    alphas[:] = (-h, h)
+    ev()
+    assert s0 == pytest.approx((cost[1] - cost[0]) / (2 * h), rel=1e-5)
+    assert c0 == pytest.approx(0.5 * (cost[0] + cost[1]), rel=1e-9)
+
+
+def test_backtracking_takes_the_first_step_size_with_sufficient_decrease(stepped, monkeypatch):
+    """With a merit φ(α) = (α − 0.2)² (slope −0.4 at 0), Armijo with η = 1e-4 fails at α = 1 and 0.5
+    (φ = 0.64, 0.09 > 0.04) and holds at 0.25 (0.0025): the new iterate and multipliers move a quarter of
+    the way from the start; no step size decreasing it takes the shortest, a non-descent one the full step."""
+    rti = stepped[0]
+    w_in, lam_in = rti._w_in.copy(), rti._lam_in.copy()
+    w_full, lam_full = rti.w_out.copy(), rti.lam_out.copy()
+    _, alphas, cost, pen, slope = rti._merit
+
+    def run(phi, dphi):
+        def fake():
+            for i in range(2):
+                cost[i], pen[i] = phi(alphas[i]), 0.0
+            slope[0] = dphi
+        monkeypatch.setattr(rti, "_merit", (fake, alphas, cost, pen, slope))
+        rti.w_out[:], rti.lam_out[:] = w_full, lam_full
+        rti.info[2] = 1.0
+        return rti.globalise()
+
+    assert run(lambda a: (a - 0.2) ** 2, -0.4) == 0.25
+    w0 = w_in.copy()
+    w0[:rti.nx] = w_full[:rti.nx]
+    np.testing.assert_allclose(rti.w_out, w0 + 0.25 * (w_full - w0), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rti.lam_out, lam_in + 0.25 * (lam_full - lam_in), rtol=0, atol=1e-12)
+    assert rti.w_out[0] == w_full[0]                        # the measured initial state, whatever α
+    assert run(lambda a: 1.0 + a, -0.6) == rti_module.LINESEARCH_ALPHAS[-1]
+    assert run(lambda a: 1.0 + a, 0.5) == 1.0 and np.array_equal(rti.w_out, w_full)
+    assert run(lambda a: -a, -1.0) == 1.0 and np.array_equal(rti.w_out, w_full)
+    rti.info[2] = 0.5 * rti_module.LINESEARCH_MIN_STEP      # a short step is not searched
+    monkeypatch.setattr(rti, "_merit", None)
+    assert rti.globalise() == 1.0
