@@ -35,7 +35,8 @@ Counters recorded per step in the Command (and summed by metrics.py):
     forecast, up to tolerances). A step can be both.
 
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
-shifted previous iterate. A step whose KKT residual check fails (QP failure,
+shifted previous iterate; an accepted step that is long is shortened by a line search on an
+exact-penalty merit (rti.py ``LINESEARCH_NOTE``; ``rti_shortened_steps``). A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
 ``rti_tol_pr``/``rti_tol_du``) is taken again unshifted when its QP had the curvature
 shift (rti.py ``SHIFT_NOTE``; ``rti_unshifted_steps``), then, with finite residuals, gets a

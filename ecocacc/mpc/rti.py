@@ -21,7 +21,9 @@ its stage structure:
 - the initial state by equal bounds on ``x0`` (HPIPM takes them as they are).
 
 One RTI step linearises at the shifted previous solution, solves the QP for the full
-primal step and the new multipliers, and takes the full step. For one-input models the QP's
+primal step and the new multipliers, and takes the full step, or, where the step is long
+(``|Δw|∞ > LINESEARCH_MIN_STEP``), the first of 1, ½, ¼, ⅛ of it that decreases an exact-penalty
+merit enough (:meth:`RtiOcp.globalise`, ``LINESEARCH_NOTE``). For one-input models the QP's
 stage blocks are first made positive definite by the curvature shift (``SHIFT_NOTE``: the same
 solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry. Hessian (``STAGE_HESSIAN``):
 
@@ -147,7 +149,30 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # largest |Δv| 2.04 / 1.68 m/s; of the IPM's 907 shifted QPs 356 failed (to HPIPM) and 401 had a step above
 # accept_stat. Not within a spread: the same in all three. So the IPM's steps are not HPIPM's where highway2's QPs are
 # convex only through their active rows, and it stays an option until they are.
-# the globalised step (LINESEARCH_NOTE)
+# LINESEARCH_NOTE: the globalised step. The full SQP step chatters at the evaluator model's coasting kink (the battery
+# power's slope in wheel force changes from 1/eta to eta over +-60 N): udds 292.5-297 s, main applied 616, -445, 74,
+# -458, 233, 347 N·m in successive steps where IPOPT goes smoothly from -1 to -46 N·m; over the cycle 1.6x IPOPT's
+# torque variation and 13-18 sign-alternating jumps > 200 N·m (IPOPT none). Each accepted step whose |dw|inf (scaled)
+# is above LINESEARCH_MIN_STEP is shortened by backtracking (Armijo, eta = LINESEARCH_ARMIJO) on the L1 merit
+#     phi(w) = f(w) + sum_i nu_i·viol_i(w),   nu_i = 1.1·|lambda_i| + 1e-3   (lambda: the QP's new multipliers)
+# over the stage rows (dynamics as equalities, power envelope, gap/dv rows with their slacks; the bounds hold at every
+# trial point, a convex combination of two points within them). The trial points keep the measured initial state of
+# the QP's step (w0 = the shifted start with x0 replaced); the slope is grad f(w0)·d - pen(w0) (Nocedal & Wright
+# 18.2: the QP's linearised rows hold at w0 + d). Primal and multipliers both move by alpha, so the stored iterate
+# the next step shifts is a consistent primal-dual point between the start and the QP's. Where the step is not a
+# descent direction of phi (the exact Hessian is indefinite) it is taken in full, as without the search
+# (LINESEARCH_NONDESCENT_DECREASE = True, a search for any decrease instead: 1.001621 kWh at 11.998 m, against
+# 1.001396 in full); where no step size decreases phi enough, the shortest (1/8). The merit is one compiled call
+# (ecocacc_rti_merit) of two step sizes at a time (~0.2 ms for both on the loaded machine, 100 stages), so it is paid
+# only where the step is long. Whole udds (N = 100, model energy, IPOPT 1.000074 kWh; k7 scratch runs, load 8-15):
+#   initial gap                  11.998    11.999    12.000    12.001    12.002    mean
+#   full step (main 17ea8a8)   1.001879  1.002096  1.001618  1.002110  1.003832  1.002307 (+0.223 %)
+#   searched everywhere (0)    1.001396  1.001173  1.001320  1.001149      -     1.001260 (4 runs)
+#   |dw|inf > 0.05 (default)   1.001125  1.000957  1.000958  ...
+# The search everywhere cost ~0.25 ms of median thread CPU and shortened steps as short as 4e-4, where the unit step is
+# right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 36-58 not descent
+# directions. Armijo eta = 0.1 instead of 1e-4 (gated): 1.001187 at 11.998 m (not better). Highway2 (IPOPT 0.200722 at
+# 12 m): 0.200936 / 0.200975 / 0.201267 kWh at 11.9 / 12 / 12.1 m against main's 0.202445 / 0.202395 / 0.201763.
 LINESEARCH = True
 LINESEARCH_ALPHAS = (1.0, 0.5, 0.25, 0.125)   # step sizes tried, largest first
 LINESEARCH_ARMIJO = 1e-4                      # sufficient decrease: merit(α) ≤ merit(0) + η·α·(its slope)
