@@ -92,7 +92,7 @@ QP_INTERFACE = "direct"
 # through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
 # stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
 # highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
-# With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Latest results".
+# With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Earlier results (end of session 6 ...)".
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
 # "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
@@ -129,7 +129,7 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # (riccati_ipm.c tq_residuals; before: the mean, whose largest product reached 7.4e-7), with which the IPM's steps
 # are within 2e-8 of complementarity on the unshifted QP (tests/test_riccati_ipm.py); tol_stat = tol_comp = 1e-6
 # instead: the same highway1 CPU (2.10 against 2.03 ms, load 6-7) and cost 3e-5 relative away from HPIPM's step in
-# tests/test_rti_direct.py: not used. Whole highway1 and udds figures: benchmarks/README.md "Latest results".
+# tests/test_rti_direct.py: not used. Whole highway1 and udds figures: benchmarks/README.md "Earlier results (end of session 6 ...)".
 # Tried this session to make the IPM's QPs convex or its iterations robust (bench/scratch, highway1 first 400 steps,
 # 154 of 398 QPs to HPIPM as the baseline; none kept, the code is in the branch history at 14f88eb):
 # - active-row convexification: ½ρ(dᵀz − e)² added for every row whose multiplier at the last iterate was > 1e-6 (exact
@@ -168,7 +168,9 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 #   initial gap                  11.998    11.999    12.000    12.001    12.002    mean
 #   full step (main 17ea8a8)   1.001879  1.002096  1.001618  1.002110  1.003832  1.002307 (+0.223 %)
 #   searched everywhere (0)    1.001396  1.001173  1.001320  1.001149      -     1.001260 (4 runs)
-#   |dw|inf > 0.05 (default)   1.001125  1.000957  1.000958  ...
+#   |dw|inf > 0.05 (default)   1.001125  1.000957  1.000958  1.001141  1.000850  1.001006 (+0.093 %)
+# (evaluator: main 1.003964, this 1.002658 on the means, IPOPT 1.001470; RTI steps to IPOPT 22-26 -> 7-9 of 13680).
+# The gate at 0.2 (668-687 steps searched): 1.000907 / 1.001484 at 11.998 / 11.999 m, not better.
 # The search everywhere cost ~0.25 ms of median thread CPU and shortened steps as short as 4e-4, where the unit step is
 # right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 36-58 not descent
 # directions. Armijo eta = 0.1 instead of 1e-4 (gated): 1.001187 at 11.998 m (not better). Highway2 (IPOPT 0.200722 at
