@@ -175,6 +175,9 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 36-58 not descent
 # directions. Armijo eta = 0.1 instead of 1e-4 (gated): 1.001187 at 11.998 m (not better). Highway2 (IPOPT 0.200722 at
 # 12 m): 0.200936 / 0.200975 / 0.201267 kWh at 11.9 / 12 / 12.1 m against main's 0.202445 / 0.202395 / 0.201763.
+# Highway1 (bench_solvers --solvers ipopt,rti,rti:fullstep): 3 steps shortened (0.9-1.1 s), +0.0116 % against +0.0106 %
+# in full (5e-6 kWh). Per-step thread CPU in one process: highway1 median 2.89 / 3.07 ms, first 3000 udds steps
+# 3.13 / 3.19 ms with / without the search (benchmarks/README.md, bench_solvers "Latest results").
 LINESEARCH = True
 LINESEARCH_ALPHAS = (1.0, 0.5, 0.25, 0.125)   # step sizes tried, largest first
 LINESEARCH_ARMIJO = 1e-4                      # sufficient decrease: merit(α) ≤ merit(0) + η·α·(its slope)
