@@ -10,7 +10,7 @@ battery energy, `dE ev`); the load average before and
 after is printed (the machine may be shared: compare ratios, not absolute times).
 
     PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers rti,ipopt,...]
-        [--horizons 5,10,20] [--controller eco] [--steps N]
+        [--horizons 5,10,20] [--controller eco] [--steps N] [--initial-gap M]
 """
 
 from __future__ import annotations
@@ -58,6 +58,8 @@ def main(argv=None) -> int:
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
+    ap.add_argument("--initial-gap", type=float, default=None,
+                    help="Initial gap in m instead of the scenario's (a perturbed run: one run's spread is 0.1-0.2 %% on udds)")
     ap.add_argument("--horizons", default="5,10,20", help="Horizons in seconds (default 5,10,20: N = 50, 100, 200)")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
@@ -146,7 +148,8 @@ def main(argv=None) -> int:
             return cmd
 
         ctrl.step = timed_step
-        traj = simulate(ctrl, trace, sc.preset, forecast, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
+        gap0 = sc.spec.target.initial_gap_m if args.initial_gap is None else args.initial_gap
+        traj = simulate(ctrl, trace, sc.preset, forecast, gap0, sc.spec.ego.initial_speed_mps)
         s = kinematic_summary(traj, controller_model(ctrl))   # energy by the controller's own power model
         c = traj.columns
         ev = evaluate(np.maximum(c["ego_speed_mps"], 0.0), c["gap_m"], sc.ts_s, sc.preset, getattr(sc, "qss_params", None))

@@ -161,10 +161,11 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # 18.2: the QP's linearised rows hold at w0 + d). Primal and multipliers both move by alpha, so the stored iterate
 # the next step shifts is a consistent primal-dual point between the start and the QP's. Where the step is not a
 # descent direction of phi (the exact Hessian is indefinite) it is taken in full, as without the search
-# (LINESEARCH_NONDESCENT_DECREASE = True, a search for any decrease instead: 1.001621 kWh at 11.998 m, against
-# 1.001396 in full); where no step size decreases phi enough, the shortest (1/8). The merit is one compiled call
+# (LINESEARCH_NONDESCENT_DECREASE = True, a search for any decrease instead, every step searched: 1.001621 kWh at
+# 11.998 m, against 1.001396 with non-descent steps in full); where no step size decreases phi enough, the shortest (1/8). The merit is one compiled call
 # (ecocacc_rti_merit) of two step sizes at a time (~0.2 ms for both on the loaded machine, 100 stages), so it is paid
-# only where the step is long. Whole udds (N = 100, model energy, IPOPT 1.000074 kWh; k7 scratch runs, load 8-15):
+# only where the step is long. Whole udds (N = 100, model energy, IPOPT 1.000074 kWh; bench_solvers.py configs/udds.yaml
+# --solvers rti --horizons 10 --initial-gap G, load 2-18):
 #   initial gap                  11.998    11.999    12.000    12.001    12.002    mean
 #   full step (main 17ea8a8)   1.001879  1.002096  1.001618  1.002110  1.003832  1.002307 (+0.223 %)
 #   searched everywhere (0)    1.001396  1.001173  1.001320  1.001149      -     1.001260 (4 runs)
@@ -172,10 +173,10 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # (evaluator: main 1.003964, this 1.002658 on the means, IPOPT 1.001470; RTI steps to IPOPT 22-26 -> 7-9 of 13680).
 # The gate at 0.2 (668-687 steps searched): 1.000907 / 1.001484 at 11.998 / 11.999 m, not better.
 # The search everywhere cost ~0.25 ms of median thread CPU and shortened steps as short as 4e-4, where the unit step is
-# right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 36-58 not descent
+# right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 30-58 not descent
 # directions. Armijo eta = 0.1 instead of 1e-4 (gated): 1.001187 at 11.998 m (not better). Highway2 (IPOPT 0.200722 at
 # 12 m): 0.200936 / 0.200975 / 0.201267 kWh at 11.9 / 12 / 12.1 m against main's 0.202445 / 0.202395 / 0.201763.
-# Highway1 (bench_solvers --solvers ipopt,rti,rti:fullstep): 3 steps shortened (0.9-1.1 s), +0.0116 % against +0.0106 %
+# Highway1 (bench_solvers --solvers ipopt,rti,rti:fullstep): 3 steps shortened (in 150-step runs those at 0.9-1.1 s), +0.0116 % against +0.0106 %
 # in full (5e-6 kWh). Per-step thread CPU in one process: highway1 median 2.89 / 3.07 ms, first 3000 udds steps
 # 3.13 / 3.19 ms with / without the search (benchmarks/README.md, bench_solvers "Latest results").
 LINESEARCH = True
