@@ -35,20 +35,27 @@ def _controller(model_kind: str, horizon_s: float) -> EcoCACC:
     return EcoCACC("eco", spec, THESIS.vehicle, THESIS.power_model, TS)   # two inputs, robust mode
 
 
-@pytest.mark.parametrize("model_kind,horizon_s", [("evaluator", 10.0), ("thesis", 5.0)])
-def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
-    """From a perturbed optimum, each of the step variants (main, unshifted retry, convexified) gives the
-    new iterate, multipliers, KKT residuals and cost of CasADi's graph on the same data (HPIPM stops on its
-    tolerances in both: agreement to ~1e-8, not to rounding)."""
-    ctrl = _controller(model_kind, horizon_s)
+def _perturbed_optimum(ctrl: EcoCACC):
+    """The controller's RTI loaded with IPOPT's optimum on a decelerating ramp, first inputs +2 %, multipliers
+    perturbed; returns (rti, N, g, vt)."""
     rti, n = ctrl.rti, ctrl.horizon_steps
-    assert rti.direct
     g, vt = _ramp(n)
     exact = ctrl.ocp.solve(25.0, g, vt)
     assert exact.success
     ctrl._load_rti(exact)
     rti.w[rti.iu[:, 0]] *= 1.02
     rti.lam[:] += 0.01 * np.random.default_rng(0).standard_normal(rti.ng)
+    return rti, n, g, vt
+
+
+@pytest.mark.parametrize("model_kind,horizon_s", [("evaluator", 10.0), ("thesis", 5.0)])
+def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
+    """From a perturbed optimum, each of the step variants (main, unshifted retry, convexified) gives the
+    new iterate, multipliers, KKT residuals and cost of CasADi's graph on the same data (HPIPM stops on its
+    tolerances in both: agreement to ~1e-8, not to rounding)."""
+    ctrl = _controller(model_kind, horizon_s)
+    assert ctrl.rti.direct
+    rti, n, g, vt = _perturbed_optimum(ctrl)
     rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
     rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
     variants = [(rti._eval, rti.step_fun), (rti._eval_c, rti.step_fun_convex)]
@@ -81,6 +88,34 @@ def test_direct_step_is_casadis_step(direct, model_kind, horizon_s):
         np.testing.assert_allclose(rti.w_out, np.array(ref["w_next"]).ravel(), atol=1e-4)
         assert rti.info[3] == pytest.approx(float(ref["info"][3]), rel=1e-5)
         assert rti.info[0] < 1e-9 and rti.info[1] <= float(ref["info"][1]) + 1e-6
+
+
+@pytest.mark.parametrize("blocks", [34, 7])
+def test_partial_condensing_keeps_the_primal_step(direct, blocks):
+    """HPIPM on the partially condensed shifted QP (``part_cond``, rti.py DIRECT_NOTE) takes the same primal
+    iterates as on the stage-wise QP: from a perturbed optimum its new iterate and the multipliers of the rows and
+    bounds are the default step's to rounding (1e-9); only the dynamics multipliers π, which HPIPM's expansion
+    recovers from the states' stationarity instead of iterating them, differ (by HPIPM's stationarity, ~1e-4)."""
+    from ecocacc.mpc import rti as rti_module
+
+    rti, n, g, vt = _perturbed_optimum(_controller("evaluator", 10.0))
+    rti._p[:n + 1], rti._p[n + 1:], rti._v0[0] = g, vt, 25.0
+    out = []
+    for opts in (rti_module.HPIPM_OPTIONS_SHIFTED,
+                 dict(rti_module.HPIPM_OPTIONS_SHIFTED, part_cond=blocks, part_cond_ric_alg=0)):
+        rti._w_in[:], rti._lam_in[:] = rti.w, rti.lam
+        bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, np.zeros(rti.nz), np.zeros(rti.ng), np.zeros(4),
+                np.zeros(rti.nz))
+        step = rti.c_step_variant(opts)
+        assert step.bind(*bufs)() in (0, 1)
+        out.append((bufs[4], bufs[5].reshape(n, rti.ngs), bufs[6], step.iterations))
+    (w0, l0, i0, it0), (w1, l1, i1, it1) = out
+    assert np.abs(w0 - rti.w).max() > 1e-3 and it1 == it0       # a real step, the same iterations
+    np.testing.assert_allclose(w1, w0, atol=1e-9)
+    np.testing.assert_allclose(l1[:, rti.nx:], l0[:, rti.nx:], atol=1e-9 * np.abs(l0).max())
+    assert np.abs(l1[:, :rti.nx] - l0[:, :rti.nx]).max() < 1e-2 * np.abs(l0[:, :rti.nx]).max()
+    assert i1[0] < 1e-9 and i1[3] == pytest.approx(i0[3], rel=1e-9)
+    assert i1[1] < 1e-2   # the new iterate's stationarity (the KKT check's) stays at HPIPM's accuracy
 
 
 def test_direct_closed_loop_is_casadis_closed_loop(direct, monkeypatch):

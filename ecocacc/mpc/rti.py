@@ -92,7 +92,25 @@ QP_INTERFACE = "direct"
 # through the graph; of it HPIPM 1.2-1.3 ms (12 iterations, the casadi wheel's BLASFEO is its GENERIC target),
 # stage functions + shift 0.30, correction + KKT 0.09. HPIPM_SOFT: 30 % less per HPIPM iteration, the same
 # highway1, but +0.84 % energy on the first 3000 UDDS steps (HPIPM_BOX_ALL = False: +0.057 %): both off.
-# With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Earlier results (end of session 6 ...)".
+# With the Riccati IPM (QP_SOLVER, RICCATI_NOTE) for the shifted QP: see benchmarks/README.md "Results at the end of session 6".
+# Partial condensing (an option: "part_cond": N2 blocks and "part_cond_ric_alg": 0 in HPIPM_OPTIONS_SHIFTED,
+# bench_solvers rti:cond=N2; hpipm_shim.c hpipm_run): HPIPM condenses the 100 stages into N2 blocks, solves that QP
+# and expands its solution. Its primal iterates are the stage-wise QP's (new iterate within 1e-13, the rows' and
+# bounds' multipliers within 1e-11, tests/test_rti_direct.py); the dynamics multipliers pi are recovered by the
+# expansion from the states' stationarity instead of being iterated, so they differ by HPIPM's own inaccuracy
+# (~2e-4 scaled, against 0.16 from a tight solution for both). The condensing must use the classical Riccati
+# algorithm: HPIPM's default square-root one needs positive definite blocks, and with it the new iterate's
+# stationarity was 0.1-0.4 instead of 1e-4. Per HPIPM iteration with the casadi wheel's BLASFEO (GENERIC) 144-148 us
+# at 34-50 blocks against 167-175 stage-wise, 166-171 at 25, 193 at 20, 346 at 10, 809 at 5 (the dense blocks' flops
+# take over): the QP 0.83-0.86x, the whole C step 0.86-0.88x (bench_rti_parts.py, highway1 steps 150 and 1000). The
+# closed loop: whole highway1 0.497821 kWh with 25, 34 and the default (identical to 6 digits), but the first 3000
+# udds steps moved by +0.011 % (34 blocks), -0.017 % (25) and +0.28 % (50) against the default's 0.385316 kWh (one
+# run each, load 3-10; fallback steps 0 / 0 / 0 against 1): the udds closed loop follows a 2e-4 change of pi as it
+# follows any change of the QP's details, so this is not "the same closed loop" and stays an option. Condensing the
+# unshifted robust retry: 0.90-0.97x its QP, step 5e-6 away from the stage-wise one: not used. A BLASFEO built for
+# this CPU (HASWELL target: acados' HPIPM from the comma-deps-acados wheel, measured outside the project, since that
+# wheel vendors casadi 3.7) gave 162 us per stage-wise iteration (the same: HPIPM's per-stage overhead, not flops,
+# dominates at nx = 2) and 111 us at 25 blocks.
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
 # "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
@@ -129,7 +147,7 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 # (riccati_ipm.c tq_residuals; before: the mean, whose largest product reached 7.4e-7), with which the IPM's steps
 # are within 2e-8 of complementarity on the unshifted QP (tests/test_riccati_ipm.py); tol_stat = tol_comp = 1e-6
 # instead: the same highway1 CPU (2.10 against 2.03 ms, load 6-7) and cost 3e-5 relative away from HPIPM's step in
-# tests/test_rti_direct.py: not used. Whole highway1 and udds figures: benchmarks/README.md "Earlier results (end of session 6 ...)".
+# tests/test_rti_direct.py: not used. Whole highway1 and udds figures: benchmarks/README.md "Results at the end of session 6".
 # Tried this session to make the IPM's QPs convex or its iterations robust (bench/scratch, highway1 first 400 steps,
 # 154 of 398 QPs to HPIPM as the baseline; none kept, the code is in the branch history at 14f88eb):
 # - active-row convexification: ½ρ(dᵀz − e)² added for every row whose multiplier at the last iterate was > 1e-6 (exact
@@ -191,6 +209,12 @@ HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
 HPIPM_INF_SHIFTED = 1e8
+# STAGE_NOTE: the stage, KKT, terminal and shift functions are built with CasADi's common-subexpression elimination:
+# the stage function (Hessian, gradient and Jacobian of one stage) has 1643 instead of 2401 SX instructions (of them,
+# measured alone with CSE: the stage energy with its gradient and exact Hessian 1187, the dynamics with its Jacobian
+# 361 and its Lagrangian Hessian 657), the KKT function 541 instead of 677; it merges
+# repeated identical operations only, so every output is bit for bit the same (tests/test_rti.py).
+STAGE_FUNCTION_OPTIONS = {"cse": True}
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
 SHIFT_UU_MIN = 1e-3      # the input block of M is clipped from below before it is inverted (scaled units)
 SHIFT_E_MAX = 1e3        # |entries| of E clipped to this (any E is exact; see SHIFT_NOTE)
@@ -335,16 +359,17 @@ class RtiOcp:
         # H and J as their nonzeros (column-major), so that mapped outputs concatenate stage by stage
         qp = ca.Function("ecocacc_rti_stage" + sfx, [x, u, x1, p, gn, lam],
                          [ca.vertcat(*Hz.nonzeros()), gradz, ca.vertcat(*J.nonzeros()), lb - rows, ub - rows],
-                         ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"])
+                         ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"], STAGE_FUNCTION_OPTIONS)
         ev = ca.Function("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
-                         [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"])
+                         [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"],
+                         STAGE_FUNCTION_OPTIONS)
         # the exact-penalty merit of the globalised step (LINESEARCH_NOTE): the stage's cost, its rows' violations
         # weighted per row by nu (the dynamics rows are equalities, lb = ub = 0) and the cost's slope along dz
         nu_w = SX.sym("nu", self.ngs)
         dz = SX.sym("dz", self.nst)
         merit = ca.Function("ecocacc_rti_stage_merit", [x, u, x1, p, gn, nu_w, dz],
                             [cost, ca.dot(nu_w, ca.fmax(lb - rows, 0) + ca.fmax(rows - ub, 0)), ca.dot(gradz, dz)],
-                            ["x", "u", "x1", "p", "gn", "nu", "dz"], ["cost", "pen", "slope"])
+                            ["x", "u", "x1", "p", "gn", "nu", "dz"], ["cost", "pen", "slope"], STAGE_FUNCTION_OPTIONS)
         xN = SX.sym("xN", nx)
         pN = SX.sym("pN", 3)
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
@@ -352,7 +377,7 @@ class RtiOcp:
         HN = ca.hessian(cN, xN)[0]
         HN = ca.vec(ca.densify(_modified_ldl(HN) if hessian == "ldl" else HN))
         term = ca.Function("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
-                           ["h", "grad", "cost"])
+                           ["h", "grad", "cost"], STAGE_FUNCTION_OPTIONS)
         return qp, ev, term, merit
 
     def _shift_function(self) -> ca.Function:
@@ -384,7 +409,7 @@ class RtiOcp:
         # and it added whatever was on its stack to their gradients
         dg = ca.densify(ca.mtimes(Jd.T, ca.mtimes(E1, -lba[:nx])))
         return ca.Function("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
-                           ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"])
+                           ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"], STAGE_FUNCTION_OPTIONS)
 
     def _merit_function(self, merit_stage: ca.Function, term: ca.Function, compile_code: bool):
         """The merit of the globalised step (LINESEARCH_NOTE) along a step, one compiled call with zero-copy
@@ -523,7 +548,8 @@ class RtiOcp:
             ubw_m = MX(DMfix(ubw_c)) + DMfix(sel) * v0c
             nx_qp = {"N": N, "nx": [nx] * (N + 1), "nu": [self.nus] * N + [0], "ng": [self.nh + 4] * N + [0],
                      "hpipm": {k: v for k, v in (HPIPM_OPTIONS_SHIFTED if shift is not None else HPIPM_OPTIONS).items()
-                               if k != "ric_alg"},   # the C step's only (hpipm_direct._options)
+                               if k not in ("ric_alg", "part_cond", "part_cond_ric_alg")},   # the C step's only
+                                                                                                # (hpipm_direct._options)
                      "error_on_fail": False, "inf": HPIPM_INF_SHIFTED if shift is not None else HPIPM_INF}
             qpsol = ca.conic(name + "_qp", "hpipm", {"h": Hsp, "a": Asp}, nx_qp)
             qp_args = dict(h=H, g=grad, a=A, lba=ca.vec(lbak), uba=ca.vec(ubak), lbx=lbw_m - W, ubx=ubw_m - W)
