@@ -189,7 +189,8 @@ RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq"
 #   searched everywhere (0)    1.001396  1.001173  1.001320  1.001149      -     1.001260 (4 runs)
 #   |dw|inf > 0.05 (default)   1.001125  1.000957  1.000958  1.001141  1.000850  1.001006 (+0.093 %)
 # (evaluator: main 1.003964, this 1.002658 on the means, IPOPT 1.001470; RTI steps to IPOPT 22-26 -> 7-9 of 13680).
-# The gate at 0.2 (668-687 steps searched): 1.000907 / 1.001484 at 11.998 / 11.999 m, not better.
+# The gate at 0.2 (668-687 steps searched): 1.000907 / 1.001484 at 11.998 / 11.999 m, not better; nu = 2·|lambda|:
+# 1.003306 at 11.998 m (21 chatter jumps); step sizes down to 1/32: 1.001831 at 11.998 m (one run each).
 # The search everywhere cost ~0.25 ms of median thread CPU and shortened steps as short as 4e-4, where the unit step is
 # right; with the gate 1360-1451 of 13680 steps are searched, ~300 shortened (alpha 1/2 mostly), 30-58 not descent
 # directions. Armijo eta = 0.1 instead of 1e-4 (gated): 1.001187 at 11.998 m (not better). Highway2 (IPOPT 0.200722 at
