@@ -10,7 +10,7 @@ battery energy, `dE ev`); the load average before and
 after is printed (the machine may be shared: compare ratios, not absolute times).
 
     PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers rti,ipopt,...]
-        [--horizons 5,10,20] [--controller eco] [--steps N]
+        [--horizons 5,10,20] [--controller eco] [--steps N] [--initial-gap M]
 """
 
 from __future__ import annotations
@@ -54,10 +54,12 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
+                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
+    ap.add_argument("--initial-gap", type=float, default=None,
+                    help="Initial gap in m instead of the scenario's (a perturbed run: one run's spread is 0.1-0.2 %% on udds)")
     ap.add_argument("--horizons", default="5,10,20", help="Horizons in seconds (default 5,10,20: N = 50, 100, 200)")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
@@ -98,11 +100,13 @@ def main(argv=None) -> int:
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
                                                       "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER",
-                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS")}
+                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
                 rti_module.CURVATURE_SHIFT = False
+            elif v == "fullstep":   # every step taken in full: no line search on the merit (rti.py LINESEARCH_NOTE)
+                rti_module.LINESEARCH = False
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
             elif v == "hpipm":  # the C step with HPIPM for the shifted QP (the default, rti.QP_SOLVER)
@@ -150,7 +154,8 @@ def main(argv=None) -> int:
             return cmd
 
         ctrl.step = timed_step
-        traj = simulate(ctrl, trace, sc.preset, forecast, sc.spec.target.initial_gap_m, sc.spec.ego.initial_speed_mps)
+        gap0 = sc.spec.target.initial_gap_m if args.initial_gap is None else args.initial_gap
+        traj = simulate(ctrl, trace, sc.preset, forecast, gap0, sc.spec.ego.initial_speed_mps)
         s = kinematic_summary(traj, controller_model(ctrl))   # energy by the controller's own power model
         c = traj.columns
         ev = evaluate(np.maximum(c["ego_speed_mps"], 0.0), c["gap_m"], sc.ts_s, sc.preset, getattr(sc, "qss_params", None))

@@ -35,7 +35,8 @@ Counters recorded per step in the Command (and summed by metrics.py):
     forecast, up to tolerances). A step can be both.
 
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
-shifted previous iterate. A step whose KKT residual check fails (QP failure,
+shifted previous iterate; an accepted step that is long is shortened by a line search on an
+exact-penalty merit (rti.py ``LINESEARCH_NOTE``; ``rti_shortened_steps``). A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
 ``rti_tol_pr``/``rti_tol_du``) is taken again unshifted when its QP had the curvature
 shift (rti.py ``SHIFT_NOTE``; ``rti_unshifted_steps``), then, with finite residuals, gets a
@@ -111,6 +112,7 @@ class EcoCACC:
         self._rti_failed_from = None
         if self.rti is not None:
             self.rti.initialised = False
+            self.rti.ls_stats[:] = 0
         self.safe.reset()
         self.monitor.reset()
 
@@ -245,6 +247,7 @@ class EcoCACC:
             # RTI starts from it shifted by the steps since (IPOPT's solution replaces it when it converges)
             self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
+        rti.globalise()
         dt = time.perf_counter() - t_solve
         rti.accept()
         self.rti_steps += 1
@@ -327,7 +330,8 @@ class EcoCACC:
             return {}
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
                 "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
-                "rti_second_iterations": int(self.rti_second_iterations)}
+                "rti_second_iterations": int(self.rti_second_iterations),
+                "rti_shortened_steps": int(self.rti.ls_stats[0])}
 
 
 class _RtiPlan(Mapping):
