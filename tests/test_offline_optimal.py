@@ -501,17 +501,18 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
     monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
     monkeypatch.setattr(nlp, "_COMPILED", {})
     fast = _nlp(short, window_s=None)
-    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    # the gradient, the constraint Jacobian, the Hessian of the Lagrangian and the oracle (objective, constraints)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4
     assert fast.success and fast.iterations == plain.iterations
     assert fast.cost_J == pytest.approx(plain.cost_J, rel=1e-9)
     np.testing.assert_allclose(fast.speed_mps, plain.speed_mps, atol=1e-7)
-    # another trace of the same length reuses the three libraries
+    # another trace of the same length reuses the four libraries
     moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
-    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
-    # a new process (empty memo) finds the three libraries through the index the first build wrote,
+    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4
+    # a new process (empty memo) finds the four libraries through the index the first build wrote,
     # without making and serialising the derivative functions (the code cache's own key)
     index = list((tmp_path / "cache").glob("ecocacc_optimum_index_*.txt"))
-    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 3
+    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 4
     from ecocacc.mpc import codecache
 
     monkeypatch.setattr(nlp, "_COMPILED", {})
@@ -528,4 +529,4 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
         lib.unlink()
     rebuilt = _nlp(short, window_s=None)
     assert rebuilt.iterations == fast.iterations and rebuilt.cost_J == pytest.approx(fast.cost_J, rel=1e-12)
-    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4

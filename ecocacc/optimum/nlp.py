@@ -74,7 +74,9 @@ import numpy as np
 D_SCALE = 10.0
 COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-# below this many intervals compiling the NLP's functions costs more than it saves (a cold build)
+# below this many intervals compiling the NLP's functions costs more than it saves (a cold build) in a single
+# solve; the windowed solve of a long trace compiles its windows, its coarse grid and its whole-trace solve at
+# every length (the windows of a length share one build; benchmarks/README.md, bench_optimum)
 COMPILE_MIN_INTERVALS = 1000
 # windows of 100 s every 75 s, for traces longer than 300 s (benchmarks/bench_optimum.py, udds:
 # 200 s windows every 150 s took ~200 iterations each, 2720-2910 interval-iterations per trace
@@ -94,6 +96,11 @@ WINDOW_MAX_ITER = 250
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
+# MUMPS's fill-reducing ordering for the whole-trace solve: AMD (0) instead of its automatic choice (7).
+# benchmarks/README.md, bench_optimum: the udds 765 s whole-trace solve from its stitched windows, 7650 intervals,
+# the same 23 iterations and plan, 4.3 s of CPU against 6.6-8.8 s (load 9-11); on the 1000-interval windows the
+# orderings cost the same (and AMD changes some windows' iterates in the last digits), so they keep the default
+WHOLE_TRACE_MUMPS = {"mumps_pivot_order": 0}
 # the whole-trace solve starts from the windows' multipliers too (IPOPT: udds 765 s 22 iterations instead of
 # 30 from the primal plan alone) and gets at most this many iterations; if it does not converge in them, the
 # stitched plan is tracked (within 0.004 % of the whole-trace optimum on udds 765 s). Before, an unlucky
@@ -310,7 +317,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
             sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
             plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
                               solver=solver, solver_options={**(solver_options or {}), **(window_options or {})},
-                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"))
+                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"),
+                              compile_min_intervals=1)
             win_iters += plan.iterations
             win_work += plan.iterations * (b - a)
             win_time += plan.solve_time_s
@@ -341,6 +349,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
         opts = {**({"max_iter": min(max_iter, polish_max_iter)} if polish_max_iter else {}),
+                **(WHOLE_TRACE_MUMPS if solver == "ipopt" and linear_solver == "mumps" else {}),
                 **WARM_OPTIONS.get(solver, {}), **(WARM_DUAL_OPTIONS if use_duals else {}), **(solver_options or {})}
         if not use_duals:
             warm = None
@@ -348,7 +357,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         start, opts, warm = guess, solver_options, None
     plan = solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=start, end_state=end_state, solver=solver,
                       solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"),
-                      warm=None if warm is None else {k: warm[k] for k in ("x", "lam_x", "lam_g")})
+                      warm=None if warm is None else {k: warm[k] for k in ("x", "lam_x", "lam_g")},
+                      compile_min_intervals=1)
     if ok_all and not plan.success:
         # the stitched plan is feasible (each piece a converged window, joined where the next one
         # started) and near the optimum: better to track it than to drive the fallback law
@@ -480,7 +490,7 @@ def _index_key(stage_fn, shape: tuple) -> str:
     return f"ecocacc_optimum_index_{h.hexdigest()[:20]}.txt"
 
 
-_DERIVATIVES = ("grad_f", "jac_g", "hess_lag")
+_DERIVATIVES = ("grad_f", "jac_g", "hess_lag", "oracle")
 
 
 def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
@@ -489,11 +499,13 @@ def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     The gradient, the constraint Jacobian and the Hessian of the Lagrangian are about half of
     IPOPT's time when evaluated by CasADi's virtual machines; compiled (``ecocacc.mpc.codecache``:
     built once per machine for each number of intervals, then loaded) they cost a fraction of
-    that. The oracle itself stays uncompiled (CasADi derives its own helper functions from it);
-    a failed build gives the uncompiled function back (the cache's rule). Options for
-    :func:`casadi.nlpsol`.
+    that. The oracle itself (objective and constraints, ``"oracle"``: the function to give
+    :func:`casadi.nlpsol` instead of ``nlp_fn``) is compiled too: CasADi's IPOPT interface evaluates
+    the objective and the constraints (``nlp_f``, ``nlp_g``) through it, uncompiled ~20 % of an iteration
+    (benchmarks/README.md, bench_optimum). A failed build gives the uncompiled function back (the
+    cache's rule; an uncompiled oracle is left out). The others are options for :func:`casadi.nlpsol`.
 
-    ``index`` (:func:`_index_key`): a file in the cache folder that lists the three libraries once they
+    ``index`` (:func:`_index_key`): a file in the cache folder that lists the four libraries once they
     are built; a later process loads them from it directly (milliseconds), without making the
     functions and hashing their serialisations (the code cache's key) first.
     """
@@ -504,11 +516,12 @@ def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     folder = cache_dir()
     if folder is None:
         return {}
-    names = {"grad_f": "ecocacc_optimum_grad_f", "jac_g": "ecocacc_optimum_jac_g", "hess_lag": "ecocacc_optimum_hess_l"}
+    names = {"grad_f": "ecocacc_optimum_grad_f", "jac_g": "ecocacc_optimum_jac_g", "hess_lag": "ecocacc_optimum_hess_l",
+             "oracle": nlp_fn.name()}
     if index is not None:
         try:
-            libs = (folder / index).read_text().split("\n")[:3]
-            if len(libs) == 3 and all(os.path.isfile(f) for f in libs):
+            libs = (folder / index).read_text().split("\n")[:len(_DERIVATIVES)]
+            if len(libs) == len(_DERIVATIVES) and all(os.path.isfile(f) for f in libs):
                 return {k: ca.external(names[k], f) for k, f in zip(_DERIVATIVES, libs)}
         except (OSError, RuntimeError):   # no index yet, or a library that does not load: build as below
             pass
@@ -517,9 +530,12 @@ def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
         "jac_g": nlp_fn.factory(names["jac_g"], ["x", "p"], ["g", "jac:g:x"]),
         "hess_lag": nlp_fn.factory(names["hess_lag"], ["x", "p", "lam:f", "lam:g"],
                                    ["triu:hess:gamma:x:x"], {"gamma": ["f", "g"]}),
+        "oracle": nlp_fn,
     }
     out = {k: compiled(f, "the optimum's NLP functions") for k, f in fns.items()}
-    if index is not None and all(out[k] is not fns[k] for k in _DERIVATIVES):   # all three compiled: list them
+    if out["oracle"] is nlp_fn:   # not compiled: the caller keeps its own oracle
+        del out["oracle"]
+    if index is not None and all(out.get(k) is not fns[k] for k in _DERIVATIVES):   # all four compiled: list them
         try:
             import tempfile
 
@@ -544,7 +560,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                linear_solver: str = "mumps", guess: dict | None = None,
                end_state: tuple[float, float] | None = None, solver: str = "ipopt",
                solver_options: dict | None = None, on_iteration=None,
-               compile_functions: bool = True, warm: dict | None = None) -> FullInfoPlan:
+               compile_functions: bool = True, warm: dict | None = None,
+               compile_min_intervals: int | None = None) -> FullInfoPlan:
     """Solve the whole-trace NLP with ``model`` (a ControllerModel); never raises on solver failure.
 
     ``end_state``: (final speed m/s, final gap m) imposed as equalities, or None (free end).
@@ -556,8 +573,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     after every solver iteration (infeasibility: the largest constraint violation, in the
     rows' scaled units); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
     next iteration and is raised here, never returned as a result.
-    ``compile_functions``: with IPOPT and at least ``COMPILE_MIN_INTERVALS`` intervals, use the
-    compiled derivative functions (:func:`_compiled_derivatives`; off when the cache is off).
+    ``compile_functions``: with IPOPT and at least ``compile_min_intervals`` intervals (default
+    ``COMPILE_MIN_INTERVALS``), use the compiled oracle and derivative functions
+    (:func:`_compiled_derivatives`; off when the cache is off).
     ``warm``: a primal-dual start {x, lam_x, lam_g} in this NLP's layout (:func:`solve_full_info`
     stitches it from the windows); x then replaces the guess (its slacks included) and the
     multipliers are passed to the solver (IPOPT uses them with ``warm_start_init_point``).
@@ -684,8 +702,9 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
         opts = {**opts, "iteration_callback": monitor}
     t_build0 = time.perf_counter()
     fail = None
+    oracle = nlp_fn
     try:
-        if plugin == "ipopt" and compile_functions and N >= COMPILE_MIN_INTERVALS:
+        if plugin == "ipopt" and compile_functions and N >= (compile_min_intervals or COMPILE_MIN_INTERVALS):
             # the graph depends on the model, N, the end rows and the penalty weights (the trace's
             # data are parameters): windows of one length share one set of functions
             key = (id(model), N, end_state is not None, float(gap_penalty), float(dv_penalty))
@@ -696,8 +715,15 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                 shape = (N, end_state is not None, float(gap_penalty), float(dv_penalty), nu, nh, vs_,
                          tuple(us_), tuple(np.asarray(getattr(model, "h_scale", ()), float)), D_SCALE, COST_SCALE)
                 hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn, _index_key(stage1, shape)))
-            opts = {**opts, **hit[1]}
-        solver_fn = ca.nlpsol("full_info", plugin, nlp_fn, opts)
+            fns = hit[1]
+            if "oracle" in fns:
+                # the compiled oracle: CasADi's IPOPT interface evaluates the objective and the constraints
+                # with it (nlp_f, nlp_g); it cannot differentiate an external function, so it must not make
+                # its own gradient of the Lagrangian (nlp_grad, only for lam_p, which nothing reads)
+                oracle = fns["oracle"]
+                opts = {**opts, "no_nlp_grad": True, "calc_lam_p": False}
+            opts = {**opts, **{k: f for k, f in fns.items() if k != "oracle"}}
+        solver_fn = ca.nlpsol("full_info", plugin, oracle, opts)
         t_build = time.perf_counter() - t_build0
         duals = {} if warm is None else {"lam_x0": warm["lam_x"], "lam_g0": warm["lam_g"]}
         res = solver_fn(x0=x0, p=p_val, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **duals)
