@@ -7,7 +7,7 @@
 For every trace piece: the scenario's baseline (``acc``) is simulated on the
 piece first (as the runner does: it is the initial guess and gives the end
 state), then the optimum's NLP is solved with each solver variant. Prints,
-per variant and piece: status, iterations, seconds, seconds per trace second
+per variant and piece: status, iterations, seconds (wall and thread CPU), seconds per trace second
 and the ratio of the longest to the shortest piece's time per trace second
 (issue 9 asks for ≤ 1.5), plus the load average before and after (a loaded
 machine inflates every figure alike; compare the variants of one run).
@@ -35,6 +35,10 @@ VARIANTS: dict[str, dict] = {
     # the default: IPOPT, monotone barrier from mu_init 1e-3; above 300 s the whole trace started from
     # 100 s windows every 75 s, which start from the same NLP on a 10× coarser grid
     "ipopt": {"solver": "ipopt"},
+    # main's method before opt7 (the same iterations and plan): the oracle uncompiled, windows compiled only from
+    # 1000 intervals, MUMPS's automatic ordering (7) everywhere; "_nlp": module constants set for the solve
+    "ipopt-main": {"solver": "ipopt", "solver_options": {"mumps_pivot_order": 7},
+                   "_nlp": {"COMPILE_ORACLE": False, "WINDOW_COMPILE_MIN_INTERVALS": 1000}},
     # the windows from the baseline's run (the method before the coarse grid)
     "ipopt-no-coarse": {"solver": "ipopt", "coarse_factor": None},
     # with the coarse grid's start, longer windows with less overlap (udds 765 s: 1343 interval-it/trace-s
@@ -148,11 +152,18 @@ def main() -> None:
 
 def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float, float, float]:
     """Solve one piece with one variant, print its row; (trace seconds, solve seconds, work)."""
+    from ecocacc.optimum import nlp
+
     v0 = float(tr.speed_mps[0] if sc.spec.ego.initial_speed_mps is None else sc.spec.ego.initial_speed_mps)
+    kw = dict(VARIANTS[var])
+    saved = {k: getattr(nlp, k) for k in kw.get("_nlp", {})}
+    for k, v in kw.pop("_nlp", {}).items():
+        setattr(nlp, k, v)
     t0 = time.perf_counter()
+    c0 = time.thread_time()
     plan = None
     try:
-        plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **VARIANTS[var])
+        plan = solve(ctrl, tr, sc.spec.target.initial_gap_m, v0, **kw)
         status, slack, cost = plan.status, plan.max_slack, plan.cost_J
         it = plan.iterations + plan.extra.get("window_iterations", 0)
         # load-independent work: iterations × intervals of every solve
@@ -161,7 +172,11 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
     except Exception as exc:  # noqa: BLE001 - a benchmark reports failures, it does not stop
         status, it, slack, cost = f"raised {type(exc).__name__}: {exc}"[:80], -1, float("nan"), float("nan")
         work = 0
+    finally:
+        for k, v in saved.items():
+            setattr(nlp, k, v)
     dt = time.perf_counter() - t0
+    cpu = time.thread_time() - c0
     dur = tr.duration_s
     win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, "
            f"{plan.extra.get('window_retries', 0)} retried, whole {plan.iterations} it)"
@@ -169,7 +184,8 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
     if plan is not None and "coarse_iterations" in plan.extra:
         win += f" after a coarse grid's {plan.extra['coarse_iterations']} it, {plan.extra['coarse_time_s']:.1f} s"
     print(f"{cfg:6s} {dur:6.0f} s {where:>11s} {var:14s} {status:24s} it {it:5d}{win}  {dt:8.2f} s  "
-          f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.5f} kWh  "
+          f"thread CPU {cpu:7.2f} s  "
+          f"{1e3 * dt / dur:7.2f} ms/trace-s  {work / dur:7.0f} interval-it/trace-s  energy {cost / 3.6e6:.6f} kWh  "
           f"slack {slack:.1e}  load {os.getloadavg()[0]:.2f}", flush=True)
     return dur, dt, work
 

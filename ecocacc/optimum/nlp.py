@@ -75,9 +75,15 @@ D_SCALE = 10.0
 COST_SCALE = 1.0e4
 SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 # below this many intervals compiling the NLP's functions costs more than it saves (a cold build) in a single
-# solve; the windowed solve of a long trace compiles its windows, its coarse grid and its whole-trace solve at
-# every length (the windows of a length share one build; benchmarks/README.md, bench_optimum)
+# solve; the windowed solve of a long trace compiles its windows, its coarse grid and its whole-trace solve from
+# WINDOW_COMPILE_MIN_INTERVALS (the windows of a length share one build; benchmarks/README.md, bench_optimum:
+# the coarse grid's 100-interval windows 65-80 us per interval-iteration uncompiled, 35-40 compiled; a cold build
+# of a length's four libraries is 10-20 s of gcc, once per machine)
 COMPILE_MIN_INTERVALS = 1000
+WINDOW_COMPILE_MIN_INTERVALS = 1
+# the oracle (objective and constraints) compiled with the derivative functions (_compiled_derivatives):
+# the same iterations and plan, ~20 % less CPU per iteration (benchmarks/README.md, bench_optimum)
+COMPILE_ORACLE = True
 # windows of 100 s every 75 s, for traces longer than 300 s (benchmarks/bench_optimum.py, udds:
 # 200 s windows every 150 s took ~200 iterations each, 2720-2910 interval-iterations per trace
 # second at 765-1369 s; 100 s windows every 75 s 2180-2230; shorter windows left a worse stitched plan
@@ -96,22 +102,28 @@ WINDOW_MAX_ITER = 250
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
-# MUMPS's fill-reducing ordering for the whole-trace solve: AMD (0) instead of its automatic choice (7).
-# benchmarks/README.md, bench_optimum: the udds 765 s whole-trace solve from its stitched windows, 7650 intervals,
-# the same 23 iterations and plan, 4.3 s of CPU against 6.6-8.8 s (load 9-11); on the 1000-interval windows the
-# orderings cost the same (and AMD changes some windows' iterates in the last digits), so they keep the default
+# MUMPS's fill-reducing ordering for a whole-trace solve of at least WHOLE_TRACE_AMD_MIN intervals: AMD (0)
+# instead of its automatic choice (7). benchmarks/README.md, bench_optimum: the whole-trace solves from their
+# stitched windows, the same iterations and plan, udds 765 s (7650 intervals) 4.3 s of CPU against 6.6-8.8 s,
+# whole udds (13690) 14.9 s against 18.8 s; highway1's one solve (2200) costs the same with either; on the
+# coarse grid's whole udds (1369) AMD changes the plan in its last digits and with it every window after
+# (the windows are chaotic: ±30 % iterations, ±1e-4 of a window's energy), so it keeps the default
 WHOLE_TRACE_MUMPS = {"mumps_pivot_order": 0}
+WHOLE_TRACE_AMD_MIN = 5000
 # the whole-trace solve starts from the windows' multipliers too (IPOPT: udds 765 s 22 iterations instead of
 # 30 from the primal plan alone) and gets at most this many iterations; if it does not converge in them, the
 # stitched plan is tracked (within 0.004 % of the whole-trace optimum on udds 765 s). Before, an unlucky
 # start could take 700 iterations (udds, 518 s).
 POLISH_MAX_ITER = 100
-# pushes of 1e-5 and μ = 1e-5 (benchmarks/bench_optimum.py, the whole udds from its stitched windows: 50 iterations,
-# 0.968002 kWh; with the earlier 1e-9 pushes at μ = 1e-6, 75 iterations to the same plan, the first 60 of them
-# with steps of 1e-3-1e-2 cut by the fraction-to-boundary rule; pushes 1e-6: 71; μ = 1e-4: the 100 limit)
-WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-5, "warm_start_bound_push": 1e-5,
-                     "warm_start_bound_frac": 1e-5, "warm_start_slack_bound_push": 1e-5,
-                     "warm_start_slack_bound_frac": 1e-5, "warm_start_mult_bound_push": 1e-5}
+# pushes of 1e-6 and μ = 1e-7 (benchmarks/README.md, bench_optimum: from the windows started on the coarse grid's
+# plan, the whole udds 14 iterations instead of 31 with pushes of 1e-5 and μ = 1e-5, udds 765 s 12 instead of 23,
+# the same plans: the 1e-5 pushes lift the zero penalty slacks to 1e-5, +7 % of the objective at the start, and
+# the first ~10 iterations pull them back with short steps; pushes 1e-8, μ 1e-8 also 14 / 12. Before the coarse
+# start, from windows started on the ACC's run, smaller pushes were slower: 1e-9 at μ = 1e-6 75 iterations
+# against 50 with 1e-5, the first 60 with steps cut by the fraction-to-boundary rule)
+WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-7, "warm_start_bound_push": 1e-6,
+                     "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6,
+                     "warm_start_slack_bound_frac": 1e-6, "warm_start_mult_bound_push": 1e-6}
 
 
 @dataclass
@@ -318,7 +330,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
             plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
                               solver=solver, solver_options={**(solver_options or {}), **(window_options or {})},
                               on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"),
-                              compile_min_intervals=1)
+                              compile_min_intervals=WINDOW_COMPILE_MIN_INTERVALS)
             win_iters += plan.iterations
             win_work += plan.iterations * (b - a)
             win_time += plan.solve_time_s
@@ -349,7 +361,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
         opts = {**({"max_iter": min(max_iter, polish_max_iter)} if polish_max_iter else {}),
-                **(WHOLE_TRACE_MUMPS if solver == "ipopt" and linear_solver == "mumps" else {}),
+                **(WHOLE_TRACE_MUMPS if solver == "ipopt" and linear_solver == "mumps" and N >= WHOLE_TRACE_AMD_MIN
+                   else {}),
                 **WARM_OPTIONS.get(solver, {}), **(WARM_DUAL_OPTIONS if use_duals else {}), **(solver_options or {})}
         if not use_duals:
             warm = None
@@ -358,7 +371,7 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     plan = solve_once(model, P, VT, v0_mps, gap0_m, *args, guess=start, end_state=end_state, solver=solver,
                       solver_options=opts, on_iteration=_phase(on_iteration, "whole trace"),
                       warm=None if warm is None else {k: warm[k] for k in ("x", "lam_x", "lam_g")},
-                      compile_min_intervals=1)
+                      compile_min_intervals=WINDOW_COMPILE_MIN_INTERVALS)
     if ok_all and not plan.success:
         # the stitched plan is feasible (each piece a converged window, joined where the next one
         # started) and near the optimum: better to track it than to drive the fallback law
@@ -716,7 +729,7 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
                          tuple(us_), tuple(np.asarray(getattr(model, "h_scale", ()), float)), D_SCALE, COST_SCALE)
                 hit = _COMPILED[key] = (model, _compiled_derivatives(nlp_fn, _index_key(stage1, shape)))
             fns = hit[1]
-            if "oracle" in fns:
+            if "oracle" in fns and COMPILE_ORACLE:
                 # the compiled oracle: CasADi's IPOPT interface evaluates the objective and the constraints
                 # with it (nlp_f, nlp_g); it cannot differentiate an external function, so it must not make
                 # its own gradient of the Lagrangian (nlp_grad, only for lam_p, which nothing reads)
