@@ -91,8 +91,10 @@ class OfflineOptimalSpec(Frozen):
         "ipopt", description="NLP solver of the whole-trace problem: ipopt (sparse MUMPS factorisation of the "
         "banded KKT system) or fatrop (structure-exploiting interior point, stage-wise Riccati). Same NLP, same "
         "stage-ordered variables; benchmarks/bench_optimum.py compares them. Our choice: ipopt, by measurement "
-        "(fatrop: as many iterations, a build that grows with the trace, and CasADi's fatrop interface does not "
-        "call the iteration callback, so no NLP progress lines).")
+        "(fatrop: as many iterations, 1.5-2.3x IPOPT's CPU per iteration on udds's 1000-interval windows, since "
+        "CasADi's fatrop interface takes no compiled functions, IPOPT's derivatives were compiled; "
+        "a build that grows with the trace; and it does not call the iteration callback, so no NLP progress "
+        "lines).")
 
     @model_validator(mode="after")
     def _check(self):

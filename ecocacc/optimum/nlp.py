@@ -35,8 +35,10 @@ baseline's trajectory took IPOPT hundreds of iterations more the longer the trac
 limit in CI), because the model is not convex (the slipstream term v²·cd(gap)) and
 IPOPT's inertia correction and line search act on the whole trace at once. So a
 trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
-previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan
-with a small barrier parameter: 20-40 iterations on udds 765 s and 1369 s.
+previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan and the
+windows' multipliers with a small barrier parameter (μ = 1e-7, bound pushes 1e-6): 12-14 iterations
+on udds 765 s and 1369 s (with μ = 1e-5 and pushes 1e-5 before: 23-31, the first ~10 of them pulling
+the pushed-up penalty slacks back to zero), the same plan.
 The windows themselves start from the same NLP solved first on a grid ``COARSE_FACTOR``
 times coarser (1 s: the model's step of 1 s, every tenth target sample; its own windows
 of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
@@ -54,13 +56,18 @@ starts from the windows' primal-dual solution (``warm_start_init_point``) and is
 ``POLISH_MAX_ITER``; if it does not converge, the stitched plan is tracked (feasible, within a few
 1e-5 of the whole-trace optimum) with the last window's end-state prices.
 
-IPOPT's derivative functions (gradient, constraint Jacobian, Hessian of the Lagrangian) are
-compiled through the project's code cache (:mod:`ecocacc.mpc.codecache`) for traces of at least
-1000 intervals; the trace's data enter the NLP as parameters, so one build serves every trace
-and window of a length. A small index file in the cache, named by a hash of the one-interval
-stage function, the NLP's shape and this file's source, lists the three libraries, so a new
-process loads them without making and serialising the whole-trace functions for the code
-cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the whole udds).
+IPOPT's oracle (objective and constraints) and its derivative functions (gradient, constraint
+Jacobian, Hessian of the Lagrangian) are compiled through the project's code cache
+(:mod:`ecocacc.mpc.codecache`) for a single solve of at least 1000 intervals and for every solve of
+a windowed trace (its windows, its coarse grid, its whole-trace solve); the trace's data enter the
+NLP as parameters, so one build serves every trace and window of a length. A small index file in
+the cache, named by a hash of the one-interval stage function, the NLP's shape and this file's
+source, lists the four libraries, so a new process loads them without making and serialising the
+whole-trace functions for the code cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the
+whole udds). The whole-trace solve of at least 5000 intervals orders MUMPS's factorisation by AMD
+(its automatic choice cost 25-35 % more there). The windows are not independent of one another:
+each starts in the state the previous window's plan reached at its stride, so they run one after
+the other.
 """
 
 from __future__ import annotations
@@ -82,7 +89,7 @@ SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 COMPILE_MIN_INTERVALS = 1000
 WINDOW_COMPILE_MIN_INTERVALS = 1
 # the oracle (objective and constraints) compiled with the derivative functions (_compiled_derivatives):
-# the same iterations and plan, ~20 % less CPU per iteration (benchmarks/README.md, bench_optimum)
+# the same iterations and plan, 6-10 % less CPU on the 1000-interval windows (benchmarks/README.md, bench_optimum)
 COMPILE_ORACLE = True
 # windows of 100 s every 75 s, for traces longer than 300 s (benchmarks/bench_optimum.py, udds:
 # 200 s windows every 150 s took ~200 iterations each, 2720-2910 interval-iterations per trace
@@ -514,8 +521,8 @@ def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     built once per machine for each number of intervals, then loaded) they cost a fraction of
     that. The oracle itself (objective and constraints, ``"oracle"``: the function to give
     :func:`casadi.nlpsol` instead of ``nlp_fn``) is compiled too: CasADi's IPOPT interface evaluates
-    the objective and the constraints (``nlp_f``, ``nlp_g``) through it, uncompiled ~20 % of an iteration
-    (benchmarks/README.md, bench_optimum). A failed build gives the uncompiled function back (the
+    the objective and the constraints (``nlp_f``, ``nlp_g``) through it (uncompiled: 6-10 % more CPU on
+    a window, benchmarks/README.md, bench_optimum). A failed build gives the uncompiled function back (the
     cache's rule; an uncompiled oracle is left out). The others are options for :func:`casadi.nlpsol`.
 
     ``index`` (:func:`_index_key`): a file in the cache folder that lists the four libraries once they
