@@ -39,11 +39,8 @@ VARIANTS: dict[str, dict] = {
     # 1000 intervals, MUMPS's automatic ordering everywhere, the whole-trace solve started at mu 1e-5 with pushes
     # of 1e-5; "_nlp": module constants of ecocacc.optimum.nlp set for the solve
     "ipopt-main": {"solver": "ipopt",
-                   "_nlp": {"COMPILE_ORACLE": False, "WINDOW_COMPILE_MIN_INTERVALS": 1000, "WHOLE_TRACE_AMD_MIN": 10**9,
-                            "WARM_DUAL_OPTIONS": {"warm_start_init_point": "yes", "mu_init": 1e-5,
-                                                  **{f"warm_start_{k}": 1e-5 for k in (
-                                                      "bound_push", "bound_frac", "slack_bound_push",
-                                                      "slack_bound_frac", "mult_bound_push")}}}},
+                   "_nlp": {"COMPILE_ORACLE": False, "WINDOW_COMPILE_MIN_INTERVALS": 1000,
+                            "WHOLE_TRACE_LARGE_MIN": 10**9}},
     # the windows from the baseline's run (the method before the coarse grid)
     "ipopt-no-coarse": {"solver": "ipopt", "coarse_factor": None},
     # with the coarse grid's start, longer windows with less overlap (udds 765 s: 1343 interval-it/trace-s

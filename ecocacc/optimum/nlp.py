@@ -36,9 +36,10 @@ limit in CI), because the model is not convex (the slipstream term v²·cd(gap))
 IPOPT's inertia correction and line search act on the whole trace at once. So a
 trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
 previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan and the
-windows' multipliers with a small barrier parameter (μ = 1e-7, bound pushes 1e-6): 12-14 iterations
-on udds 765 s and 1369 s (with μ = 1e-5 and pushes 1e-5 before: 23-31, the first ~10 of them pulling
-the pushed-up penalty slacks back to zero), the same plan.
+windows' multipliers with a small barrier parameter (μ = 1e-7, bound pushes 1e-6, from
+``WHOLE_TRACE_LARGE_MIN`` intervals): 12-14 iterations on udds 765 s and 1369 s (with μ = 1e-5 and
+pushes 1e-5, as before and still on the coarse grid's shorter whole trace: 23-31, the first ~10 of them
+pulling the pushed-up penalty slacks back to zero), the same plan.
 The windows themselves start from the same NLP solved first on a grid ``COARSE_FACTOR``
 times coarser (1 s: the model's step of 1 s, every tenth target sample; its own windows
 of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
@@ -64,8 +65,8 @@ NLP as parameters, so one build serves every trace and window of a length. A sma
 the cache, named by a hash of the one-interval stage function, the NLP's shape and this file's
 source, lists the four libraries, so a new process loads them without making and serialising the
 whole-trace functions for the code cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the
-whole udds). The whole-trace solve of at least 5000 intervals orders MUMPS's factorisation by AMD
-(its automatic choice cost 25-35 % more there). The windows are not independent of one another:
+whole udds). The whole-trace solve of at least ``WHOLE_TRACE_LARGE_MIN`` intervals orders MUMPS's
+factorisation by AMD (its automatic choice cost 25-35 % more there). The windows are not independent of one another:
 each starts in the state the previous window's plan reached at its stride, so they run one after
 the other.
 """
@@ -109,14 +110,14 @@ WINDOW_MAX_ITER = 250
 # the whole-trace solve from the stitched windows: it starts near the optimum
 WARM_OPTIONS = {"ipopt": {"mu_init": 1e-5, "bound_push": 1e-6, "bound_frac": 1e-6},
                 "fatrop": {"mu_init": 1e-5}}
-# MUMPS's fill-reducing ordering for a whole-trace solve of at least WHOLE_TRACE_AMD_MIN intervals: AMD (0)
+# MUMPS's fill-reducing ordering for a whole-trace solve of at least WHOLE_TRACE_LARGE_MIN intervals: AMD (0)
 # instead of its automatic choice (7). benchmarks/README.md, bench_optimum: the whole-trace solves from their
 # stitched windows, the same iterations and plan, udds 765 s (7650 intervals) 4.3 s of CPU against 6.6-8.8 s,
 # whole udds (13690) 14.9 s against 18.8 s; highway1's one solve (2200) costs the same with either; on the
 # coarse grid's whole udds (1369) AMD changes the plan in its last digits and with it every window after
 # (the windows are chaotic: ±30 % iterations, ±1e-4 of a window's energy), so it keeps the default
 WHOLE_TRACE_MUMPS = {"mumps_pivot_order": 0}
-WHOLE_TRACE_AMD_MIN = 5000
+WHOLE_TRACE_LARGE_MIN = 5000
 # the whole-trace solve starts from the windows' multipliers too (IPOPT: udds 765 s 22 iterations instead of
 # 30 from the primal plan alone) and gets at most this many iterations; if it does not converge in them, the
 # stitched plan is tracked (within 0.004 % of the whole-trace optimum on udds 765 s). Before, an unlucky
@@ -128,9 +129,18 @@ POLISH_MAX_ITER = 100
 # the first ~10 iterations pull them back with short steps; pushes 1e-8, μ 1e-8 also 14 / 12. Before the coarse
 # start, from windows started on the ACC's run, smaller pushes were slower: 1e-9 at μ = 1e-6 75 iterations
 # against 50 with 1e-5, the first 60 with steps cut by the fraction-to-boundary rule)
-WARM_DUAL_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-7, "warm_start_bound_push": 1e-6,
-                     "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6,
-                     "warm_start_slack_bound_frac": 1e-6, "warm_start_mult_bound_push": 1e-6}
+# That start is for whole-trace solves of at least WHOLE_TRACE_LARGE_MIN intervals; smaller ones (the coarse grid's
+# whole trace, 589-1369 intervals) keep pushes of 1e-5 at μ = 1e-5 (WARM_DUAL_OPTIONS_SMALL): on the coarse whole
+# udds the small start took 33 iterations against 27, to a plan different in its last digits, which moves every
+# fine window after it (the windows are chaotic, see WHOLE_TRACE_MUMPS)
+def _warm_dual_options(mu: float, push: float) -> dict:
+    """IPOPT's primal-dual warm start at barrier parameter ``mu``, every warm-start push and fraction ``push``."""
+    keys = ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac", "mult_bound_push")
+    return {"warm_start_init_point": "yes", "mu_init": mu, **{f"warm_start_{k}": push for k in keys}}
+
+
+WARM_DUAL_OPTIONS = _warm_dual_options(1e-7, 1e-6)
+WARM_DUAL_OPTIONS_SMALL = _warm_dual_options(1e-5, 1e-5)
 
 
 @dataclass
@@ -367,10 +377,11 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
+        big = N >= WHOLE_TRACE_LARGE_MIN
         opts = {**({"max_iter": min(max_iter, polish_max_iter)} if polish_max_iter else {}),
-                **(WHOLE_TRACE_MUMPS if solver == "ipopt" and linear_solver == "mumps" and N >= WHOLE_TRACE_AMD_MIN
-                   else {}),
-                **WARM_OPTIONS.get(solver, {}), **(WARM_DUAL_OPTIONS if use_duals else {}), **(solver_options or {})}
+                **(WHOLE_TRACE_MUMPS if solver == "ipopt" and linear_solver == "mumps" and big else {}),
+                **WARM_OPTIONS.get(solver, {}),
+                **((WARM_DUAL_OPTIONS if big else WARM_DUAL_OPTIONS_SMALL) if use_duals else {}), **(solver_options or {})}
         if not use_duals:
             warm = None
     else:
