@@ -37,9 +37,9 @@ IPOPT's inertia correction and line search act on the whole trace at once. So a
 trace longer than 300 s is first solved in overlapping windows of 100 s (each starting where the
 previous plan was 75 s in), and the whole-trace NLP then starts from the stitched plan and the
 windows' multipliers with a small barrier parameter (μ = 1e-7, bound pushes 1e-6, from
-``WHOLE_TRACE_LARGE_MIN`` intervals): 12-15 iterations on udds 765 s and 1369 s, hwfet and stopgo (with μ = 1e-5 and
-pushes 1e-5, as before and still on the coarse grid's shorter whole trace: 23-31, the first ~10 of them
-pulling the pushed-up penalty slacks back to zero), the same plan.
+``WHOLE_TRACE_LARGE_MIN`` intervals): 12-15 iterations on udds 765 s and 1369 s, hwfet and
+stopgo (with μ = 1e-5 and pushes 1e-5, as before and still on the coarse grid's shorter whole
+trace: 21-31, the first ~10 of them pulling the pushed-up penalty slacks back to zero), the same plan.
 The windows themselves start from the same NLP solved first on a grid ``COARSE_FACTOR``
 times coarser (1 s: the model's step of 1 s, every tenth target sample; its own windows
 of 100 s are 100 intervals): each window's guess is the coarse plan interpolated and each
