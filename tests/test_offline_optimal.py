@@ -206,6 +206,24 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert primal.success and primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
 
 
+def test_long_trace_warm_start_reaches_the_same_plan(stop_and_go, monkeypatch):
+    """The whole-trace solve of a long trace (``WHOLE_TRACE_LARGE_MIN`` intervals and more) starts at
+    μ = 1e-7 with pushes of 1e-6 and MUMPS's AMD ordering, a shorter one at μ = 1e-5 with pushes of 1e-5:
+    from the same stitched windows both reach the same plan and end-state prices."""
+    from ecocacc.optimum import nlp
+
+    kw = {"window_s": 36.0, "stride_s": 24.0, "direct_up_to_s": 0.0}
+    small = _nlp(stop_and_go, **kw)
+    monkeypatch.setattr(nlp, "WHOLE_TRACE_LARGE_MIN", 1)
+    large = _nlp(stop_and_go, **kw)
+    assert small.success and large.success and large.status == "Solve_Succeeded", large.message
+    assert large.extra["window_iterations"] == small.extra["window_iterations"]   # the same windows
+    assert large.max_slack < 1e-6
+    assert large.cost_J == pytest.approx(small.cost_J, rel=1e-7)
+    for k in ("end_gap_price_J_per_m", "end_speed_price_J_per_mps"):
+        assert large.extra[k] == pytest.approx(small.extra[k], rel=1e-4, abs=1e-3)
+
+
 def test_a_failed_coarse_grid_leaves_the_windows_on_the_guess(monkeypatch):
     """If the coarse-grid NLP does not converge, the windows start from the guess as without it: the same
     windows, iterations and plan as ``coarse_factor=None``."""
