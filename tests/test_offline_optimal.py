@@ -206,6 +206,24 @@ def test_windows_then_whole_trace_reach_the_direct_optimum(stop_and_go):
     assert primal.success and primal.cost_J == pytest.approx(win.cost_J, rel=1e-6)
 
 
+def test_long_trace_warm_start_reaches_the_same_plan(stop_and_go, monkeypatch):
+    """The whole-trace solve of a long trace (``WHOLE_TRACE_LARGE_MIN`` intervals and more) starts at
+    μ = 1e-7 with pushes of 1e-6 and MUMPS's AMD ordering, a shorter one at μ = 1e-5 with pushes of 1e-5:
+    from the same stitched windows both reach the same plan and end-state prices."""
+    from ecocacc.optimum import nlp
+
+    kw = {"window_s": 36.0, "stride_s": 24.0, "direct_up_to_s": 0.0}
+    small = _nlp(stop_and_go, **kw)
+    monkeypatch.setattr(nlp, "WHOLE_TRACE_LARGE_MIN", 1)
+    large = _nlp(stop_and_go, **kw)
+    assert small.success and large.success and large.status == "Solve_Succeeded", large.message
+    assert large.extra["window_iterations"] == small.extra["window_iterations"]   # the same windows
+    assert large.max_slack < 1e-6
+    assert large.cost_J == pytest.approx(small.cost_J, rel=1e-7)
+    for k in ("end_gap_price_J_per_m", "end_speed_price_J_per_mps"):
+        assert large.extra[k] == pytest.approx(small.extra[k], rel=1e-4, abs=1e-3)
+
+
 def test_a_failed_coarse_grid_leaves_the_windows_on_the_guess(monkeypatch):
     """If the coarse-grid NLP does not converge, the windows start from the guess as without it: the same
     windows, iterations and plan as ``coarse_factor=None``."""
@@ -501,17 +519,18 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
     monkeypatch.setattr(nlp, "COMPILE_MIN_INTERVALS", 1)
     monkeypatch.setattr(nlp, "_COMPILED", {})
     fast = _nlp(short, window_s=None)
-    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    # the gradient, the constraint Jacobian, the Hessian of the Lagrangian and the oracle (objective, constraints)
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4
     assert fast.success and fast.iterations == plain.iterations
     assert fast.cost_J == pytest.approx(plain.cost_J, rel=1e-9)
     np.testing.assert_allclose(fast.speed_mps, plain.speed_mps, atol=1e-7)
-    # another trace of the same length reuses the three libraries
+    # another trace of the same length reuses the four libraries
     moved = _nlp(trace_from_arrays([0, 10, 20], [0, 10, 10], 0.1), window_s=None)
-    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
-    # a new process (empty memo) finds the three libraries through the index the first build wrote,
+    assert moved.success and len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4
+    # a new process (empty memo) finds the four libraries through the index the first build wrote,
     # without making and serialising the derivative functions (the code cache's own key)
     index = list((tmp_path / "cache").glob("ecocacc_optimum_index_*.txt"))
-    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 3
+    assert len(index) == 1 and len(index[0].read_text().split("\n")) == 4
     from ecocacc.mpc import codecache
 
     monkeypatch.setattr(nlp, "_COMPILED", {})
@@ -528,4 +547,4 @@ def test_compiled_nlp_functions_give_the_same_plan(monkeypatch, tmp_path):
         lib.unlink()
     rebuilt = _nlp(short, window_s=None)
     assert rebuilt.iterations == fast.iterations and rebuilt.cost_J == pytest.approx(fast.cost_J, rel=1e-12)
-    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 3
+    assert len(list((tmp_path / "cache").glob("ecocacc_optimum_*.so"))) == 4
