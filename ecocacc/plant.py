@@ -100,6 +100,19 @@ in the one-entry cache below.
 """
 
 
+def _on_knots(s: tuple[float, ...], e: tuple[float, ...], v: float) -> tuple[int, float]:
+    """An edge ``e`` on knots ``s`` at speed v: (-1, the value) at a knot, below the first (e_0) or beyond the last
+    (e_n·s_n/v); else (i, nan) with v strictly between knots i and i+1, where each edge takes its own bound."""
+    i = bisect_right(s, v) - 1
+    if i < 0:
+        return -1, e[0]
+    if i == len(s) - 1:
+        return -1, (e[i] if v == s[i] else e[i] * s[i] / v)
+    if v == s[i]:
+        return -1, e[i]
+    return i, math.nan
+
+
 class PlantEnvelope:
     """The plant's limits per start speed (``PLANT_ENVELOPE_NOTE``): knots ``speed_mps`` (increasing, from 0)
     with the evaluator's edges at each: ``drive_N`` (largest wheel force of a plant step) and ``brake_N`` (largest
@@ -127,15 +140,8 @@ class PlantEnvelope:
         b = self.brake_N
         if b is None:
             return math.inf
-        v, s = speed_mps, self.speed_mps
-        i = bisect_right(s, v) - 1
-        if i < 0:
-            return b[0]
-        if i == len(s) - 1:
-            return b[i] if v == s[i] else b[i] * s[i] / v
-        if v == s[i]:
-            return b[i]
-        return min(b[i], b[i + 1])
+        i, at = _on_knots(self.speed_mps, b, speed_mps)
+        return at if i < 0 else min(b[i], b[i + 1])
 
     def drive_force_N(self, speed_mps: float) -> float:
         """Largest wheel force a plant step from this speed may apply: the edge at a knot, between knots
@@ -144,15 +150,9 @@ class PlantEnvelope:
         v = speed_mps
         if not v <= self.max_speed_mps:   # above the limit, or NaN
             return 0.0
-        s, e = self.speed_mps, self.drive_N
-        i = bisect_right(s, v) - 1
-        if i < 0:
-            return e[0]
-        if i == len(s) - 1:
-            return e[i] if v == s[i] else e[i] * s[i] / v
-        if v == s[i]:
-            return e[i]
-        return max(min(e[i], e[i + 1]), e[i] * s[i] / v)
+        e = self.drive_N
+        i, at = _on_knots(self.speed_mps, e, v)
+        return at if i < 0 else max(min(e[i], e[i + 1]), e[i] * self.speed_mps[i] / v)
 
 
 @dataclass(frozen=True)
