@@ -119,13 +119,23 @@ capacity at the present speed is the one below.
 """
 
 
+def _actuators_N(v: float, p: VehicleParams) -> float:
+    """Total braking force of the actuators at speed v: eq. 4.5's regenerative limit at the wheels and Fb_max."""
+    return float(motor_torque_limit_Nm(motor_speed_radps(v, p), p)) * p.gear_ratio / p.wheel_radius_m \
+        + p.brake_force_max_N
+
+
+def _decel_mps2(force_N: float, p: VehicleParams) -> float:
+    """Deceleration of a braking force with the rolling resistance, drag ignored."""
+    return (force_N + float(rolling_resistance_N(p))) / p.mass_kg
+
+
 def braking_capacity_mps2(speed_mps: float, p: VehicleParams, envelope: PlantEnvelope | None = None) -> float:
     """Deceleration of full braking that holds for the whole stop, drag ignored: without an envelope
     (friction brake + regenerative limit + rolling)/m at this speed; with the plant's envelope the capacity of
     ``BRAKING_CAPACITY_NOTE``."""
     if envelope is None or envelope.brake_N is None:
-        lim = float(motor_torque_limit_Nm(motor_speed_radps(speed_mps, p), p))
-        return (p.brake_force_max_N + lim * p.gear_ratio / p.wheel_radius_m + float(rolling_resistance_N(p))) / p.mass_kg
+        return _decel_mps2(_actuators_N(speed_mps, p), p)
     cached = envelope.safety_cache
     if cached is None or cached[0] is not p:
         cached = envelope.safety_cache = (p, _CapacityTable(envelope, p))
@@ -139,7 +149,7 @@ class _CapacityTable:
         self.p, self.env = p, envelope
         u = envelope.speed_mps
         self.u = u
-        raw = [self._decel(min(min(envelope.brake_N[i], envelope.brake_N[i + 1]), self._actuators_N(u[i + 1])))
+        raw = [_decel_mps2(min(min(envelope.brake_N[i], envelope.brake_N[i + 1]), _actuators_N(u[i + 1], p)), p)
                for i in range(len(u) - 1)]
         width = [u[i + 1] - u[i] for i in range(len(raw))]
         low = max((self._unimodal(raw, k) for k in range(len(raw))),
@@ -162,15 +172,6 @@ class _CapacityTable:
             low[i] = min(low[i], low[i - 1])
         return low
 
-    def _actuators_N(self, v: float) -> float:
-        p = self.p
-        return float(motor_torque_limit_Nm(motor_speed_radps(v, p), p)) * p.gear_ratio / p.wheel_radius_m \
-            + p.brake_force_max_N
-
-    def _decel(self, force_N: float) -> float:
-        p = self.p
-        return (force_N + float(rolling_resistance_N(p))) / p.mass_kg
-
     def at(self, v: float) -> float:
         u, low = self.u, self.low
         if v <= 0.0:
@@ -180,7 +181,7 @@ class _CapacityTable:
             c = low[i]
             d = self.dist[i] + (v * v - u[i] * u[i]) / (2.0 * c)
         else:   # beyond the last knot the plant's B is B_n·u_n/v, non-increasing: its value at v bounds [u_n, v]
-            c = min(low[-1], self._decel(min(self.env.brake_force_N(v), self._actuators_N(v))))
+            c = min(low[-1], _decel_mps2(min(self.env.brake_force_N(v), _actuators_N(v, self.p)), self.p))
             d = self.dist[-1] + (v * v - u[-1] * u[-1]) / (2.0 * c)
         return min(c, v * v / (2.0 * d))
 

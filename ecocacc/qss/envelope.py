@@ -92,6 +92,11 @@ def _over_brake(preset: VehiclePreset, q, v0: np.ndarray, v1: np.ndarray, dt_s: 
             | _flagged(preset, q, v0, v1, dt_s, "over_brake", BRAKE_EDGE_GAP_M, BRAKE_EDGE_WARM_S))
 
 
+def _brake_bracket_N(p) -> float:
+    """Top of the braking edge's bracket: 1.2·(Tmax·gr/rw + Fb_max), above the actuators' total."""
+    return 1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m + p.brake_force_max_N)
+
+
 def _bisect(over: Callable[[np.ndarray], np.ndarray], ok: np.ndarray, bad: np.ndarray) -> np.ndarray:
     """``DRIVE_EDGE_BISECTIONS`` bisections between forces ``ok`` (not flagged) and ``bad`` (flagged); the last
     force not flagged."""
@@ -131,8 +136,7 @@ def brake_edge_N(preset: VehiclePreset, q, steps: Callable[[np.ndarray], tuple[n
     def over(force):
         return _over_brake(preset, q, *steps(force), dt_s)
 
-    lo, hi = np.zeros(n), np.full(n, -1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m
-                                              + p.brake_force_max_N))
+    lo, hi = np.zeros(n), np.full(n, -_brake_bracket_N(p))
     if over(lo).any():
         raise ValueError("the evaluator flags a step without braking as over its friction brake")
     free = ~over(hi)
@@ -174,7 +178,8 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     if env is not None:
         return env
     p = preset.vehicle
-    source = f"evaluator ({q.source}); plant steps of {ts_s} s at gap {DRIVE_EDGE_GAP_M} m, t = 0"
+    source = (f"evaluator ({q.source}); plant steps of {ts_s} s, drive at gap {DRIVE_EDGE_GAP_M} m and t = 0, "
+              f"braking at cd0 and t = 0 or {BRAKE_EDGE_WARM_S:g} s")
     path = _envelope_file(key, q)
     stored = load_data(path)
     if stored is not None:   # the knots and edges computed (and checked) below, as they were stored
@@ -203,7 +208,7 @@ def plant_envelope(preset: VehiclePreset, qss_params=None, ts_s: float = 0.1):
     vm = np.concatenate([vm, np.linspace(vg[-1], top, 5)[1:]])
     f = np.array([env.drive_force_N(float(v)) for v in vm])
     b = np.array([env.brake_force_N(float(v)) for v in vm])
-    b = np.minimum(b, 1.2 * (p.motor_torque_max_Nm * p.gear_ratio / p.wheel_radius_m + p.brake_force_max_N))
+    b = np.minimum(b, _brake_bracket_N(p))   # inf (the car stops within the step): the bracket's top
     for what, over, force, gap in (("drive", _over_torque, f, DRIVE_EDGE_GAP_M),
                                    ("braking", _over_brake, -b, BRAKE_EDGE_GAP_M)):
         bad = over(preset, q, vm, plant_step_speed(preset, vm, force, ts_s, gap), ts_s)
