@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
+                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:active, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
@@ -100,7 +100,8 @@ def main(argv=None) -> int:
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
                                                       "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER",
-                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH")}
+                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH",
+                                                      "ACTIVE_OPTIONS")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
@@ -113,6 +114,8 @@ def main(argv=None) -> int:
                 rti_module.QP_SOLVER = "hpipm"
             elif v == "riccati":  # the C step with the Riccati IPM for the shifted QP (rti.py RICCATI_NOTE)
                 rti_module.QP_SOLVER = "riccati"
+            elif v == "active":  # the C step with the active-set solver for the shifted QP (rti.py ACTIVE_NOTE)
+                rti_module.QP_SOLVER = "active"
             elif v == "hard":   # the C step with the slacks as QP inputs (no HPIPM soft constraints)
                 rti_module.HPIPM_SOFT = False
             elif v == "soft":   # the C step with HPIPM's soft constraints for the slacks

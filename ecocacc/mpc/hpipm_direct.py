@@ -28,7 +28,8 @@ import numpy as np
 from .codecache import CFLAGS, cache_dir, compile_library
 
 SOURCE = Path(__file__).with_name("hpipm_shim.c")
-SOURCES = (SOURCE, Path(__file__).with_name("riccati_ipm.c"))   # the shim #includes the Riccati IPM
+# the shim #includes the Riccati IPM and the active-set solver
+SOURCES = (SOURCE, Path(__file__).with_name("riccati_ipm.c"), Path(__file__).with_name("active_set_qp.c"))
 MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 
 _LIB = None          # the loaded shim (ctypes.CDLL), False after a failure
@@ -172,6 +173,10 @@ def _declare_rti(lib) -> None:
     lib.ecocacc_rti_last_iter.argtypes = [vp]
     lib.ecocacc_rti_set_ipm.restype = ctypes.c_int
     lib.ecocacc_rti_set_ipm.argtypes = [vp, ctypes.c_int, _dp]
+    lib.ecocacc_rti_set_active.restype = ctypes.c_int
+    lib.ecocacc_rti_set_active.argtypes = [vp, ctypes.c_int, _dp]
+    lib.ecocacc_rti_active_stats.restype = None
+    lib.ecocacc_rti_active_stats.argtypes = [vp, _dp]
     lib.ecocacc_rti_ipm_stats.restype = None
     lib.ecocacc_rti_ipm_stats.argtypes = [vp, _dp]
     lib.ecocacc_rti_last_times.restype = None
@@ -264,6 +269,25 @@ class RtiStepC:
         apply (not nx = 2 with 3 stage inputs, or HPIPM's soft constraints)."""
         tol = np.array([tol_stat, tol_eq, tol_ineq, tol_comp, mu0, accept_stat, accept_viol], dtype=float)
         return self.lib.ecocacc_rti_set_ipm(self._h, int(iter_max), _ptr(tol)) == 0
+
+    def use_active(self, iter_max: int, tol_viol: float, tol_lam: float, guess_lam: float, guess_box: float,
+                   accept_stat: float = np.inf, accept_viol: float = np.inf, tail: int = 0,
+                   defer: int = 1) -> bool:
+        """Solve this step's QP by the active-set solver of active_set_qp.c first (warm-started from the step's start;
+        where it fails, the Riccati IPM if :meth:`use_ipm` was called, else HPIPM, in the same call; its step is taken
+        only with the new iterate's stationarity and violation at most accept_stat / accept_viol); False where it does
+        not apply (as :meth:`use_ipm`)."""
+        tol = np.array([tol_viol, tol_lam, guess_lam, guess_box, accept_stat, accept_viol, tail, defer],
+                       dtype=float)
+        return self.lib.ecocacc_rti_set_active(self._h, int(iter_max), _ptr(tol)) == 0
+
+    @property
+    def active_stats(self) -> dict:
+        """The active-set solver's counters and its last solve (all 0 when it is not used)."""
+        a = np.zeros(7)
+        self.lib.ecocacc_rti_active_stats(self._h, _ptr(a))
+        return {"solved": int(a[0]), "handed_on": int(a[1]), "last_status": int(a[2]), "last_iterations": int(a[3]),
+                "last_by_active": bool(a[4]), "last_failure": (int(a[5]), int(a[6]))}
 
     @property
     def ipm_stats(self) -> dict:

@@ -28,6 +28,7 @@
 #define NMAX_STAGE 64   /* largest nx, nu, nb or ng of a stage (stack buffers) */
 
 #include "riccati_ipm.c"  /* the structure-exploiting IPM for the shifted QP (rti.py RICCATI_NOTE) */
+#include "active_set_qp.c"  /* the active-set QP solver warm-started from the step's start (rti.py ACTIVE_NOTE) */
 
 typedef struct {
     int N;
@@ -317,7 +318,10 @@ typedef struct {
     long n_ipm, n_ipm_fail, n_ipm_reject;   /* QPs the IPM solved / handed to HPIPM (not converged, not PD, ...) /
                                              solved, but the step above accept_stat or accept_viol: HPIPM's taken */
     double accept_stat, accept_viol;
-    int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 0 by HPIPM */
+    int used_ipm;                     /* the last step's QP: 1 solved by the IPM, 2 by the active-set solver, 0 by HPIPM */
+    int ipm_on;                       /* the IPM is on (ecocacc_rti_set_ipm; tq may exist for the active-set solver only) */
+    as_t *as;                         /* the active-set solver (ecocacc_rti_set_active), tried first; NULL: off */
+    long n_as, n_as_fail;             /* QPs it solved / handed on (to the IPM if on, else HPIPM) */
     double t_part[4];                 /* thread-CPU s of the last step: stage functions + shift, blocks, HPIPM, rest */
 } rti_t;
 
@@ -424,7 +428,30 @@ int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
     tq_free(r->tq);
     r->tq = tq_create(r->N, iter_max, tol);
     r->accept_stat = tol[5]; r->accept_viol = tol[6];
+    r->ipm_on = r->tq != NULL;
     return r->tq ? 0 : -1;
+}
+
+/* Solve the shifted QP by the active-set solver (active_set_qp.c) first from now on; where it fails, the IPM if it is
+ * on, else HPIPM. tol: tol_viol, tol_lam, guess_lam, guess_box (active_set_qp.c as_create), tol[4] and tol[5] the
+ * largest stationarity and violation of the new iterate with which its step is taken (else HPIPM's). Returns 0, or -1
+ * where it does not apply (the IPM's sizes, soft constraints). tol[6]: the stages at the horizon's end whose guess is the
+ * last solve's active set there instead of the step's start (active_set_qp.c as_setup). */
+int ecocacc_rti_set_active(void *h, int iter_max, const double *tol) {
+    rti_t *r = h;
+    if (r->nx != TQ_NX || r->nuq != TQ_NU || r->ngq > TQ_NGMAX || r->soft) return -1;
+    if (!r->tq) {   /* the IPM's stage data only */
+        double t[5] = {0.0, 0.0, 0.0, 0.0, 1.0};
+        r->tq = tq_create(r->N, 0, t);
+        if (!r->tq) return -1;
+        r->accept_stat = tol[4]; r->accept_viol = tol[5];
+    } else {   /* both: the tighter acceptance */
+        r->accept_stat = tol[4] < r->accept_stat ? tol[4] : r->accept_stat;
+        r->accept_viol = tol[5] < r->accept_viol ? tol[5] : r->accept_viol;
+    }
+    as_free(r->as);
+    r->as = as_create(r->N, iter_max, tol);
+    return r->as ? 0 : -1;
 }
 
 static double clip(double v, double inf) { return v > inf ? inf : (v < -inf ? -inf : v); }
@@ -731,15 +758,28 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
     r->used_ipm = 0;
     if (try_ipm) {
         int st = tq_load(r);
-        if (st == TQ_OK) st = tq_ipm(r->tq);
-        else r->tq->status = st, r->tq->iter = 0;
-        if (st == TQ_OK) {
-            read_ipm(r, dw, lx, lq);
-            r->used_ipm = 1;
-            r->n_ipm++;
-            status = 0;
-        } else {
-            r->n_ipm_fail++;
+        if (st == TQ_OK && r->as) {   /* the active-set solver first (its start: the step's own w, lam) */
+            if (as_solve(r->as, r->tq, lam, ngs) == AS_OK) {
+                read_ipm(r, dw, lx, lq);
+                r->used_ipm = 2;
+                r->n_as++;
+                status = 0;
+            } else {
+                r->n_as_fail++;
+                if (r->ipm_on) tq_load(r);   /* the IPM's start (as_solve left its solution attempt in the stages) */
+            }
+        }
+        if (!r->used_ipm && r->ipm_on) {
+            if (st == TQ_OK) st = tq_ipm(r->tq);
+            else r->tq->status = st, r->tq->iter = 0;
+            if (st == TQ_OK) {
+                read_ipm(r, dw, lx, lq);
+                r->used_ipm = 1;
+                r->n_ipm++;
+                status = 0;
+            } else {
+                r->n_ipm_fail++;
+            }
         }
     }
     if (!r->used_ipm) {
@@ -820,7 +860,7 @@ int ecocacc_rti_step(void *h, const double *w, const double *lam, const double *
 /* iterations of the last step's QP solver (the IPM's when it solved the QP, else HPIPM's) */
 int ecocacc_rti_last_iter(void *h) {
     rti_t *r = h;
-    return r->used_ipm ? r->tq->iter : r->qp->last_iter;
+    return r->used_ipm == 2 ? r->as->iter : (r->used_ipm ? r->tq->iter : r->qp->last_iter);
 }
 
 /* the IPM's figures: [QPs it solved, QPs handed to HPIPM, its last status (TQ_*), its last iterations, the last
@@ -831,10 +871,20 @@ void ecocacc_rti_ipm_stats(void *h, double *out) {
     memset(out, 0, 14 * sizeof(double));
     if (!r->tq) return;
     out[0] = (double)r->n_ipm; out[1] = (double)r->n_ipm_fail; out[2] = r->tq->status; out[3] = r->tq->iter;
-    out[4] = r->used_ipm;
+    out[4] = r->used_ipm == 1;
     for (int i = 0; i < 4; i++) out[5 + i] = r->tq->res[i];
     for (int i = 0; i < 4; i++) out[9 + i] = r->tq->fail[i];
     out[13] = (double)r->n_ipm_reject;
+}
+
+/* the active-set solver's figures: [QPs it solved, QPs handed on, its last status (AS_*), its last iterations
+ * (factorisations), the last step's QP solved by it (1/0), its last failure's stage and status] */
+void ecocacc_rti_active_stats(void *h, double *out) {
+    rti_t *r = h;
+    memset(out, 0, 7 * sizeof(double));
+    if (!r->as) return;
+    out[0] = (double)r->n_as; out[1] = (double)r->n_as_fail; out[2] = r->as->status; out[3] = r->as->iter;
+    out[4] = r->used_ipm == 2; out[5] = r->as->fail[0]; out[6] = r->as->fail[1];
 }
 
 void ecocacc_rti_last_times(void *h, double *t) { memcpy(t, ((rti_t *)h)->t_part, 4 * sizeof(double)); }
@@ -850,5 +900,6 @@ void ecocacc_rti_free(void *h) {
     free(r->boxed);
     free(r->qd);
     tq_free(r->tq);
+    as_free(r->as);
     free(r);
 }

@@ -116,8 +116,11 @@ QP_INTERFACE = "direct"
 # "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
 # tried (RICCATI_NOTE, last paragraph); "riccati" is bench_solvers' rti:riccati.
 QP_SOLVER = "hpipm"
+# "active": the active-set solver of active_set_qp.c first (ACTIVE_NOTE), HPIPM where it fails
+ACTIVE_OPTIONS = {"iter_max": 40, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam": 1e-6, "guess_box": 1e-6,
+                  "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 25, "defer": 0}
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
-                   "accept_stat": 1e-2, "accept_viol": 1e-6}
+                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 25, "defer": 0}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
 # its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
 # 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
@@ -660,6 +663,8 @@ class RtiOcp:
                                     funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
                 if QP_SOLVER == "riccati":
                     main.use_ipm(**RICCATI_OPTIONS)   # False (HPIPM stays) where it does not apply
+                elif QP_SOLVER == "active":
+                    main.use_active(**ACTIVE_OPTIONS)
             else:
                 main = hd.RtiStepC(lib, **common, inf=HPIPM_INF, shifted=False,
                                    funs=[raw["stage"], raw["kkt"], raw["term"]], options=HPIPM_OPTIONS)
@@ -682,12 +687,14 @@ class RtiOcp:
             hard = None
         self._c_steps = (main, plain, convex, hard)
         if self.shifted:   # the main step with other QP-solver settings (tests, benchmarks/bench_rti_parts.py)
-            def variant(hpipm_options, riccati_options=None, shifted=True):
+            def variant(hpipm_options, riccati_options=None, shifted=True, active_options=None):
                 funs = [raw["stage"], raw["kkt"], raw["term"]] + ([raw["shift"]] if shifted else [])
                 step = hd.RtiStepC(lib, **common, inf=HPIPM_INF_SHIFTED if shifted else HPIPM_INF, shifted=shifted,
                                    funs=funs, options=hpipm_options)
                 if riccati_options is not None and not step.use_ipm(**riccati_options):
                     raise ValueError("the Riccati IPM does not apply to this QP")
+                if active_options is not None and not step.use_active(**active_options):
+                    raise ValueError("the active-set solver does not apply to this QP")
                 return step
 
             self.c_step_variant = variant
