@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:active, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
+                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:active, rti:as.accept_stat=1, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
@@ -116,6 +116,12 @@ def main(argv=None) -> int:
                 rti_module.QP_SOLVER = "riccati"
             elif v == "active":  # the C step with the active-set solver for the shifted QP (rti.py ACTIVE_NOTE)
                 rti_module.QP_SOLVER = "active"
+            elif v.startswith("as."):   # the active-set solver with this option (rti.ACTIVE_OPTIONS), e.g. rti:as.tail=0
+                key, _, val = v[3:].partition("=")
+                if key not in rti_module.ACTIVE_OPTIONS:
+                    raise SystemExit(f"unknown active-set option {key!r} in {label!r}")
+                rti_module.QP_SOLVER = "active"
+                rti_module.ACTIVE_OPTIONS = {**rti_module.ACTIVE_OPTIONS, key: float(val)}
             elif v == "hard":   # the C step with the slacks as QP inputs (no HPIPM soft constraints)
                 rti_module.HPIPM_SOFT = False
             elif v == "soft":   # the C step with HPIPM's soft constraints for the slacks

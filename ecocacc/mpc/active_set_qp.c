@@ -49,8 +49,9 @@ typedef struct {
 
 typedef struct {
     int N, iter_max, iter, status;
-    double tol_viol, tol_lam, guess_lam, guess_box;
+    double tol_viol, tol_lam, guess_lam, guess_box, guess_row;
     double fail[2];                  /* the last failure's stage and status */
+    int enter_mode;                  /* 0: every violated row enters, 1: the first of each run of violated rows */
     int defer_mode;                  /* 0: every deferred row leaves at once, 1: the last of each arc */
     int tail, tail_ok;               /* the last `tail` stages' guess: the last solve's active set there (if it solved) */
     unsigned char (*tail_act)[AS_RMAX];   /* tail stages */
@@ -70,6 +71,8 @@ static as_t *as_create(int N, int iter_max, const double *tol) {
     a->tol_viol = tol[0]; a->tol_lam = tol[1]; a->guess_lam = tol[2]; a->guess_box = tol[3];
     a->tail = (int)tol[6];
     a->defer_mode = (int)tol[7];
+    a->enter_mode = (int)tol[9];
+    a->guess_row = tol[8] > 0.0 ? tol[8] : INFINITY;
     if (a->tail > N) a->tail = N;
     if (a->tail < 0) a->tail = 0;
     return a;
@@ -118,7 +121,7 @@ static void as_setup(as_t *a, const tq_t *T, const double *lam, int ngs) {
                     memcpy(d, s->d[j - s->mb], TQ_NZ * sizeof(double));
                     q->e[n] = s->e[j];
                     double l = lr[s->grow[j - s->mb]];   /* > 0: the upper side (sgn −1) active */
-                    guess = s->sgn[j] > 0 ? l < -a->guess_lam : l > a->guess_lam;
+                    guess = (s->sgn[j] > 0 ? l < -a->guess_lam : l > a->guess_lam) && s->e[j] >= -a->guess_row;
                 }
                 q->next[n] = pass; q->src[n] = j; q->act[n] = (unsigned char)guess; q->lam[n] = 0.0;
                 n++;
@@ -170,7 +173,12 @@ static int as_factor(as_t *a, const tq_t *T) {
         double Y[TQ_NU][TQ_NU], R[TQ_NU][TQ_NU];
         for (int r = 0; r < q->nr; r++) {
             if (!q->act[r]) continue;
-            if (na == TQ_NU) { a->fail[0] = k; return AS_RANK; }
+            /* a row of the guess that more rows fix already, or that depends on them, stays out (later: a failure) */
+            if (na == TQ_NU) { if (a->iter == 0) { q->act[r] = 0; continue; }
+#ifdef AS_DEBUG
+                fprintf(stderr, "RANK4 k%d it%d rows", k, a->iter); for (int l = 0; l < q->nr; l++) if (q->act[l]) fprintf(stderr, " %d/%d", q->next[l], q->src[l]); fprintf(stderr, "\n");
+#endif
+                a->fail[0] = k; return AS_RANK; }
             const double *d = q->d[r] + TQ_NX;
             double v[TQ_NU], nd = 0.0;
             for (int i = 0; i < TQ_NU; i++) { v[i] = d[i]; nd += d[i] * d[i]; }
@@ -182,7 +190,13 @@ static int as_factor(as_t *a, const tq_t *T) {
                     for (int i = 0; i < TQ_NU; i++) v[i] -= c * Y[l][i];
                 }
             double nv = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-            if (!(nv > 1e-9 * sqrt(nd)) || !(nd > 0.0)) { a->fail[0] = k; return AS_RANK; }
+            if (!(nv > 1e-9 * sqrt(nd)) || !(nd > 0.0)) {
+                if (a->iter == 0) { q->act[r] = 0; continue; }
+#ifdef AS_DEBUG
+                fprintf(stderr, "RANKDEP k%d it%d rows", k, a->iter); for (int l = 0; l < q->nr; l++) if (q->act[l]) fprintf(stderr, " %d/%d", q->next[l], q->src[l]); fprintf(stderr, "\n");
+#endif
+                a->fail[0] = k; return AS_RANK;
+            }
             R[na][na] = nv;
             for (int i = 0; i < TQ_NU; i++) Y[na][i] = v[i] / nv;
             q->ia[na++] = r;
@@ -396,6 +410,11 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                 fprintf(stderr, "  it%d k%d r%d(next%d src%d) leaves lam %.3g\n", a->iter, k, r, q->next[r], q->src[r], q->lam[r]);
 #endif
             } else if (q->val[r] < -a->tol_viol) {
+                if (a->enter_mode && k > 0) {   /* 1: the first of a run of violated rows of one kind enters */
+                    const as_stage_t *q0 = q - 1;
+                    if (r < q0->nr && q0->next[r] == q->next[r] && q0->src[r] == q->src[r] && !q0->act[r]
+                        && q0->val[r] < -a->tol_viol) continue;
+                }
                 q->act[r] = 1; changes++;
 #ifdef AS_DEBUG
                 fprintf(stderr, "  it%d k%d r%d(next%d src%d) enters viol %.3g\n", a->iter, k, r, q->next[r], q->src[r], q->val[r]);
@@ -412,7 +431,11 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                 if (!q->act[r]) { done[r] = 0; continue; }
                 if (done[r] || !(q->lam[r] < -a->tol_lam)) continue;
                 if (a->defer_mode == 0) { q->act[r] = 0; changes++; continue; }
-                q->act[r] = 0; changes++; done[r] = 1;
+                if (a->defer_mode == 1) { q->act[r] = 0; changes++; done[r] = 1; continue; }
+                /* 2: the negative rows of the arc latest in the horizon (where the multipliers' errors come from) */
+                for (int kk = k; kk >= 0 && r < a->st[kk].nr && a->st[kk].act[r]; kk--)
+                    if (a->st[kk].lam[r] < -a->tol_lam) { a->st[kk].act[r] = 0; changes++; }
+                return changes;
             }
         }
     }

@@ -272,12 +272,13 @@ class RtiStepC:
 
     def use_active(self, iter_max: int, tol_viol: float, tol_lam: float, guess_lam: float, guess_box: float,
                    accept_stat: float = np.inf, accept_viol: float = np.inf, tail: int = 0,
-                   defer: int = 1) -> bool:
+                   defer: int = 1, guess_row: float = 0.0, enter: int = 0) -> bool:
         """Solve this step's QP by the active-set solver of active_set_qp.c first (warm-started from the step's start;
         where it fails, the Riccati IPM if :meth:`use_ipm` was called, else HPIPM, in the same call; its step is taken
         only with the new iterate's stationarity and violation at most accept_stat / accept_viol); False where it does
         not apply (as :meth:`use_ipm`)."""
-        tol = np.array([tol_viol, tol_lam, guess_lam, guess_box, accept_stat, accept_viol, tail, defer],
+        tol = np.array([tol_viol, tol_lam, guess_lam, guess_box, accept_stat, accept_viol, tail, defer,
+                        guess_row, enter],
                        dtype=float)
         return self.lib.ecocacc_rti_set_active(self._h, int(iter_max), _ptr(tol)) == 0
 

@@ -117,10 +117,12 @@ QP_INTERFACE = "direct"
 # tried (RICCATI_NOTE, last paragraph); "riccati" is bench_solvers' rti:riccati.
 QP_SOLVER = "hpipm"
 # "active": the active-set solver of active_set_qp.c first (ACTIVE_NOTE), HPIPM where it fails
-ACTIVE_OPTIONS = {"iter_max": 40, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam": 1e-6, "guess_box": 1e-6,
-                  "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 25, "defer": 0}
+ACTIVE_OPTIONS = {"iter_max": 30, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam": 1e-6, "guess_box": 1e-6,
+                  "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 4, "defer": 2,
+                  "guess_row": 3e-5, "enter": 1}
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
-                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 25, "defer": 0}
+                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 4, "defer": 2,
+                  "guess_row": 3e-5, "enter": 1}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
 # its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
 # 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
