@@ -116,10 +116,13 @@ def main(argv=None) -> int:
         bufs = (rti._w_in, rti._lam_in, rti._p, rti._v0, rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(),
                 rti.grad_lagrangian.copy())
         steps = list(zip(labels, rti._c_steps))
-        if rti.shifted:   # the main step with the other QP solver side by side (rti.QP_SOLVER)
-            other = ("riccati" if rti_module.QP_SOLVER == "hpipm" else "hpipm")
-            steps.insert(1, (f"main, QP by {other}", rti.c_step_variant(
-                rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS if other == "riccati" else None)))
+        if rti.shifted:   # the main step with the other QP solvers side by side (rti.QP_SOLVER)
+            for other in ("active", "riccati", "hpipm"):
+                if other == rti_module.QP_SOLVER:
+                    continue
+                steps.insert(1, (f"main, QP by {other}", rti.c_step_variant(
+                    rti_module.HPIPM_OPTIONS_SHIFTED, rti_module.RICCATI_OPTIONS if other == "riccati" else None,
+                    active_options=rti_module.ACTIVE_OPTIONS if other == "active" else None)))
             for n2 in (int(a) for a in args.cond.split(",") if a.strip()):   # HPIPM on the partially condensed QP
                 steps.insert(2, (f"main, {n2} blocks (cond)", rti.c_step_variant(
                     dict(rti_module.HPIPM_OPTIONS_SHIFTED, part_cond=n2, part_cond_ric_alg=0))))
@@ -133,9 +136,10 @@ def main(argv=None) -> int:
                 tparts.append(c_step.part_times)
                 its.append(c_step.iterations)
             pm = 1e3 * np.median(tparts, axis=0)
-            st = c_step.ipm_stats
-            qp = ("Riccati IPM" if st["last_by_ipm"] else "HPIPM" + (" (IPM failed)" if st["to_hpipm"] else "")
-                  + (" (IPM step rejected)" if st["rejected"] else ""))
+            st, sa = c_step.ipm_stats, c_step.active_stats
+            qp = ("active set" if sa["last_by_active"] else "Riccati IPM" if st["last_by_ipm"] else
+                  "HPIPM" + (" (IPM failed)" if st["to_hpipm"] else "") + (" (active set failed)" if sa["handed_on"] else "")
+                  + (" (step rejected)" if st["rejected"] else ""))
             print(f"    C {label:28s}: stage functions + shift {pm[0]:.3f}, QP blocks {pm[1]:.3f}, {qp} "
                   f"{pm[2]:.3f} ({int(np.median(its))} iterations, {1e3 * pm[2] / max(np.median(its), 1):.0f} us "
                   f"each), correction + KKT {pm[3]:.3f}, new iterate's stationarity {bufs[6][1]:.1e}")

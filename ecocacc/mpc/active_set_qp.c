@@ -2,12 +2,13 @@
  * hpipm_shim.c after riccati_ipm.c, whose stage data it reads; rti.py ACTIVE_NOTE).
  *
  * The QP is the one riccati_ipm.c's tq_load puts into tq_stage_t (HPIPM's blocks, bounds at ±inf dropped, x_0 fixed,
- * every inequality one-sided: dᵀz >= e with z = [x; u] of a stage, nx = 2, nu = 3). A guess W of the active rows
- * (from the step's starting point: the multipliers of the general rows it carries, the variables at their bounds)
- * is solved as an equality-constrained OCP by one Riccati recursion (below), then W is updated as in the
- * primal-dual active-set method (Hintermüller, Ito & Kunisch 2002; Bergounioux et al.): rows of W whose multiplier
- * is negative leave, rows outside W that the new point violates enter, all at once; W unchanged = a KKT point of
- * the QP (primal feasible within tol_viol, multipliers >= -tol_lam, complementarity exact by construction).
+ * every inequality one-sided: dᵀz >= e with z = [x; u] of a stage, nx = 2, nu = 3, general rows up to TQ_NGMAX).
+ * A guess W of the active rows (as_setup) is solved as an equality-constrained OCP by one Riccati recursion
+ * (as_factor), then W is updated as in the primal-dual active-set method (Hintermüller, Ito & Kunisch 2002): rows of
+ * W with a negative multiplier leave, rows outside W that the new point violates enter (as_forward_update: with
+ * the order rules there); W unchanged = a KKT point of the QP (primal feasible within tol_viol, multipliers >=
+ * -tol_lam, complementarity exact: the active rows hold as equalities), whose reduced Hessians on W are positive
+ * definite (checked at every stage): a strict local minimiser of the QP where the multipliers are positive.
  *
  * Rows are written on the stage whose inputs they involve: the state bounds of x_{k+1} become rows of stage k
  * through the dynamics x_{k+1} = A x_k + B u_k + b (their multiplier is the bound's; π_k is corrected by it, see
@@ -19,16 +20,15 @@
  *   set must be positive definite — the check the IPM's barrier Hessians cannot make where the QP is convex only
  *   through its active rows), λ_W = R⁻¹Yᵀ(M_uu u + M_ux x + m_u),
  * all affine in x: u = K x + κ, λ_W = Λ x + ℓ, and the next cost-to-go P = [I; K]ᵀM[I; K], p = [I; K]ᵀ(M[0; κ] + m).
- * A forward pass from x_0 gives z, λ and π_k = P_{k+1}x_{k+1} + p_{k+1}.
+ * A forward pass from x_0 gives z, λ and π_k = P_{k+1}x_{k+1} + p_{k+1}. One update costs one such recursion and one
+ * forward pass (no allocation; the workspace is created once).
  *
  * Failure (returned; the caller then solves the same QP with HPIPM): more active rows at a stage than its 3 inputs or
- * linearly dependent ones (a rank problem: pure state rows would have to be pushed further back), a reduced Hessian
- * that is not positive definite, no convergence within iter_max updates (cycling), a non-finite value.
+ * linearly dependent ones after the first update (a rank problem: the pure state row they imply would have to be
+ * pushed to the stage before, not done), a reduced Hessian that is not positive definite, no convergence within
+ * iter_max updates, a non-finite value.
  */
 
-#ifdef AS_DEBUG
-#include <stdio.h>
-#endif
 #define AS_RMAX (2 * TQ_NU + 2 * TQ_NGMAX + 2 * TQ_NX)   /* rows on z_k: input bounds, general rows, x_{k+1} bounds */
 
 enum { AS_OK = 0, AS_MAXITER = 1, AS_NOTPD = 2, AS_NAN = 3, AS_RANK = 5 };
@@ -52,7 +52,8 @@ typedef struct {
     double tol_viol, tol_lam, guess_lam, guess_box, guess_row;
     double fail[2];                  /* the last failure's stage and status */
     int enter_mode;                  /* 0: every violated row enters, 1: the first of each run of violated rows */
-    int defer_mode;                  /* 0: every deferred row leaves at once, 1: the last of each arc */
+    int defer_mode;                  /* rows inside arcs with negative multipliers, when nothing else changes: 0 all leave,
+                                        1 the last of each arc, 2 those of the arc latest in the horizon */
     int tail, tail_ok;               /* the last `tail` stages' guess: the last solve's active set there (if it solved) */
     unsigned char (*tail_act)[AS_RMAX];   /* tail stages */
     int *tail_nr;
@@ -88,8 +89,10 @@ static void as_free(as_t *a) {
 
 /* The rows of every stage from tq's stages (after tq_load), and the guess of the active set: a general row whose
  * multiplier in lam (the step's starting multipliers, RTI layout: per stage π (nx), rows (ngs − nx); HPIPM's sign:
- * lam_ug − lam_lg) has the row side's sign and |λ| > guess_lam, a bound at most guess_box from its value (e ≥ −guess_box:
- * the start's variable at the bound). lam_row(k) points at stage k's rows. */
+ * lam_ug − lam_lg) has the row side's sign and |λ| > guess_lam and whose bound is at most guess_row from the start's
+ * row value (e ≥ −guess_row), a bound at most guess_box from the start's variable; on the last `tail` stages the
+ * last solve's active set at the same stage instead (the horizon's end does not move with the shift: with tail = 0,
+ * 21 updates per QP on highway1 instead of 5). */
 static void as_setup(as_t *a, const tq_t *T, const double *lam, int ngs) {
     int N = a->N;
     for (int k = 0; k < N; k++) {
@@ -130,12 +133,6 @@ static void as_setup(as_t *a, const tq_t *T, const double *lam, int ngs) {
         q->nr = n;
         int it = k - (N - a->tail);
         if (it >= 0 && a->tail_ok && a->tail_nr[it] == n) memcpy(q->act, a->tail_act[it], n);
-#ifdef AS_DEBUG
-        if (0)
-            for (int r = 0; r < n; r++)
-                fprintf(stderr, "k%d r%d next%d src%d d [%.3g %.3g %.3g %.3g %.3g] e %.3g guess %d\n", k, r, q->next[r],
-                        q->src[r], q->d[r][0], q->d[r][1], q->d[r][2], q->d[r][3], q->d[r][4], q->e[r], q->act[r]);
-#endif
     }
 }
 
@@ -175,9 +172,6 @@ static int as_factor(as_t *a, const tq_t *T) {
             if (!q->act[r]) continue;
             /* a row of the guess that more rows fix already, or that depends on them, stays out (later: a failure) */
             if (na == TQ_NU) { if (a->iter == 0) { q->act[r] = 0; continue; }
-#ifdef AS_DEBUG
-                fprintf(stderr, "RANK4 k%d it%d rows", k, a->iter); for (int l = 0; l < q->nr; l++) if (q->act[l]) fprintf(stderr, " %d/%d", q->next[l], q->src[l]); fprintf(stderr, "\n");
-#endif
                 a->fail[0] = k; return AS_RANK; }
             const double *d = q->d[r] + TQ_NX;
             double v[TQ_NU], nd = 0.0;
@@ -192,9 +186,6 @@ static int as_factor(as_t *a, const tq_t *T) {
             double nv = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
             if (!(nv > 1e-9 * sqrt(nd)) || !(nd > 0.0)) {
                 if (a->iter == 0) { q->act[r] = 0; continue; }
-#ifdef AS_DEBUG
-                fprintf(stderr, "RANKDEP k%d it%d rows", k, a->iter); for (int l = 0; l < q->nr; l++) if (q->act[l]) fprintf(stderr, " %d/%d", q->next[l], q->src[l]); fprintf(stderr, "\n");
-#endif
                 a->fail[0] = k; return AS_RANK;
             }
             R[na][na] = nv;
@@ -364,12 +355,16 @@ static int as_factor(as_t *a, const tq_t *T) {
 }
 
 /* Forward pass from x_0 (z, π, λ and each row's value dᵀz − e), then the active-set update; the number of rows that
- * entered or left (-1: non-finite values).
- * The update: every inactive row the point violates enters; an active row with a negative multiplier leaves only at the
- * end of its arc (the same row of stage k + 1 not active after its own update, decided from k = N − 1 down): a gap row
- * is a distance, two samples from the force that moves it, and the multipliers along an arc of such rows follow from
- * the arc's last stage backwards, alternating in sign where that end is wrong (highway1: plain PDAS moved an arc's end
- * by one or two stages per update, 20-40 updates). Only when nothing else changes do the other negative rows leave. */
+ * entered or left (-1: non-finite values). Decided from k = N − 1 down:
+ * - an active row with a negative multiplier leaves only at the end of its arc (the same row of stage k + 1 not active
+ *   after its own update). A gap row bounds a distance, which the force of stage k moves little (its effect is on the
+ *   next speed and so on the distance two samples on), and the multipliers along an arc of such rows follow from the
+ *   arc's last stage backwards, alternating in sign where that end is wrong; only when nothing else changes do the
+ *   rows inside arcs leave (defer_mode 2: those of the arc latest in the horizon);
+ * - an inactive row the point violates enters; with enter_mode 1 only the first of a run of violated rows of one
+ *   kind at consecutive stages (after a touch the plan drifts, and the rows after the first are violated with it).
+ * Closed loop, first 1100 highway1 steps, mean updates per QP (rti.py ACTIVE_NOTE): plain PDAS (every change at
+ * once) with tail 2: QPs not solved in 40 updates 169 of 1098; with the rules above 5.3 updates, none. */
 static int as_forward_update(as_t *a, const tq_t *T) {
     int N = a->N, changes = 0, deferred = 0;
     double x[TQ_NX] = {T->x0[0], T->x0[1]}, chk = 0.0;
@@ -406,9 +401,6 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                 int inner = q1 && r < q1->nr && q1->next[r] == q->next[r] && q1->src[r] == q->src[r] && q1->act[r];
                 if (inner) { deferred++; continue; }
                 q->act[r] = 0; changes++;
-#ifdef AS_DEBUG
-                fprintf(stderr, "  it%d k%d r%d(next%d src%d) leaves lam %.3g\n", a->iter, k, r, q->next[r], q->src[r], q->lam[r]);
-#endif
             } else if (q->val[r] < -a->tol_viol) {
                 if (a->enter_mode && k > 0) {   /* 1: the first of a run of violated rows of one kind enters */
                     const as_stage_t *q0 = q - 1;
@@ -416,9 +408,6 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                         && q0->val[r] < -a->tol_viol) continue;
                 }
                 q->act[r] = 1; changes++;
-#ifdef AS_DEBUG
-                fprintf(stderr, "  it%d k%d r%d(next%d src%d) enters viol %.3g\n", a->iter, k, r, q->next[r], q->src[r], q->val[r]);
-#endif
             }
         }
     }
@@ -471,6 +460,7 @@ static void as_finish(as_t *a, tq_t *T) {
 
 /* Solve the QP in T (loaded by tq_load) from the active-set guess of (lam, the bounds); AS_OK with the solution in
  * T's stages, or a failure status. */
+
 static int as_solve(as_t *a, tq_t *T, const double *lam, int ngs) {
     as_setup(a, T, lam, ngs);
     a->iter = 0;
@@ -479,21 +469,8 @@ static int as_solve(as_t *a, tq_t *T, const double *lam, int ngs) {
         a->iter = it + 1;
         if (st != AS_OK) {
             a->tail_ok = 0;
-#ifdef AS_DEBUG
-            fprintf(stderr, " fail %d at stage %g it %d\n", st, a->fail[0], it);
-#endif
             a->fail[1] = st; return a->status = st; }
-#ifdef AS_DEBUG
-        char pat[512]; int np = 0;
-        for (int k = 0; k < a->N; k++) { as_stage_t *q = a->st + k; for (int r = 0; r < q->nr; r++) if (!q->next[r] && q->src[r] == 8) pat[np++] = q->act[r] ? '1' : '.'; }
-        pat[np] = 0;
-#endif
         int ch = as_forward_update(a, T);
-#ifdef AS_DEBUG
-        np = 0;
-        for (int k = 0; k < a->N; k++) { as_stage_t *q = a->st + k; for (int r = 0; r < q->nr; r++) if (!q->next[r] && q->src[r] == 8) { char c = q->act[r] ? '1' : '.'; if (c != pat[np]) c = q->act[r] ? '+' : '-'; pat[np++] = c; } }
-        fprintf(stderr, "P%02d %s\n", it, pat);
-#endif
         if (ch < 0) { a->fail[1] = AS_NAN; a->tail_ok = 0; return a->status = AS_NAN; }
         if (ch == 0) break;
         if (it + 1 >= a->iter_max) { a->fail[1] = AS_MAXITER; a->tail_ok = 0; return a->status = AS_MAXITER; }

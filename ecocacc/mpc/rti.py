@@ -113,16 +113,15 @@ QP_INTERFACE = "direct"
 # dominates at nx = 2) and 111 us at 25 blocks.
 # "riccati": the C step's shifted QP is solved by riccati_ipm.c (RICCATI_NOTE), HPIPM (HPIPM_OPTIONS_SHIFTED) in the
 # same call when that IPM fails; "hpipm": HPIPM solves it. The unshifted retry and the convex step always use HPIPM.
-# "hpipm" is the default: the IPM's highway2 closed loop uses 1.6-1.8 % more energy than HPIPM's at every initial gap
-# tried (RICCATI_NOTE, last paragraph); "riccati" is bench_solvers' rti:riccati.
-QP_SOLVER = "hpipm"
-# "active": the active-set solver of active_set_qp.c first (ACTIVE_NOTE), HPIPM where it fails
+# "hpipm" was the default until the active-set solver (ACTIVE_NOTE): the IPM's highway2 closed loop uses 1.6-1.8 % more
+# energy than HPIPM's at every initial gap tried (RICCATI_NOTE, last paragraph); "riccati" is bench_solvers' rti:riccati.
+QP_SOLVER = "active"
+# "active" (default): the active-set solver of active_set_qp.c (ACTIVE_NOTE), HPIPM in the same call where it fails
 ACTIVE_OPTIONS = {"iter_max": 30, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam": 1e-6, "guess_box": 1e-6,
                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 4, "defer": 2,
                   "guess_row": 3e-5, "enter": 1}
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
-                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 4, "defer": 2,
-                  "guess_row": 3e-5, "enter": 1}
+                   "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
 # its size (nx = 2, 3 stage inputs incl. the slacks; riccati_ipm.c): bounds at ±HPIPM_INF dropped (per stage about
 # 12 one-sided rows instead of HPIPM's 2 x 11), x_0 eliminated, each Newton system by a classical Riccati recursion
