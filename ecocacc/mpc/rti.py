@@ -50,8 +50,10 @@ new iterate) is one CasADi expression graph, and the stage functions are compile
 same step runs as one call of ``hpipm_shim.c`` (:mod:`.hpipm_direct`): the compiled stage
 functions called stage by stage, the shift recursion, HPIPM called directly with its workspace
 created once per controller (the same QP as CasADi's plugin gives it; the L1 slacks as HPIPM's own
-soft constraints, ``HPIPM_SOFT``, are an option; so is the shifted QP by the Riccati IPM of
-``riccati_ipm.c``, ``QP_SOLVER``, HPIPM where it fails), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
+soft constraints, ``HPIPM_SOFT``, are an option), by default with the shifted QP solved first by the
+active-set method of ``active_set_qp.c`` warm-started from the step's start (``QP_SOLVER``,
+``ACTIVE_NOTE``; HPIPM in the same call where it fails; the Riccati IPM of ``riccati_ipm.c`` is an
+option), the multiplier correction and the KKT check; the CasADi graph (``conic('hpipm')``) is the fallback when the shim cannot be built or
 fails its self-test, and the reference of ``tests/test_rti_direct.py``.
 
 After the step the KKT residual of the new iterate is computed in the same call:
@@ -120,6 +122,42 @@ QP_SOLVER = "active"
 ACTIVE_OPTIONS = {"iter_max": 30, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam": 1e-6, "guess_box": 1e-6,
                   "accept_stat": 1e-2, "accept_viol": 1e-6, "tail": 4, "defer": 2,
                   "guess_row": 3e-5, "enter": 1}
+# ACTIVE_NOTE: the shifted QP by a primal-dual active-set method (active_set_qp.c; issue 9's <= 1 ms step). The QP is
+# convex only through its active rows on most steps (RICCATI_NOTE), which an IPM's barrier Hessians cannot use before
+# it has found those rows; an active-set method solves each working set's equality-constrained QP by one Riccati
+# recursion whose reduced Hessians (on the null space of each stage's active rows) it checks, and in MPC the working
+# set changes little from one sample to the next. Bounds of x_{k+1} are rows of stage k (through the dynamics), so
+# every stage's active rows fix part of its 3 inputs. Guess: a general row whose shifted start multiplier has the
+# side's sign with |lam| > guess_lam and whose bound is within guess_row of the start's row value, a bound within
+# guess_box of the start's variable, and on the last `tail` stages the last solve's own active set (the horizon's end
+# does not move with the shift). Updates: rows with a negative multiplier leave, violated rows enter, with two order
+# rules for the gap rows (a distance, moved little by the same stage's force: the multipliers along an arc of them
+# follow from its end backwards and alternate in sign where that end is wrong): an arc's rows leave at its end first
+# ("defer": the arc's inner ones only when nothing else changes, those of the arc latest in the horizon), and of a
+# run of violated rows at consecutive stages only the first enters ("enter": 1). What it cannot do goes to HPIPM in
+# the same call (speed mode, 12 iterations, as before): no convergence within iter_max updates, more than 3 active
+# rows at a stage or dependent ones after the first update (a pure state row implied, e.g. v_{k+1} >= 0 with the
+# gap row at dmin at standstill: pushing it to the stage before is not done), a non-positive reduced pivot; and, as
+# for the IPM, a step whose new iterate's stationarity is above accept_stat (1e-2; with 1 instead, 174 more udds QPs
+# kept, first 3000 udds steps +0.075 % energy against 1e-2). Its step is a KKT point of the QP to rounding (the
+# active rows hold as equalities; tests/test_active_set_qp.py: complementarity and violation on the unshifted QP
+# <= 1e-9, where HPIPM's speed mode leaves products up to ~1e-4) and HPIPM's objective within HPIPM's duality gap.
+# Choices, closed loop over the C step's counters (scratch script, first 1100 highway1 steps, load 7-8; mean updates
+# per QP, QPs handed to HPIPM of 1098): plain PDAS with tail 2: 169 QPs at 40 updates; guess_row inf / 1e-3 / 1e-4 /
+# 3e-5 / 1e-5 / 1e-6 / 1e-8: 169 / 133 / 21 / 16 / 18 / 45 / 140 at the limit (1e-8: 338 more with a rank problem);
+# then enter 0 -> 1: 7.0 -> 6.0 updates, none at the limit; tail 0 / 2 / 4 / 8 / 12 / 25 / 40: 21.5 / 5.26 / 5.28 /
+# 5.39 / 5.61 / 5.97 / 9.6 updates; defer 1 (the last negative of each arc; first 400 steps, tail 25): 73 of 398 at
+# the limit (defer 0: 2).
+# With the defaults: highway1 1092 of 1098 QPs by it, 1 update on 219, median 4, mean 5.3 (at ~25-40 us each, loaded
+# machine); udds 3000 steps 2251 of 3008 (1 update on 1327; handed over: 327 at the limit, 215 rank, 197 rejected
+# by accept_stat, 18 not positive definite). Whole-cycle figures (bench_solvers.py rti against rti:hpipm, same
+# process, load 13-15): highway1 thread-CPU median 0.79 against 3.11 ms, 0.497826 kWh both (to the digit);
+# highway2 at 11.9 / 12.0 / 12.1 m 0.200764 / 0.201271 / 0.201203 kWh against HPIPM's 0.200936 / 0.200975 /
+# 0.201267 (means 0.201079 and 0.201059, IPOPT 0.200722 at 12 m), one RTI step to IPOPT at 12.1 m; first 3000 udds
+# steps 0.385293 against 0.385142 kWh (+0.039 %, inside the closed loop's spread), one RTI step to IPOPT. Exact QP
+# steps put an active gap row's plan exactly on dmin (2.000 m, where HPIPM's interior iterate stays a hair inside),
+# and the emergency monitor (safety.py: a step that would shorten a gap already below its margin plus reserve)
+# blends in micro-braking on 4 highway1 steps (0.18 %, counted as fallbacks; 0 with HPIPM; energy the same).
 RICCATI_OPTIONS = {"iter_max": 30, "tol_stat": 1e-8, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-8, "mu0": 100.0,
                    "accept_stat": 1e-2, "accept_viol": 1e-6}
 # RICCATI_NOTE: a primal-dual interior-point method (Mehrotra predictor-corrector) for the shifted QP, written for
