@@ -31,6 +31,16 @@ def _active_and_hpipm(rti, memo: dict, lam=None):
     return act, oa, oh
 
 
+def _assert_kkt_point(rti, oa, oh):
+    """The active-set step (outputs ``oa``) is a KKT point of the unshifted QP to 1e-9 and reaches HPIPM's objective
+    (outputs ``oh``) within HPIPM's duality gap (about its complementarity times the active rows); the residuals
+    (_qp_kkt: complementarity, violation, objective) of both."""
+    ka, kh = _qp_kkt(rti, oa[0] - rti._w_in, oa[1]), _qp_kkt(rti, oh[0] - rti._w_in, oh[1])
+    assert ka[0] <= 1e-9 and ka[1] <= 1e-9, (ka, kh)
+    assert abs(ka[2] - kh[2]) <= 1e-6 * max(1.0, abs(kh[2])) + 100 * kh[0], (ka, kh)
+    return ka, kh
+
+
 @pytest.mark.parametrize("cycle,steps", [("highway1", 120), ("udds", 60)])
 def test_active_set_solves_the_qps_of_real_steps(direct, cycle, steps):
     """On the QPs of real steps (highway1: closing in to the gap minimum, arcs of active gap rows at dmin; udds: from
@@ -51,12 +61,8 @@ def test_active_set_solves_the_qps_of_real_steps(direct, cycle, steps):
             cases["hpipm"] += 1
             return
         cases["active"] += 1
-        dwa, dwh = oa[0] - rti._w_in, oh[0] - rti._w_in
-        ka, kh = _qp_kkt(rti, dwa, oa[1]), _qp_kkt(rti, dwh, oh[1])
+        ka, kh = _assert_kkt_point(rti, oa, oh)
         worst.append(ka[:2] + kh[:2] + (abs(ka[2] - kh[2]),))
-        assert ka[0] <= 1e-9 and ka[1] <= 1e-9, (ka, kh)
-        # HPIPM's objective is within its duality gap (about its complementarity times the active rows) of the minimum
-        assert abs(ka[2] - kh[2]) <= 1e-6 * max(1.0, abs(kh[2])) + 100 * kh[0], (ka, kh)
         lam = oa[1].reshape(rti.N, rti.ngs)
         g_row = rti.nx + rti.nh                            # the first gap row (dmin − σg ≤ g − F_s)
         cases["dmin"] += bool(np.abs(lam[:, g_row]).max() > 1e-3)
@@ -83,9 +89,7 @@ def test_active_set_with_active_slacks(direct):
         act, oa, oh = _active_and_hpipm(rti, memo)
         if act.active_stats["last_by_active"]:
             seen["active"] += 1
-            ka, kh = _qp_kkt(rti, oa[0] - rti._w_in, oa[1]), _qp_kkt(rti, oh[0] - rti._w_in, oh[1])
-            assert ka[0] <= 1e-9 and ka[1] <= 1e-9, (ka, kh)
-            assert abs(ka[2] - kh[2]) <= 1e-6 * max(1.0, abs(kh[2])) + 100 * kh[0], (ka, kh)
+            _assert_kkt_point(rti, oa, oh)
             seen["slack"] += bool(oa[4][1] > 1e-3)
         else:
             np.testing.assert_array_equal(oa[0], oh[0])

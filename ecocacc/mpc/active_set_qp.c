@@ -20,7 +20,8 @@
  *   set must be positive definite — the check the IPM's barrier Hessians cannot make where the QP is convex only
  *   through its active rows), λ_W = R⁻¹Yᵀ(M_uu u + M_ux x + m_u),
  * all affine in x: u = K x + κ, λ_W = Λ x + ℓ, and the next cost-to-go P = [I; K]ᵀM[I; K], p = [I; K]ᵀ(M[0; κ] + m).
- * A forward pass from x_0 gives z, λ and π_k = P_{k+1}x_{k+1} + p_{k+1}. One update costs one such recursion and one
+ * A forward pass from x_0 gives z, λ and π_k = P_{k+1}x_{k+1} + p_{k+1}. One update costs one such recursion, from
+ * the last stage whose active set changed down (the stages after it keep their factors: the same numbers), and one
  * forward pass (no allocation; the workspace is created once).
  *
  * Failure (returned; the caller then solves the same QP with HPIPM): more active rows at a stage than its 3 inputs or
@@ -49,6 +50,7 @@ typedef struct {
 
 typedef struct {
     int N, iter_max, iter, status;
+    int kstart;                      /* the next factorisation from this stage down (the last update's last change) */
     double tol_viol, tol_lam, guess_lam, guess_box, guess_row;
     double fail[2];                  /* the last failure's stage and status */
     int enter_mode;                  /* 0: every violated row enters, 1: the first of each run of violated rows */
@@ -146,7 +148,9 @@ static int as_factor(as_t *a, const tq_t *T) {
         p[c] = sN->g[c];
     }
     memcpy(a->st[N].P, P, sizeof(P)); memcpy(a->st[N].p, p, sizeof(p));
-    for (int k = N - 1; k >= 0; k--) {
+    int k0 = a->kstart < N - 1 ? a->kstart : N - 1;   /* the stages after the last change keep their factors */
+    if (k0 < N - 1) { memcpy(P, a->st[k0 + 1].P, sizeof(P)); memcpy(p, a->st[k0 + 1].p, sizeof(p)); }
+    for (int k = k0; k >= 0; k--) {
         const tq_stage_t *s = T->st + k;
         as_stage_t *q = a->st + k;
         double G[TQ_NX * TQ_NZ], PG[TQ_NX * TQ_NZ], M[TQ_NZ * TQ_NZ], m[TQ_NZ], Pbp[TQ_NX];
@@ -393,6 +397,7 @@ static int as_forward_update(as_t *a, const tq_t *T) {
     }
     memcpy(a->st[N].z, x, sizeof(x));
     if (!isfinite(chk)) return -1;
+    int kmax = -1;   /* the last stage whose active set changed */
     for (int k = N - 1; k >= 0; k--) {
         as_stage_t *q = a->st + k, *q1 = k + 1 < N ? q + 1 : NULL;
         for (int r = 0; r < q->nr; r++) {
@@ -401,6 +406,7 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                 int inner = q1 && r < q1->nr && q1->next[r] == q->next[r] && q1->src[r] == q->src[r] && q1->act[r];
                 if (inner) { deferred++; continue; }
                 q->act[r] = 0; changes++;
+                if (k > kmax) kmax = k;
             } else if (q->val[r] < -a->tol_viol) {
                 if (a->enter_mode && k > 0) {   /* 1: the first of a run of violated rows of one kind enters */
                     const as_stage_t *q0 = q - 1;
@@ -408,6 +414,7 @@ static int as_forward_update(as_t *a, const tq_t *T) {
                         && q0->val[r] < -a->tol_viol) continue;
                 }
                 q->act[r] = 1; changes++;
+                if (k > kmax) kmax = k;
             }
         }
     }
@@ -419,15 +426,18 @@ static int as_forward_update(as_t *a, const tq_t *T) {
             for (int r = 0; r < q->nr && r < AS_RMAX; r++) {
                 if (!q->act[r]) { done[r] = 0; continue; }
                 if (done[r] || !(q->lam[r] < -a->tol_lam)) continue;
+                if (k > kmax) kmax = k;
                 if (a->defer_mode == 0) { q->act[r] = 0; changes++; continue; }
                 if (a->defer_mode == 1) { q->act[r] = 0; changes++; done[r] = 1; continue; }
                 /* 2: the negative rows of the arc latest in the horizon (where the multipliers' errors come from) */
                 for (int kk = k; kk >= 0 && r < a->st[kk].nr && a->st[kk].act[r]; kk--)
                     if (a->st[kk].lam[r] < -a->tol_lam) { a->st[kk].act[r] = 0; changes++; }
+                a->kstart = kmax;
                 return changes;
             }
         }
     }
+    a->kstart = kmax;
     return changes;
 }
 
@@ -464,6 +474,7 @@ static void as_finish(as_t *a, tq_t *T) {
 static int as_solve(as_t *a, tq_t *T, const double *lam, int ngs) {
     as_setup(a, T, lam, ngs);
     a->iter = 0;
+    a->kstart = a->N - 1;
     for (int it = 0;; it++) {
         int st = as_factor(a, T);
         a->iter = it + 1;
