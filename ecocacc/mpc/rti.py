@@ -150,7 +150,8 @@ ACTIVE_OPTIONS = {"iter_max": 30, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam
 # the limit (defer 0: 2).
 # With the defaults: highway1 1092 of 1098 QPs by it, 1 update on 219, median 4, mean 5.3 (at ~25-40 us each, loaded
 # machine); udds 3000 steps 2251 of 3008 (1 update on 1327; handed over: 327 at the limit, 215 rank, 197 rejected
-# by accept_stat, 18 not positive definite). Whole-cycle figures (bench_solvers.py rti against rti:hpipm, same
+# by accept_stat, 18 not positive definite). A dependent row kept out and the update failed only if the point then
+# violates it (instead of failing when it would enter): 2248 instead of 2251 solved, not kept. Whole-cycle figures (bench_solvers.py rti against rti:hpipm, same
 # process, load 13-15): highway1 thread-CPU median 0.79 against 3.11 ms, 0.497826 kWh both (to the digit);
 # highway2 at 11.9 / 12.0 / 12.1 m 0.200764 / 0.201271 / 0.201203 kWh against HPIPM's 0.200936 / 0.200975 /
 # 0.201267 (means 0.201079 and 0.201059, IPOPT 0.200722 at 12 m), one RTI step to IPOPT at 12.1 m; first 3000 udds
