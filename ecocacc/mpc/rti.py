@@ -155,7 +155,11 @@ ACTIVE_OPTIONS = {"iter_max": 30, "tol_viol": 1e-9, "tol_lam": 1e-10, "guess_lam
 # process, load 13-15): highway1 thread-CPU median 0.79 against 3.11 ms, 0.497826 kWh both (to the digit);
 # highway2 at 11.9 / 12.0 / 12.1 m 0.200764 / 0.201271 / 0.201203 kWh against HPIPM's 0.200936 / 0.200975 /
 # 0.201267 (means 0.201079 and 0.201059, IPOPT 0.200722 at 12 m), one RTI step to IPOPT at 12.1 m; first 3000 udds
-# steps 0.385293 against 0.385142 kWh (+0.039 %, inside the closed loop's spread), one RTI step to IPOPT. Exact QP
+# steps 0.385293 against 0.385142 kWh (+0.039 %, inside the closed loop's spread), one RTI step to IPOPT; whole udds
+# (load 11-17) at 11.999 / 12.000 / 12.001 m 1.001531 / 1.002433 / 1.002140 against HPIPM's 1.001703 / 1.001143 /
+# 1.001122 kWh: means 1.002035 and 1.001323 (+0.196 % and +0.125 % vs IPOPT's 1.000074; +0.071 % between them, about
+# one run's spread over 2 mm of gap; neither meets issue 9's 0.05 % on udds), RTI steps to IPOPT 11 / 10 / 10 against
+# 12 / 8 / 10 of 13690. The lead may prefer QP_SOLVER = "hpipm" on that account: one line. Exact QP
 # steps put an active gap row's plan exactly on dmin (2.000 m, where HPIPM's interior iterate stays a hair inside),
 # and the emergency monitor (safety.py: a step that would shorten a gap already below its margin plus reserve)
 # blends in micro-braking on 4 highway1 steps (0.18 %, counted as fallbacks; 0 with HPIPM; energy the same).
