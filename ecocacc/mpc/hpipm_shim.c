@@ -433,10 +433,10 @@ int ecocacc_rti_set_ipm(void *h, int iter_max, const double *tol) {
 }
 
 /* Solve the shifted QP by the active-set solver (active_set_qp.c) first from now on; where it fails, the IPM if it is
- * on, else HPIPM. tol: tol_viol, tol_lam, guess_lam, guess_box (active_set_qp.c as_create), tol[4] and tol[5] the
- * largest stationarity and violation of the new iterate with which its step is taken (else HPIPM's). Returns 0, or -1
- * where it does not apply (the IPM's sizes, soft constraints). tol[6]: the stages at the horizon's end whose guess is the
- * last solve's active set there instead of the step's start (active_set_qp.c as_setup). */
+ * on, else HPIPM. tol (active_set_qp.c as_create): [tol_viol, tol_lam, guess_lam, guess_box, accept_stat, accept_viol,
+ * tail, defer_mode, guess_row, enter_mode]; accept_stat / accept_viol: the largest stationarity and violation of the
+ * new iterate with which its step is taken (else HPIPM's). Returns 0, or -1 where it does not apply (the IPM's sizes,
+ * soft constraints). */
 int ecocacc_rti_set_active(void *h, int iter_max, const double *tol) {
     rti_t *r = h;
     if (r->nx != TQ_NX || r->nuq != TQ_NU || r->ngq > TQ_NGMAX || r->soft) return -1;
