@@ -397,6 +397,7 @@ def test_stage_functions_with_common_subexpressions_merged_are_bit_identical(mon
     (fewer instructions) give every output bit for bit as without it, at every stage of an optimal plan."""
     from ecocacc.controller_model import build_controller_model
     from ecocacc.mpc import rti as rti_module
+    from ecocacc.mpc.codecache import code_function
 
     spec = EcoCACCSpec(horizon_s=5.0)
     model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
@@ -409,7 +410,8 @@ def test_stage_functions_with_common_subexpressions_merged_are_bit_identical(mon
     funs = {}
     for cse in (False, True):
         monkeypatch.setattr(rti_module, "STAGE_FUNCTION_OPTIONS", {"cse": cse})
-        funs[cse] = (*rti._stage_functions("exact")[:2], rti._shift_function())
+        # the functions the code is generated from (codecache.generated_from: built plain, compiled from the CSE'd)
+        funs[cse] = tuple(code_function(f) for f in (*rti._stage_functions("exact")[:2], rti._shift_function()))
     assert funs[True][0].n_instructions() < 0.8 * funs[False][0].n_instructions()
     nst, ngs, nx = rti.nst, rti.ngs, rti.nx
     w, lam = rti.w, rti.lam + 0.1   # nonzero multipliers of every row: the Hessian's constraint terms count

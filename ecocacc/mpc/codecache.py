@@ -96,6 +96,37 @@ def store_data(path: Path | None, arrays: dict) -> None:
         pass
 
 
+def generated_from(fun: ca.Function, tag: str, build) -> ca.Function:
+    """``fun``, marked so that :func:`compiled` generates its code from ``build()`` instead (GENERATED_NOTE).
+
+    ``build()`` must return a function of the same name that computes every output of ``fun`` bit for bit
+    (e.g. the same expressions with common subexpressions merged), and be determined by ``fun``'s graph and
+    ``tag`` alone: the cache key is ``fun``'s graph and ``tag``, so ``build`` (which may be slow) runs only when
+    the library is built, or when compiled code is off or fails (then :func:`compiled` gives ``build()`` back)."""
+    memo: list = []
+
+    def get() -> ca.Function:
+        if not memo:
+            memo.append(build())
+        return memo[0]
+
+    fun._ecocacc_codegen = (str(tag), get)
+    return fun
+
+
+def code_function(fun: ca.Function) -> ca.Function:
+    """The function :func:`compiled` generates code from: ``build()`` of :func:`generated_from`, else ``fun``."""
+    codegen = getattr(fun, "_ecocacc_codegen", None)
+    return fun if codegen is None else codegen[1]()
+
+
+# GENERATED_NOTE: the Eco-CACC RTI's stage functions are compiled with CasADi's common-subexpression elimination
+# (rti.py STAGE_NOTE), which took 0.55 s per stage-function set at every build (two sets: exact and convexified
+# Hessians; about 1.0 of build eco's 1.43 s on highway1) even when the library was in the cache, since the key was
+# the hash of the CSE'd graph. The key is now the plain graph's (built in 0.04 s) with the tag "cse": the CSE'd
+# function is built only to generate the code, and the library is the same code as before.
+
+
 def structure_hash(fun: ca.Function) -> str:
     flags = " ".join(CFLAGS)
     memo = getattr(fun, "_ecocacc_structure_hash", None)   # a Function never changes: hashed once per object
@@ -104,6 +135,9 @@ def structure_hash(fun: ca.Function) -> str:
     h = hashlib.sha256()
     h.update(ca.__version__.encode())
     h.update(flags.encode())
+    codegen = getattr(fun, "_ecocacc_codegen", None)
+    if codegen is not None:   # the code is generated from another function determined by this graph and the tag
+        h.update(f"generated from: {codegen[0]}".encode())
     blob = fun.serialize()          # once: it is ~0.25 s for the optimum's long-trace functions
     h.update(blob.encode() if isinstance(blob, str) else bytes(blob))
     key = h.hexdigest()[:20]
@@ -115,19 +149,19 @@ def structure_hash(fun: ca.Function) -> str:
 
 
 def compiled(fun: ca.Function, label: str = "Eco-CACC functions") -> ca.Function:
-    """``fun`` compiled to a cached shared library, or ``fun`` itself if that is not possible."""
+    """``fun`` compiled to a cached shared library, or ``fun`` itself (:func:`code_function`) if that is not possible."""
     folder = cache_dir()
     if folder is None:
-        return fun
+        return code_function(fun)
     try:
         lib = library_path(fun)
         if not lib.exists():
-            _build(fun, lib, label)
+            _build(code_function(fun), lib, label)
         return ca.external(fun.name(), str(lib))
     except Exception as exc:  # noqa: BLE001 - any failure: run uncompiled
         warnings.warn(f"ecocacc: compiling {fun.name()} failed ({str(exc).strip().splitlines()[-1][:160]}); "
                       "running it uncompiled", RuntimeWarning, stacklevel=2)
-        return fun
+        return code_function(fun)
 
 
 def library_path(fun: ca.Function) -> Path | None:

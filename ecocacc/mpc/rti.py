@@ -67,7 +67,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .codecache import compiled
+from .codecache import code_function, compiled, generated_from
 
 
 def DMfix(a):
@@ -215,7 +215,19 @@ HPIPM_INF_SHIFTED = 1e8
 # measured alone with CSE: the stage energy with its gradient and exact Hessian 1187, the dynamics with its Jacobian
 # 361 and its Lagrangian Hessian 657), the KKT function 541 instead of 677; it merges
 # repeated identical operations only, so every output is bit for bit the same (tests/test_rti.py).
+# The functions are built plain and compiled from their CSE'd twin (codecache.generated_from, GENERATED_NOTE): the
+# elimination (0.55 s per set of stage functions) runs only when a library is built, not at every controller build.
 STAGE_FUNCTION_OPTIONS = {"cse": True}
+
+
+def _stage_fun(name: str, ins: list, outs: list, names_in: list, names_out: list) -> ca.Function:
+    """An SX function of the RTI (STAGE_NOTE): plain, its code generated with STAGE_FUNCTION_OPTIONS."""
+    fun = ca.Function(name, ins, outs, names_in, names_out)
+    opts = dict(STAGE_FUNCTION_OPTIONS)
+    if not any(opts.values()):
+        return fun
+    return generated_from(fun, f"options {sorted(opts.items())}",
+                          lambda: ca.Function(name, ins, outs, names_in, names_out, opts))
 SHIFT_MU = 1.0           # Schur complement (curvature in the states) left in each shifted block, scaled units
 SHIFT_UU_MIN = 1e-3      # the input block of M is clipped from below before it is inverted (scaled units)
 SHIFT_E_MAX = 1e3        # |entries| of E clipped to this (any E is exact; see SHIFT_NOTE)
@@ -358,27 +370,26 @@ class RtiOcp:
         gl = ca.gradient(lag, ca.vertcat(z, x1))
         self._hsp_stage, self._jsp_stage = Hz.sparsity(), J.sparsity()
         # H and J as their nonzeros (column-major), so that mapped outputs concatenate stage by stage
-        qp = ca.Function("ecocacc_rti_stage" + sfx, [x, u, x1, p, gn, lam],
-                         [ca.vertcat(*Hz.nonzeros()), gradz, ca.vertcat(*J.nonzeros()), lb - rows, ub - rows],
-                         ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"], STAGE_FUNCTION_OPTIONS)
-        ev = ca.Function("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
-                         [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"],
-                         STAGE_FUNCTION_OPTIONS)
+        qp = _stage_fun("ecocacc_rti_stage" + sfx, [x, u, x1, p, gn, lam],
+                        [ca.vertcat(*Hz.nonzeros()), gradz, ca.vertcat(*J.nonzeros()), lb - rows, ub - rows],
+                        ["x", "u", "x1", "p", "gn", "lam"], ["h", "grad", "jac", "lba", "uba"])
+        ev = _stage_fun("ecocacc_rti_stage_kkt", [x, u, x1, p, gn, lam],
+                        [viol, gl, cost], ["x", "u", "x1", "p", "gn", "lam"], ["viol", "gradL", "cost"])
         # the exact-penalty merit of the globalised step (LINESEARCH_NOTE): the stage's cost, its rows' violations
         # weighted per row by nu (the dynamics rows are equalities, lb = ub = 0) and the cost's slope along dz
         nu_w = SX.sym("nu", self.ngs)
         dz = SX.sym("dz", self.nst)
-        merit = ca.Function("ecocacc_rti_stage_merit", [x, u, x1, p, gn, nu_w, dz],
-                            [cost, ca.dot(nu_w, ca.fmax(lb - rows, 0) + ca.fmax(rows - ub, 0)), ca.dot(gradz, dz)],
-                            ["x", "u", "x1", "p", "gn", "nu", "dz"], ["cost", "pen", "slope"], STAGE_FUNCTION_OPTIONS)
+        merit = _stage_fun("ecocacc_rti_stage_merit", [x, u, x1, p, gn, nu_w, dz],
+                           [cost, ca.dot(nu_w, ca.fmax(lb - rows, 0) + ca.fmax(rows - ub, 0)), ca.dot(gradz, dz)],
+                           ["x", "u", "x1", "p", "gn", "nu", "dz"], ["cost", "pen", "slope"])
         xN = SX.sym("xN", nx)
         pN = SX.sym("pN", 3)
         cN = m.terminal_cost(xN * xs, pN, spec) / COST_SCALE
         cN = cN if isinstance(cN, SX) else SX(cN)
         HN = ca.hessian(cN, xN)[0]
         HN = ca.vec(ca.densify(_modified_ldl(HN) if hessian == "ldl" else HN))
-        term = ca.Function("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
-                           ["h", "grad", "cost"], STAGE_FUNCTION_OPTIONS)
+        term = _stage_fun("ecocacc_rti_term" + sfx, [xN, pN], [HN, ca.gradient(cN, xN), cN], ["x", "p"],
+                          ["h", "grad", "cost"])
         return qp, ev, term, merit
 
     def _shift_function(self) -> ca.Function:
@@ -409,8 +420,8 @@ class RtiOcp:
         # dense: the C step (hpipm_shim.c) reads nst entries; sparse, the slacks' structural zeros were never written
         # and it added whatever was on its stack to their gradients
         dg = ca.densify(ca.mtimes(Jd.T, ca.mtimes(E1, -lba[:nx])))
-        return ca.Function("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
-                           ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"], STAGE_FUNCTION_OPTIONS)
+        return _stage_fun("ecocacc_rti_shift", [e1, h, jac, lba], [ca.vec(E0), ca.vertcat(*Mn.nonzeros()), dg],
+                          ["E1", "h", "jac", "lba"], ["E0", "h_shifted", "dgrad"])
 
     def _merit_function(self, merit_stage: ca.Function, term: ca.Function, compile_code: bool):
         """The merit of the globalised step (LINESEARCH_NOTE) along a step, one compiled call with zero-copy
@@ -423,24 +434,30 @@ class RtiOcp:
         G, VT = PAR[:N + 1], PAR[N + 1:]
         P = ca.vertcat(G[:N].T, VT[:N].T, VT[1:].T)
         pN = ca.vertcat(G[N], VT[N], VT[N])
-        smap = merit_stage.map(N, "serial")
         NUs = ca.reshape(NU, ngs, N)
         Dz = ca.reshape(D[:N * nst], nst, N)
-        costs, pens, slope = [], [], None
-        for i in range(2):
-            w = W0 + A[i] * D
-            Z = ca.reshape(w[:N * nst], nst, N)
-            X1 = ca.horzcat(Z[:nx, 1:], w[N * nst:])
-            c, pen, sl = smap(Z[:nx, :], Z[nx:, :], X1, P, G[1:].T, NUs, Dz)
-            _, gN, cN = term(w[N * nst:], pN)
-            costs.append(ca.sum2(c) + cN)
-            pens.append(ca.sum2(pen))
-            if slope is None:
-                slope = ca.sum2(sl) + ca.dot(gN, D[N * nst:])
-        fun = ca.Function("ecocacc_rti_merit", [W0, D, NU, PAR, A], [ca.vertcat(*costs), ca.vertcat(*pens), slope],
-                          ["w0", "dw", "nu", "p", "alpha"], ["cost", "pen", "slope"])
-        if compile_code:
-            fun = compiled(fun, "the Eco-CACC RTI stage functions")
+
+        def build(merit_stage: ca.Function, term: ca.Function) -> ca.Function:
+            smap = merit_stage.map(N, "serial")
+            costs, pens, slope = [], [], None
+            for i in range(2):
+                w = W0 + A[i] * D
+                Z = ca.reshape(w[:N * nst], nst, N)
+                X1 = ca.horzcat(Z[:nx, 1:], w[N * nst:])
+                c, pen, sl = smap(Z[:nx, :], Z[nx:, :], X1, P, G[1:].T, NUs, Dz)
+                _, gN, cN = term(w[N * nst:], pN)
+                costs.append(ca.sum2(c) + cN)
+                pens.append(ca.sum2(pen))
+                if slope is None:
+                    slope = ca.sum2(sl) + ca.dot(gN, D[N * nst:])
+            return ca.Function("ecocacc_rti_merit", [W0, D, NU, PAR, A], [ca.vertcat(*costs), ca.vertcat(*pens), slope],
+                               ["w0", "dw", "nu", "p", "alpha"], ["cost", "pen", "slope"])
+
+        # the code is generated from the graph of the stage functions' CSE'd twins (GENERATED_NOTE)
+        twins = [getattr(f, "_ecocacc_codegen", ("itself",))[0] for f in (merit_stage, term)]
+        fun = generated_from(build(merit_stage, term), f"stage and terminal functions generated from {twins}",
+                             lambda: build(code_function(merit_stage), code_function(term)))
+        fun = compiled(fun, "the Eco-CACC RTI stage functions") if compile_code else code_function(fun)
         buf, ev = fun.buffer()
         self._ls_w0, self._ls_d, self._ls_nu = np.zeros(self.nz), np.zeros(self.nz), np.zeros(self.ng)
         out = (np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(1))   # alphas, cost, pen, slope
@@ -477,6 +494,10 @@ class RtiOcp:
             stage, stage_kkt, term = (compiled(f, label) for f in (stage, stage_kkt, term))
             stage_c, term_c = (compiled(f, label) for f in (stage_c, term_c))
             shift = compiled(shift, label) if shift is not None else None
+        else:   # the functions themselves, as the code is generated from them (GENERATED_NOTE)
+            stage, stage_kkt, term, stage_c, term_c = (code_function(f) for f in (stage, stage_kkt, term, stage_c,
+                                                                                  term_c))
+            shift = code_function(shift) if shift is not None else None
         self.stage_fun, self.stage_kkt_fun, self.term_fun = stage, stage_kkt, term
 
         # ---- global sparsity of H and A, and where each stage nonzero goes
