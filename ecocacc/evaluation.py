@@ -162,10 +162,14 @@ class Evaluation:
 
 
 def prepare() -> None:
-    """Import what :func:`evaluate` needs and imports on first use (the motor map's scipy interpolator:
-    ~0.4 s of CPU on a quiet machine, most of highway1's evaluator phase), so that a process with nothing
-    else to do (waiting for the workers of ``simulate --jobs``: :func:`ecocacc.runner.run_scenario`) pays it."""
-    from scipy.interpolate import RegularGridInterpolator  # noqa: F401 - ecocacc.qss.motor's, imported early
+    """Load what :func:`evaluate` needs on first use (the motor map: its CSV read by pandas), so that a process
+    with nothing else to do (waiting for the workers of ``simulate --jobs``: :func:`ecocacc.runner.run_scenario`)
+    pays it. (It imported scipy's interpolator, ~0.4 s of CPU, until the map's interpolation became numpy's:
+    :class:`ecocacc.qss.motor.Bilinear`.)"""
+    from .qss.motor import read_map
+    from .qss.params import MotorParams
+
+    read_map(MotorParams().map_path())   # the default map (memoised); a preset's own map is read when it is used
 
 
 def evaluate(trajectories: Mapping[str, Trajectory], baseline: str | None,

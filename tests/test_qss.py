@@ -283,3 +283,30 @@ def test_stored_map_is_what_the_script_makes():
     for g, arr in stored.groups.items():
         new = fresh.sort_values(["torque_Nm", "speed_radps"])[g].to_numpy().reshape(shape)
         assert np.allclose(arr, new, rtol=1e-8, atol=1e-9), g
+
+
+def test_bilinear_is_scipys_regular_grid_interpolator_to_the_bit():
+    """qss/motor.py Bilinear: every value of every loss group of the default map equals scipy's
+    RegularGridInterpolator (linear, extrapolating) bit for bit, at grid points, cell edges, inside cells, beyond
+    the grid on every side, at zero and at NaN; and at every point a highway1-like speed trace asks for."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    from ecocacc.qss.motor import Bilinear, read_map
+    from ecocacc.qss.params import MotorParams
+
+    m = read_map(MotorParams().map_path())
+    T, W = m.torque_Nm, m.speed_radps
+    rng = np.random.default_rng(7)
+    t = np.concatenate([T, 0.5 * (T[1:] + T[:-1]), rng.uniform(-0.2 * T[-1], 1.3 * T[-1], 4000), [0.0, -0.0, np.nan,
+                        T[-1], T[-1] * (1 + 1e-16), np.nextafter(T[1], 0)]])
+    w = rng.permutation(np.resize(np.concatenate([W, rng.uniform(-0.1 * W[-1], 1.2 * W[-1], 3000), [np.nan]]),
+                                  len(t)))
+    pts = np.stack([np.concatenate([t, rng.permutation(t)]), np.concatenate([w, np.resize(W, len(t))])], axis=-1)
+    writeable = {g: a.flags.writeable for g, a in m.groups.items()}
+    assert set(writeable.values()) == {True, False}   # both of scipy's ways of weighing a corner are checked
+    for g, a in m.groups.items():
+        ref = RegularGridInterpolator((T, W), a, method="linear", bounds_error=False, fill_value=None)(pts)
+        got = Bilinear(T, W, a)(pts)
+        assert got.shape == ref.shape
+        np.testing.assert_array_equal(got, ref)   # NaN where scipy gives NaN
+        assert np.array_equal(np.signbit(got), np.signbit(ref)), g   # -0.0 too

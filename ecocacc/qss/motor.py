@@ -15,8 +15,8 @@ when the base speeds agree this is exactly the thesis's torque scaling; a
 differing base speed is the view of the same motor through a lossless gear
 (the thesis's wheel-equivalent motor, DESIGN §5).
 
-Interpolation: bilinear (scipy ``RegularGridInterpolator``, imported when a map's
-interpolators are first built) in the loss power, not in the efficiency: at the grid points both carry the same
+Interpolation: bilinear (:class:`Bilinear`: the arithmetic of scipy's ``RegularGridInterpolator``, bit for
+bit, without importing scipy) in the loss power, not in the efficiency: at the grid points both carry the same
 information (η = Tω/(Tω + loss)), but η → 0 at zero torque or speed, where
 Tω/η is 0/0; the loss is smooth there. Motoring: P_e = T·ω + loss(T, ω)
 = T·ω/η (eq. 4.15). Generating (``MotorParams.generating_model``): by
@@ -63,14 +63,53 @@ class MotorMap:
     max_speed_radps: float
 
     def interpolators(self):
-        # scipy's, not a numpy copy of it: a numpy bilinear equal to 1e-13 moved the controller model's fit
+        # scipy's arithmetic exactly (Bilinear): a numpy bilinear equal to 1e-13 moved the controller model's fit
         # enough that the cold first IPOPT solve of configs/terminal_costs.yaml's eco_none went from 86
         # iterations to its limit of 300 (a first step without a plan; tests/test_mpc_closedloop.py)
-        from scipy.interpolate import RegularGridInterpolator
+        return {g: Bilinear(self.torque_Nm, self.speed_radps, a) for g, a in self.groups.items()}
 
-        return {g: RegularGridInterpolator((self.torque_Nm, self.speed_radps), a, method="linear",
-                                           bounds_error=False, fill_value=None)
-                for g, a in self.groups.items()}
+
+class Bilinear:
+    """Bilinear interpolation on a rectilinear grid, linear extrapolation beyond it, NaN for a NaN point: the
+    arithmetic of scipy's ``RegularGridInterpolator((x, y), values, method="linear", bounds_error=False,
+    fill_value=None)`` operation for operation (scipy 1.17: ``find_indices``, then the sum over the cell's
+    corners in its order), so every value is the same to the bit (tests/test_qss.py compares them). scipy
+    weighs a corner in one of two ways, by whether ``values`` is writeable (its Cython path
+    ``evaluate_linear_2d``: ``(v·w0)·w1``; else ``_evaluate_linear``: ``v·(w0·w1)``); so does this (the map's
+    loss groups come from pandas as read-only views except the last, so both occur). Why not scipy's:
+    importing ``scipy.interpolate`` took 0.48 s of CPU, most of the evaluator's 0.54 s in
+    ``simulate configs/highway1.yaml``, on the run's critical path after the closed loops; nothing else in a
+    run imports scipy."""
+
+    def __init__(self, x, y, values):
+        self.grid = (np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        self.values = np.asarray(values, dtype=float)
+        v = np.asarray(values)
+        self.left_to_right = bool(v.flags.writeable and v.dtype == np.float64 and v.dtype.byteorder == "=")
+        if any(len(g) < 2 or np.any(np.diff(g) <= 0) for g in self.grid) or self.values.shape != tuple(
+                len(g) for g in self.grid):
+            raise ValueError("Bilinear: needs strictly ascending axes of 2 or more points and values on their grid")
+
+    def __call__(self, points) -> np.ndarray:
+        """Values at ``points`` (..., 2): shape ``points.shape[:-1]``."""
+        pts = np.asarray(points, dtype=float)
+        shape = pts.shape[:-1]
+        pts = pts.reshape(-1, 2)
+        idx, lo_w, hi_w = [], [], []
+        for g, x in zip(self.grid, pts.T):
+            i = np.clip(np.searchsorted(g, x, side="right") - 1, 0, len(g) - 2)   # g[i] <= x < g[i+1], clamped
+            d = (x - g[i]) / (g[i + 1] - g[i])
+            idx.append(i)
+            lo_w.append(1 - d)
+            hi_w.append(d)
+        (i0, i1), v = idx, self.values
+        value = np.array([0.0])   # the corners in scipy's order: (lo, lo), (lo, hi), (hi, lo), (hi, hi)
+        for a, wa in ((i0, lo_w[0]), (i0 + 1, hi_w[0])):
+            for b, wb in ((i1, lo_w[1]), (i1 + 1, hi_w[1])):
+                value = value + (v[a, b] * wa * wb if self.left_to_right else v[a, b] * (np.array([1.0]) * wa * wb))
+        value = np.broadcast_to(value, (len(pts),)).copy()
+        value[np.isnan(pts).any(axis=1)] = np.nan
+        return value.reshape(shape)
 
 
 def read_map(path: str | Path) -> MotorMap:
