@@ -20,7 +20,11 @@ phases by wrapping the library functions the command calls, without changing wha
 - ``writing`` (Parquet, JSON, scenario copy; plots excluded) and ``plots``: the main process's wait
   for the figures' helper processes (:mod:`ecocacc.background_plots`: they import matplotlib while
   the controllers run; the CPU column counts the main process only, the whole-process CPU the helpers
-  too).
+  too). CPU of child processes is what the process reaped (``os.times``): the figures' helpers
+  (``plots: helper processes' CPU``), the ``--jobs`` workers from fork to exit (``jobs: worker processes'
+  CPU (whole)``; ``jobs: worker process's CPU`` is its lanes' part), and the rest (``other child
+  processes``: the compilers of a cold code cache). ``interpreter start and exit`` is the whole process's
+  CPU less the command's and its children's: Python's start-up and imports before the timing starts.
 
 ``--cache cold`` runs with an empty code cache (``ECOCACC_CACHE_DIR`` set to a new temporary
 folder: the compiled functions are built in that run); ``warm`` runs again with the same folder,
@@ -48,8 +52,15 @@ WORKER = " (worker)"  # a phase of a worker's lane (simulate --jobs): beside the
 
 
 # ---------------------------------------------------------------- child: one timed simulate
+def _children_cpu() -> float:
+    """CPU of this process's reaped child processes so far (user + system)."""
+    t = os.times()
+    return t.children_user + t.children_system
+
+
 def _child(config: str, out: str, plots: bool, jobs: str) -> None:
     t_start, c_start = time.perf_counter(), time.process_time()
+    children_start = _children_cpu()
     phases: dict[str, list[float]] = {}
 
     def add(name, wall, cpu):
@@ -105,22 +116,18 @@ def _child(config: str, out: str, plots: bool, jobs: str) -> None:
         start_plots = plots_mod.BackgroundPlotter.start
 
         def start(self, *a, **k):  # sending the figures' input, and the wait for them after the tables
+            c0 = _children_cpu()   # the helpers are reaped in between (and nothing else: not a compiler)
             finish = timed(lambda *a, **k: "plot_run", start_plots)(self, *a, **k)
-            return timed(lambda *a, **k: "plot_run", finish)
+
+            def finish_counted(*a, **k):
+                try:
+                    return timed(lambda *a, **k: "plot_run", finish)(*a, **k)
+                finally:  # once for all helpers (each helper's own thread measuring the process's children
+                    # counted a helper reaped while another waited twice: the -1.1 s of "interpreter start and exit")
+                    add("plots: helper processes' CPU", 0.0, _children_cpu() - c0)
+            return finish_counted
 
         plots_mod.BackgroundPlotter.start = start
-        wait_for_helpers = plots_mod.BackgroundPlotter._ask
-
-        def ask(self, *a, **k):  # the helpers' own CPU (children CPU before and after: not a compiler's)
-            t0 = os.times()
-            try:
-                return wait_for_helpers(self, *a, **k)
-            finally:
-                t1 = os.times()
-                add("plots: helper processes' CPU", 0.0, (t1.children_user - t0.children_user)
-                    + (t1.children_system - t0.children_system))
-
-        plots_mod.BackgroundPlotter._ask = ask
     report.write_run = timed(lambda *a, **k: "write_run", report.write_run)
     import ecocacc.jobs as jobs_mod  # simulate --jobs: the phases of a worker's lane come back with its answer
 
@@ -145,7 +152,16 @@ def _child(config: str, out: str, plots: bool, jobs: str) -> None:
         return {name: value for name, (value, _) in got.items()}
 
     jobs_mod.Worker.__init__, jobs_mod.Worker.answer = init, answer
-    jobs_mod.wait = timed(lambda *a, **k: "jobs: wait for the workers", jobs_mod.wait)
+    wait_timed = timed(lambda *a, **k: "jobs: wait for the workers", jobs_mod.wait)
+
+    def wait(*a, **k):  # the workers are reaped in there: their whole CPU (fork to exit) is the children's delta
+        c0 = _children_cpu()
+        try:
+            return wait_timed(*a, **k)
+        finally:
+            add("jobs: worker processes' CPU (whole)", 0.0, _children_cpu() - c0)
+
+    jobs_mod.wait = wait
     import ecocacc.registry  # noqa: F401 - its factories import baseline_run lazily, from the module
 
     cli.program_setup()  # as the ecocacc program (ecocacc.cli.run): helper processes, the collector's thresholds
@@ -158,6 +174,7 @@ def _child(config: str, out: str, plots: bool, jobs: str) -> None:
         if exc.code not in (0, None):
             raise
     total = [time.perf_counter() - t_start, time.process_time() - c_start]
+    children = _children_cpu() - children_start   # every child process reaped (helpers, workers, compilers)
     w, c = phases.pop("write_run", [0.0, 0.0])
     pw, pc = phases.pop("plot_run", [0.0, 0.0])   # inside write_run
     phases["writing"] = [w - pw, c - pc]
@@ -165,7 +182,8 @@ def _child(config: str, out: str, plots: bool, jobs: str) -> None:
         phases["plots"] = [pw, pc]
     summary = json.loads((Path(out) / "summary.json").read_text())
     energies = {n: r.get("energy_kWh") for n, r in summary["runs"].items()}
-    print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "energy_kWh": energies}))
+    print("BENCH " + json.dumps({"phases": phases, "total_in_process": total, "children_cpu": children,
+                                 "energy_kWh": energies}))
     from ecocacc.cli import fast_exit
 
     fast_exit(0)  # the program's own exit (ecocacc.cli.run): no interpreter teardown
@@ -241,10 +259,11 @@ def main() -> None:
                                                                                     [0.0, 0.0])[0]
                 cpu_acc = sum(d["phases"][n][1] for n in added)
                 helpers_cpu = (d["phases"].get("plots: helper processes' CPU", [0.0, 0.0])[1]
-                               + d["phases"].get("jobs: worker process's CPU", [0.0, 0.0])[1])
+                               + d["phases"].get("jobs: worker processes' CPU (whole)", [0.0, 0.0])[1])
                 print(f"  {'rest of the command':28s} {inside[0] - accounted:8.2f} {inside[1] - cpu_acc:8.2f}")
+                print(f"  {'other child processes (gcc)':28s} {0.0:8.2f} {d['children_cpu'] - helpers_cpu:8.2f}")
                 print(f"  {'interpreter start and exit':28s} {d['wall_s'] - inside[0]:8.2f} "
-                      f"{d['cpu_s'] - inside[1] - helpers_cpu:8.2f}")
+                      f"{d['cpu_s'] - inside[1] - d['children_cpu']:8.2f}")
                 print(f"  energies kWh: " + ", ".join(f"{n} {e:.6f}" for n, e in d["energy_kWh"].items()
                                                       if e is not None))
                 sys.stdout.flush()
