@@ -341,26 +341,3 @@ def test_a_failed_cold_start_is_solved_again_with_the_monotone_barrier(monkeypat
         statuses[fail_retry] = (cmd.status, cmd.iterations)
     assert statuses[False][0] == "ok" and statuses[False][1] > 2, statuses     # solved by the retry
     assert statuses[True][0] == "fallback-safe", statuses
-
-
-def test_a_cold_solve_found_in_the_solve_cache_is_the_solve_bit_for_bit(monkeypatch, tmp_path):
-    """ocp.py FIRST_SOLVE_NOTE: a cold solve is stored in the cache folder; a new controller's same cold solve
-    reads it, every array and count equal to the bit, without building IPOPT; another forecast is solved."""
-    monkeypatch.setenv("ECOCACC_CACHE_DIR", str(tmp_path))
-    spec = EcoCACCSpec(horizon_s=3.0)
-    g, vt = cruise_forecast(round(3.0 / TS))
-    first = EcoOcp(spec, THESIS.vehicle, THESIS.power_model, TS)
-    a = first.solve(22.0, g, vt)
-    assert a.success and first._solver_cold is not None and len(list(tmp_path.glob("first_solve_*.npz"))) == 1
-    again = EcoOcp(spec, THESIS.vehicle, THESIS.power_model, TS)
-    b = again.solve(22.0, g, vt)
-    assert again._solver_cold is None   # not built: the stored solve
-    for field in ("z", "lam_x", "lam_g", "speed_mps", "dist_m", "torque_Nm", "brake_N", "gap_slack_m", "inputs"):
-        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
-    assert (a.success, a.status, a.iterations, a.cost_J) == (b.success, b.status, b.iterations, b.cost_J)
-    c = again.solve(21.0, g, vt)   # another initial speed: not in the cache, solved
-    assert c.success and again._solver_cold is not None and len(list(tmp_path.glob("first_solve_*.npz"))) == 2
-    monkeypatch.setenv("ECOCACC_CACHE_DIR", "off")   # cache off: nothing stored, the solver built
-    off = EcoOcp(spec, THESIS.vehicle, THESIS.power_model, TS)
-    np.testing.assert_array_equal(off.solve(22.0, g, vt).z, a.z)
-    assert off._solver_cold is not None

@@ -15,9 +15,8 @@ error) gives the uncompiled function back, with a one-line warning: compiled
 code is an optimisation, never a requirement.
 
 The same folder keeps numerical data computed from a key and source files
-(:func:`data_file`): the controller model's evaluator surface, the plant
-envelope, and an Eco-CACC's cold first solve (ocp.py ``FIRST_SOLVE_NOTE``);
-``off`` disables those too.
+(:func:`data_file`): the controller model's evaluator surface and the plant
+envelope; ``off`` disables those too.
 """
 
 from __future__ import annotations

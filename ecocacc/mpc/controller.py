@@ -46,8 +46,7 @@ RTI uses exact ones (``rti_convex_steps``); if that fails too it is replaced by 
 OCP, started from the RTI's shifted iterate (then one cold retry; then the policy above),
 and the RTI restarts from IPOPT's solution, or, when IPOPT failed too, from its own last
 iterate at the next step; those steps are counted in
-``rti_fallback_steps`` (summary). The first step is always an IPOPT solve (cold start; its result read from the
-cache folder when this very solve was done before, ocp.py FIRST_SOLVE_NOTE).
+``rti_fallback_steps`` (summary). The first step is always an IPOPT solve (cold start).
 
 ``status`` is ``ok``, ``slack`` (converged, slack active), ``fallback-plan``,
 ``fallback-safe`` or ``emergency``; ``extra["solver_status"]`` is the solver's own return

@@ -73,58 +73,6 @@ STAGE_FUNCTION = True
 
 SUCCESS_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "SUCCESS", "Success"}
 
-# FIRST_SOLVE_NOTE: an Eco-CACC's first step is a cold IPOPT solve (RTI: always; it has no plan to start from), and
-# building IPOPT's solver for this NLP (its Lagrangian Hessian over the 502 variables in SX: 186k instructions) took
-# ~0.7 s of CPU at every controller build (highway1, quiet: 0.9 s of build eco's 1.43 s), for one solve of 13
-# iterations (0.07 s) in a run without fallbacks. A cold solve is a function of the NLP and its arguments alone, so its
-# result (primal, multipliers, cost and IPOPT's status and iteration count) is kept in the user cache folder
-# (codecache.data_file) under the hash of the NLP's serialised graph, the solver's options, every argument's bytes, the
-# CasADi (IPOPT, MUMPS) version and this machine (CPU model, BLAS threads: the BLAS kernels are chosen per CPU). A run
-# that finds it uses those very numbers, bit for bit what the solve gives, and builds IPOPT only when it needs it (a
-# fallback, a step not in the cache). Warm starts and the cold retry are not cached. FIRST_SOLVE_CACHE = False: off.
-FIRST_SOLVE_CACHE = True
-
-
-def _machine() -> str:
-    """What of this machine a solve's floating point may depend on: CPU model, architecture, BLAS/OpenMP threads."""
-    import os
-    import platform
-
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), "")
-    except OSError:
-        pass
-    threads = ",".join(os.environ.get(v, "") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"))
-    return f"{platform.machine()} {platform.system()} {model or platform.processor()} threads {threads}"
-
-
-def _load_solve(path):
-    """(results, stats) of a stored solve, or None."""
-    from .codecache import load_data
-
-    z = load_data(path)
-    if z is None:
-        return None
-    try:
-        res = {k: z[k] for k in ("x", "f", "lam_x", "lam_g")}
-        stats = {"return_status": str(z["return_status"]), "success": bool(z["success"]),
-                 "iter_count": int(z["iter_count"])}
-        return res, stats
-    except Exception:  # noqa: BLE001 - a cache is an optimisation: solve
-        return None
-
-
-def _store_solve(path, res, stats) -> None:
-    from .codecache import store_data
-
-    store_data(path, {**{k: np.asarray(res[k], dtype=float) for k in ("x", "lam_x", "lam_g")},
-                      "f": np.asarray(res["f"], dtype=float).reshape(()),
-                      "return_status": np.array(str(stats.get("return_status", "unknown"))),
-                      "success": np.array(bool(stats.get("success", False))),
-                      "iter_count": np.array(int(stats.get("iter_count", 0)))})
-
 
 @dataclass
 class Solution:
@@ -326,17 +274,14 @@ class EcoOcp:
         g = ca.vertcat(*g_rows)
         nlp = {"x": z, "p": par, "f": cost, "g": g}
         base = "ecocacc_" + spec.solver.replace("-", "_")
-        # the solvers are built on first use (an RTI controller only ever cold-starts IPOPT, and only when its first
-        # step is not in the solve cache: FIRST_SOLVE_NOTE)
-        self.plugin = solver_options(spec.solver, spec.max_iter, False)[0]
-        self._nlp, self._nlp_key = nlp, None
+        # the warm-start solver is built on first use (an RTI controller only ever cold-starts IPOPT)
         self._warm_args, self._solver = (base, nlp, True, nx_list, nu_list, ng_list), None
         if spec.solver == "ipopt":
-            self._cold_args, self._solver_cold = (base + "_cold", nlp, False, nx_list, nu_list, ng_list), None
+            self.solver_cold = self._nlpsol(base + "_cold", nlp, False, nx_list, nu_list, ng_list)
             self._retry_args, self._solver_retry = (base + "_cold_retry", nlp, "cold-retry", nx_list, nu_list,
                                                     ng_list), None
         else:
-            self._cold_args, self._solver_cold = None, None
+            self.solver_cold = self.solver
             self._retry_args, self._solver_retry = None, None
 
         # constant bounds
@@ -379,15 +324,6 @@ class EcoOcp:
         if self._solver is None:
             self._solver = self._nlpsol(*self._warm_args)
         return self._solver
-
-    @property
-    def solver_cold(self):
-        """The cold-start solver (IPOPT's adaptive barrier; the solver itself for the others), built on first use."""
-        if self._cold_args is None:
-            return self.solver
-        if self._solver_cold is None:
-            self._solver_cold = self._nlpsol(*self._cold_args)
-        return self._solver_cold
 
     @property
     def solver_cold_retry(self):
@@ -495,22 +431,15 @@ class EcoOcp:
         else:
             z0, lx0, lg0 = guess
         z0 = self._consistent_slacks(np.clip(z0, lbx, ubx), g, vt)
-        args = dict(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lx0, lam_g0=lg0)
+        solver = self.solver if guess is not None else self.solver_cold_retry if cold_retry else self.solver_cold
         t0 = time.perf_counter()
-        cache = self._solve_file(args) if guess is None and not cold_retry and FIRST_SOLVE_CACHE else None
-        stored = _load_solve(cache) if cache is not None else None
-        if stored is not None:   # this very solve, done before (FIRST_SOLVE_NOTE)
-            res, stats = stored
-        else:
-            solver = self.solver if guess is not None else self.solver_cold_retry if cold_retry else self.solver_cold
-            try:
-                res = solver(**args)
-            except RuntimeError as exc:  # CasADi refuses the call (e.g. NaN data): a failed solve, never a crash
-                return self._failed(f"error: {str(exc).strip().splitlines()[-1][:120]}", time.perf_counter() - t0, z0)
-            stats = solver.stats()
-            if cache is not None:
-                _store_solve(cache, res, stats)
+        try:
+            res = solver(x0=z0, p=np.concatenate([g, vt]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                         lam_x0=lx0, lam_g0=lg0)
+        except RuntimeError as exc:  # CasADi refuses the call (e.g. NaN data): a failed solve, never a crash
+            return self._failed(f"error: {str(exc).strip().splitlines()[-1][:120]}", time.perf_counter() - t0, z0)
         dt = time.perf_counter() - t0
+        stats = solver.stats()
         z = np.asarray(res["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(z)))
@@ -529,28 +458,6 @@ class EcoOcp:
             gap_slack_m=z[ii["sg"]], dv_slack_mps=z[ii["sv"]],
             z=z, lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
         )
-
-    def _solve_file(self, args: dict):
-        """Where the solve cache keeps the cold solve of ``args`` (FIRST_SOLVE_NOTE); None when the cache is off."""
-        import hashlib
-
-        from .codecache import cache_dir, data_file
-
-        if self.plugin != "ipopt" or cache_dir() is None:
-            return None
-        if self._nlp_key is None:   # the NLP's graph (structure and every constant: the model, the costs, N)
-            nlp = self._nlp
-            blob = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]).serialize()
-            self._nlp_key = hashlib.sha256(blob.encode() if isinstance(blob, str) else bytes(blob)).hexdigest()
-        h = hashlib.sha256()
-        for k in ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"):
-            h.update(k.encode())
-            h.update(np.ascontiguousarray(args[k], dtype=float).tobytes())
-        plugin, opts = solver_options(self.spec.solver, self.spec.max_iter, False)
-        if self.spec.jit:
-            opts = {**opts, "jit": True}
-        key = " ".join([self._nlp_key, plugin, repr(sorted(opts.items())), h.hexdigest(), _machine()])
-        return data_file("first_solve", key, [])
 
     def _failed(self, status: str, dt: float, z: np.ndarray) -> Solution:
         ii, n, xs = self.idx, self.N, self.model.x_scale
