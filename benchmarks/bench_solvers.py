@@ -100,13 +100,18 @@ def main(argv=None) -> int:
         from ecocacc.mpc import rti as rti_module
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
                                                       "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER",
-                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH")}
+                                                      "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH",
+                                                      "REITERATE_MAX", "REITERATE_WHEN")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
                 rti_module.CURVATURE_SHIFT = False
             elif v == "fullstep":   # every step taken in full: no line search on the merit (rti.py LINESEARCH_NOTE)
                 rti_module.LINESEARCH = False
+            elif v.startswith("reit"):   # rti:reit=K / rti:reitlong=K: up to K more SQP iterations after a shortened /
+                # non-descent step (reitlong: after every searched step); rti.py REITERATE_NOTE
+                rti_module.REITERATE_WHEN = "long" if v.startswith("reitlong") else "shortened"
+                rti_module.REITERATE_MAX = int(v.partition("=")[2] or 1)
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
             elif v == "hpipm":  # the C step with HPIPM for the shifted QP (the default, rti.QP_SOLVER)
@@ -183,6 +188,12 @@ def main(argv=None) -> int:
               + ("  COLLISION" if r["collision"] else ""), flush=True)
         if any(k.startswith("rti_") for k in extra):
             print("     " + ", ".join(f"{k} {v}" for k, v in extra.items()), flush=True)
+        dtq = np.diff(np.nan_to_num(c["commanded_torque_Nm"][:-1]))
+        jumps = int(np.sum((np.abs(dtq[:-1]) > 200.0) & (np.abs(dtq[1:]) > 200.0) & (dtq[:-1] * dtq[1:] < 0)))
+        print(f"     thread CPU per step median {np.median(cpu_ms):.3f} mean {np.mean(cpu_ms):.3f} ms, total "
+              f"{np.sum(cpu_ms) / 1e3:.1f} s; closed loop {traj.wall_time_s:.1f} s wall; torque variation "
+              f"{np.abs(dtq).sum():.0f} N·m, chatter jumps {jumps} (successive changes > 200 N·m, opposite signs)",
+              flush=True)
         c_steps = getattr(getattr(ctrl, "rti", None), "_c_steps", None)
         if c_steps and c_steps[0].ipm_stats["solved"] + c_steps[0].ipm_stats["to_hpipm"]:
             st = c_steps[0].ipm_stats   # the shifted QPs: by the Riccati IPM, or HPIPM (IPM failed / step rejected)

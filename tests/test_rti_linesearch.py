@@ -94,3 +94,85 @@ def test_backtracking_takes_the_first_step_size_with_sufficient_decrease(stepped
     rti.info[2] = 0.5 * rti_module.LINESEARCH_MIN_STEP      # a short step is not searched
     monkeypatch.setattr(rti, "_merit", None)
     assert rti.globalise() == 1.0
+
+
+def test_search_outcome_is_recorded(stepped, monkeypatch):
+    """globalise records what it did (REITERATE_NOTE's trigger): 1 the full step accepted, 2 shortened (also when no
+    step size decreases the merit enough: the shortest), 3 not a descent direction, 0 not searched."""
+    rti = stepped[0]
+    w_full, lam_full = rti.w_out.copy(), rti.lam_out.copy()
+    _, alphas, cost, pen, slope = rti._merit
+
+    def run(phi, dphi):
+        def fake():
+            for i in range(2):
+                cost[i], pen[i] = phi(alphas[i]), 0.0
+            slope[0] = dphi
+        monkeypatch.setattr(rti, "_merit", (fake, alphas, cost, pen, slope))
+        rti.w_out[:], rti.lam_out[:] = w_full, lam_full
+        rti.info[2] = 1.0
+        rti.globalise()
+        return rti.last_search
+
+    assert run(lambda a: -a, -1.0) == 1
+    assert run(lambda a: (a - 0.2) ** 2, -0.4) == 2
+    assert run(lambda a: 1.0 + a, -0.6) == 2
+    assert run(lambda a: 1.0 + a, 0.5) == 3
+    monkeypatch.setattr(rti, "reiterate_when", "shortened")
+    assert rti.wants_another_iteration()
+    run(lambda a: -a, -1.0)
+    assert not rti.wants_another_iteration()
+    monkeypatch.setattr(rti, "reiterate_when", "long")
+    assert rti.wants_another_iteration()
+    rti.info[2] = 0.5 * rti_module.LINESEARCH_MIN_STEP
+    rti.globalise()
+    assert rti.last_search == 0 and not rti.wants_another_iteration()
+    rti.w_out[:], rti.lam_out[:] = w_full, lam_full
+
+
+def _fresh_step(ctrl, g, vt, exact):
+    """The RTI of ``ctrl`` one step from the perturbed optimum (the fixture's step), globalised."""
+    rti = ctrl.rti
+    ctrl._load_rti(exact)
+    rti.w[rti.iu[:, 0]] *= 1.1
+    rti.step(25.0, g, vt)
+    rti.globalise()
+
+
+def test_reiteration_is_another_globalised_step_from_the_new_iterate(monkeypatch):
+    """One more iteration (controller._rti_reiterate) is the RTI step on the same data started from the globalised
+    new iterate, globalised again: the same iterate as those two calls made by hand; an iteration that fails the
+    KKT check leaves the iterate before it."""
+    spec = EcoCACCSpec(horizon_s=5.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    g, vt = _ramp(n, 25.0, -0.2, 3.0)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    _fresh_step(ctrl, g, vt, exact)
+    first = rti.w_out.copy()
+    rti.iterate_again()
+    assert ctrl._rti_ok(rti.info[0], rti.info[1])
+    rti.globalise()
+    by_hand, lam_by_hand = rti.w_out.copy(), rti.lam_out.copy()
+    assert np.abs(by_hand - first).max() > 1e-6             # the second iteration moved the iterate
+
+    calls = iter([True, False])
+    monkeypatch.setattr(rti, "reiterate_max", 3)
+    monkeypatch.setattr(rti, "wants_another_iteration", lambda: next(calls))
+    _fresh_step(ctrl, g, vt, exact)
+    np.testing.assert_array_equal(rti.w_out, first)
+    ctrl._rti_reiterate()
+    np.testing.assert_array_equal(rti.w_out, by_hand)
+    np.testing.assert_array_equal(rti.lam_out, lam_by_hand)
+    assert ctrl.rti_reiterations == 1 and ctrl.rti_reiterations_failed == 0
+
+    monkeypatch.setattr(rti, "wants_another_iteration", lambda: True)
+    monkeypatch.setattr(ctrl, "_rti_ok", lambda viol, stat: False)
+    _fresh_step(ctrl, g, vt, exact)
+    lam_first = rti.lam_out.copy()
+    ctrl._rti_reiterate()
+    np.testing.assert_array_equal(rti.w_out, first)
+    np.testing.assert_array_equal(rti.lam_out, lam_first)
+    assert ctrl.rti_reiterations == 1 and ctrl.rti_reiterations_failed == 1

@@ -108,6 +108,8 @@ class EcoCACC:
         self.rti_convex_steps = 0
         self.rti_plain_steps = 0
         self.rti_second_iterations = 0
+        self.rti_reiterations = 0          # further iterations after a globalised step (rti.py REITERATE_NOTE)
+        self.rti_reiterations_failed = 0
         self.rti_steps = 0
         self._rti_failed_from = None
         if self.rti is not None:
@@ -248,6 +250,8 @@ class EcoCACC:
             self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
         rti.globalise()
+        if rti.reiterate_max:
+            self._rti_reiterate()
         dt = time.perf_counter() - t_solve
         rti.accept()
         self.rti_steps += 1
@@ -258,6 +262,28 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    def _rti_reiterate(self) -> None:
+        """Further SQP iterations on this step's data from its globalised new iterate, each globalised by the same
+        merit, while the last one was shortened by the line search or not a descent direction (rti.py
+        ``REITERATE_NOTE``); an iteration that fails the KKT check (shifted, then unshifted) is dropped and the
+        iterate before it kept."""
+        rti, n = self.rti, 0
+        while n < rti.reiterate_max and rti.wants_another_iteration():
+            saved = (rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(), rti.step_extra.copy())
+            viol, stat = self._rti_try(rti.iterate_again)
+            ok = self._rti_ok(viol, stat)
+            if not ok and rti.shifted:
+                viol, stat = self._rti_try(rti.retry_plain)
+                ok = self._rti_ok(viol, stat)
+            if not ok:
+                for dst, src in zip((rti.w_out, rti.lam_out, rti.info, rti.step_extra), saved):
+                    np.copyto(dst, src)
+                self.rti_reiterations_failed += 1
+                break
+            rti.globalise()
+            n += 1
+        self.rti_reiterations += n
 
     @staticmethod
     def _rti_try(attempt) -> tuple[float, float]:
@@ -331,7 +357,9 @@ class EcoCACC:
         return {"rti_steps": int(self.rti_steps), "rti_fallback_steps": int(self.rti_fallback_steps),
                 "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
                 "rti_second_iterations": int(self.rti_second_iterations),
-                "rti_shortened_steps": int(self.rti.ls_stats[0])}
+                "rti_shortened_steps": int(self.rti.ls_stats[0]),
+                **({"rti_reiterations": int(self.rti_reiterations),
+                    "rti_reiterations_failed": int(self.rti_reiterations_failed)} if self.rti.reiterate_max else {})}
 
 
 class _RtiPlan(Mapping):

@@ -206,6 +206,9 @@ LINESEARCH_NU_MIN = 1e-3
 LINESEARCH_MIN_STEP = 0.05                    # only steps with a larger |Δw|∞ (scaled) are searched
 LINESEARCH_NONDESCENT_DECREASE = False        # not a descent direction: search for a simple decrease (else full step)
 LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease: the shortest (else the full step)
+# REITERATE_NOTE: further SQP iterations on the same data after a globalised step (controller.py _rti_step)
+REITERATE_MAX = 0              # at most this many more iterations per sample (0: none)
+REITERATE_WHEN = "shortened"   # "shortened": after a step the search shortened or found no descent; "long": searched
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
@@ -605,6 +608,8 @@ class RtiOcp:
         self._accepted_slack = None
         self._merit = self._merit_function(merit_stage, raw["term"], compile_code)
         self.linesearch = LINESEARCH
+        self.last_search = 0
+        self.reiterate_max, self.reiterate_when = REITERATE_MAX, REITERATE_WHEN
         self.ls_stats = np.zeros(4, dtype=np.int64)   # globalised steps: shortened, not a descent direction, none found, searched
         if compile_code and QP_INTERFACE == "direct":
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
@@ -823,8 +828,10 @@ class RtiOcp:
     def globalise(self) -> float:
         """Shorten the last step (``w_out``/``lam_out`` from ``_w_in``/``_lam_in``) by a backtracking line search
         on the exact-penalty merit (LINESEARCH_NOTE); returns the step size taken (1: the full step)."""
+        self.last_search = 0               # 0: not searched, 1: full step accepted, 2: shortened, 3: not descent
         if not self.linesearch or not self.info[2] > LINESEARCH_MIN_STEP:
             return 1.0
+        self.last_search = 1
         ev, alphas, cost, pen, slope = self._merit
         nx = self.nx
         w0, d, nu = self._ls_w0, self._ls_d, self._ls_nu
@@ -841,6 +848,7 @@ class RtiOcp:
         self.ls_stats[3] += 1
         if not dphi < 0.0:                 # not a descent direction (indefinite QP)
             self.ls_stats[1] += 1
+            self.last_search = 3
             if not LINESEARCH_NONDESCENT_DECREASE:
                 return 1.0                 # the full step, as without the search
             dphi = 0.0                     # the first step size that decreases the merit at all
@@ -862,6 +870,7 @@ class RtiOcp:
             alpha = LINESEARCH_ALPHAS[-1] if LINESEARCH_NONE_SHORTEST else 1.0
         if alpha < 1.0:
             self.ls_stats[0] += 1
+            self.last_search = 2
             w_out, lam_out = self.w_out, self.lam_out
             w_out[nx:] = w0[nx:] + alpha * d[nx:]
             lam_out -= self._lam_in
@@ -869,6 +878,12 @@ class RtiOcp:
             lam_out += self._lam_in
             self.step_extra[1] = float(self._stages(w_out)[:, self.nx + self.nu:].max())
         return alpha
+
+    def wants_another_iteration(self) -> bool:
+        """Whether the last (globalised) step asks for another SQP iteration on the same data (REITERATE_NOTE)."""
+        if self.reiterate_when == "long":
+            return self.last_search > 0
+        return self.last_search >= 2
 
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
