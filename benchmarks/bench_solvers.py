@@ -10,7 +10,7 @@ battery energy, `dE ev`); the load average before and
 after is printed (the machine may be shared: compare ratios, not absolute times).
 
     PYTHONPATH=. python benchmarks/bench_solvers.py [configs/highway1.yaml] [--solvers rti,ipopt,...]
-        [--horizons 5,10,20] [--controller eco] [--steps N] [--initial-gap M]
+        [--horizons 5,10,20] [--controller eco] [--steps N] [--initial-gap M] [--save DIR]
 """
 
 from __future__ import annotations
@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")
     ap.add_argument("--initial-gap", type=float, default=None,
                     help="Initial gap in m instead of the scenario's (a perturbed run: one run's spread is 0.1-0.2 %% on udds)")
+    ap.add_argument("--save", default=None, metavar="DIR",
+                    help="Write each run's closed loop (time, speeds, gap, commanded torque, per-step model energy J) to "
+                    "DIR/<scenario>-<solver>-N<N>-gap<M>.npz, to compare runs step by step")
     ap.add_argument("--horizons", default="5,10,20", help="Horizons in seconds (default 5,10,20: N = 50, 100, 200)")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
@@ -101,7 +104,7 @@ def main(argv=None) -> int:
         saved = {k: getattr(rti_module, k) for k in ("CURVATURE_SHIFT", "QP_INTERFACE", "HPIPM_OPTIONS_SHIFTED",
                                                       "HPIPM_OPTIONS", "HPIPM_SOFT", "HPIPM_BOX_ALL", "QP_SOLVER",
                                                       "RICCATI_OPTIONS", "STAGE_FUNCTION_OPTIONS", "LINESEARCH",
-                                                      "REITERATE_MAX", "REITERATE_WHEN")}
+                                                      "REITERATE_MAX", "REITERATE_WHEN", "WATCHDOG")}
         opts = dict(rti_module.HPIPM_OPTIONS_SHIFTED)
         for v in filter(None, variant.split("+")):
             if v == "noshift":
@@ -112,6 +115,8 @@ def main(argv=None) -> int:
                 # non-descent step (reitlong: after every searched step); rti.py REITERATE_NOTE
                 rti_module.REITERATE_WHEN = "long" if v.startswith("reitlong") else "shortened"
                 rti_module.REITERATE_MAX = int(v.partition("=")[2] or 1)
+            elif v == "watchdog":   # a shortened step replaced by the full step + one iteration if the merit fell
+                rti_module.WATCHDOG = True
             elif v == "conic":
                 rti_module.QP_INTERFACE = "conic"
             elif v == "hpipm":  # the C step with HPIPM for the shifted QP (the default, rti.QP_SOLVER)
@@ -164,6 +169,13 @@ def main(argv=None) -> int:
         s = kinematic_summary(traj, controller_model(ctrl))   # energy by the controller's own power model
         c = traj.columns
         ev = evaluate(np.maximum(c["ego_speed_mps"], 0.0), c["gap_m"], sc.ts_s, sc.preset, getattr(sc, "qss_params", None))
+        if args.save:
+            Path(args.save).mkdir(parents=True, exist_ok=True)
+            np.savez(Path(args.save) / f"{sc.name}-{label.replace(':', '_')}-N{ctrl.horizon_steps}-gap{gap0:g}.npz",
+                     t_s=c["t_s"], ego_speed_mps=c["ego_speed_mps"], target_speed_mps=c["target_speed_mps"],
+                     gap_m=c["gap_m"], commanded_torque_Nm=c["commanded_torque_Nm"],
+                     energy_J=np.asarray(controller_model(ctrl).trajectory_energy_J(c), float), cpu_ms=1e3 * np.asarray(cpu),
+                     solver_status=c["solver_status"])
         it = traj.columns["iterations"][:-1]
         cpu_ms = 1e3 * np.asarray(cpu)
         solve_ms = traj.columns["solve_time_s"][:-1] * 1e3

@@ -176,3 +176,64 @@ def test_reiteration_is_another_globalised_step_from_the_new_iterate(monkeypatch
     np.testing.assert_array_equal(rti.w_out, first)
     np.testing.assert_array_equal(rti.lam_out, lam_first)
     assert ctrl.rti_reiterations == 1 and ctrl.rti_reiterations_failed == 1
+
+
+def test_watchdog_keeps_the_full_step_and_its_next_iteration_only_if_the_merit_fell(monkeypatch):
+    """A shortened step under the watchdog (controller._rti_watchdog): the full step, one more iteration from it and
+    its search; kept when the first search's merit at the end is below its start by Armijo's margin, else the
+    shortened step comes back. The merit is a stand-in φ(α) = (α − 0.2)² + offset (α = 0.25 chosen each search)."""
+    spec = EcoCACCSpec(horizon_s=5.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    rti, n = ctrl.rti, ctrl.horizon_steps
+    monkeypatch.setattr(rti, "watchdog", True)
+    g, vt = _ramp(n, 25.0, -0.2, 3.0)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    _, alphas, cost, pen, slope = rti._merit
+    offset = [0.0]
+
+    def fake():
+        for i in range(2):
+            cost[i], pen[i] = (alphas[i] - 0.2) ** 2 + offset[0], 0.0
+        slope[0] = -0.4
+    monkeypatch.setattr(rti, "_merit", (fake, alphas, cost, pen, slope))
+
+    def shortened_step():
+        offset[0] = 0.0
+        ctrl._load_rti(exact)
+        rti.w[rti.iu[:, 0]] *= 1.1
+        rti.step(25.0, g, vt)
+        rti.info[2] = 1.0
+        full = rti.w_out.copy()
+        assert rti.globalise() == 0.25 and rti.last_search == 2
+        return full
+
+    full = shortened_step()
+    short = rti.w_out.copy()
+    rti.restore_full_step()
+    np.testing.assert_array_equal(rti.w_out, full)
+    offset[0] = -1.0                                        # the merit fell after the next iteration
+    rti.iterate_again()
+    rti.info[2] = 1.0
+    rti.globalise()
+    expected = rti.w_out.copy()
+
+    real_again = rti.iterate_again
+
+    def again():
+        info = real_again()
+        offset[0] = next(offsets)
+        rti.info[2] = 1.0
+        return info
+    monkeypatch.setattr(rti, "iterate_again", again)
+    offsets = iter([-1.0])
+    shortened_step()
+    ctrl._rti_watchdog()
+    np.testing.assert_array_equal(rti.w_out, expected)
+    assert ctrl.rti_watchdog_steps == 1 and ctrl.rti_watchdog_rejected == 0
+    offsets = iter([0.0])                                   # no decrease: the shortened step is kept
+    shortened_step()
+    ctrl._rti_watchdog()
+    np.testing.assert_array_equal(rti.w_out, short)
+    assert ctrl.rti_watchdog_steps == 1 and ctrl.rti_watchdog_rejected == 1 and rti.last_search == 2

@@ -110,6 +110,8 @@ class EcoCACC:
         self.rti_second_iterations = 0
         self.rti_reiterations = 0          # further iterations after a globalised step (rti.py REITERATE_NOTE)
         self.rti_reiterations_failed = 0
+        self.rti_watchdog_steps = 0        # shortened steps replaced by the full step and one more iteration
+        self.rti_watchdog_rejected = 0
         self.rti_steps = 0
         self._rti_failed_from = None
         if self.rti is not None:
@@ -250,6 +252,8 @@ class EcoCACC:
             self._rti_failed_from = rti.shifted_primal() if failed_from is None else failed_from
             return None
         rti.globalise()
+        if rti.watchdog and rti.last_search == 2:
+            self._rti_watchdog()
         if rti.reiterate_max:
             self._rti_reiterate()
         dt = time.perf_counter() - t_solve
@@ -262,6 +266,31 @@ class EcoCACC:
         return Command(float(torque), float(max(brake, 0.0)), status="slack" if slack else "ok", iterations=1,
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
+
+    def _rti_watchdog(self) -> None:
+        """A step the line search shortened: the full step instead, and one more SQP iteration from it on the same
+        data (globalised), kept if that ends with the merit of the first search decreased enough from its start
+        (Armijo on the full step's slope; rti.py ``WATCHDOG_NOTE``); else the shortened step."""
+        rti = self.rti
+        short = (rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(), rti.step_extra.copy())
+        phi0, dphi = rti.wd_phi0, rti.wd_dphi
+        rti.restore_full_step()
+        viol, stat = self._rti_try(rti.iterate_again)
+        ok = self._rti_ok(viol, stat)
+        if not ok and rti.shifted:
+            viol, stat = self._rti_try(rti.retry_plain)
+            ok = self._rti_ok(viol, stat)
+        if ok:
+            rti.globalise()
+            from .rti import LINESEARCH_ARMIJO
+            ok = rti.watchdog_merit(rti.w_out) <= phi0 + LINESEARCH_ARMIJO * dphi
+        if ok:
+            self.rti_watchdog_steps += 1
+            return
+        for dst, src in zip((rti.w_out, rti.lam_out, rti.info, rti.step_extra), short):
+            np.copyto(dst, src)
+        rti.last_search = 2
+        self.rti_watchdog_rejected += 1
 
     def _rti_reiterate(self) -> None:
         """Further SQP iterations on this step's data from its globalised new iterate, each globalised by the same
@@ -359,7 +388,9 @@ class EcoCACC:
                 "rti_second_iterations": int(self.rti_second_iterations),
                 "rti_shortened_steps": int(self.rti.ls_stats[0]),
                 **({"rti_reiterations": int(self.rti_reiterations),
-                    "rti_reiterations_failed": int(self.rti_reiterations_failed)} if self.rti.reiterate_max else {})}
+                    "rti_reiterations_failed": int(self.rti_reiterations_failed)} if self.rti.reiterate_max else {}),
+                **({"rti_watchdog_steps": int(self.rti_watchdog_steps),
+                    "rti_watchdog_rejected": int(self.rti_watchdog_rejected)} if self.rti.watchdog else {})}
 
 
 class _RtiPlan(Mapping):

@@ -208,6 +208,7 @@ LINESEARCH_NONDESCENT_DECREASE = False        # not a descent direction: search 
 LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease: the shortest (else the full step)
 # REITERATE_NOTE: further SQP iterations on the same data after a globalised step (controller.py _rti_step)
 REITERATE_MAX = 0              # at most this many more iterations per sample (0: none)
+WATCHDOG = False               # a shortened step: the full step and one more iteration, kept if the merit decreased
 REITERATE_WHEN = "shortened"   # "shortened": after a step the search shortened or found no descent; "long": searched
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
@@ -610,6 +611,9 @@ class RtiOcp:
         self.linesearch = LINESEARCH
         self.last_search = 0
         self.reiterate_max, self.reiterate_when = REITERATE_MAX, REITERATE_WHEN
+        self.watchdog = WATCHDOG
+        self._wd_w, self._wd_lam, self._wd_nu = np.zeros(self.nz), np.zeros(self.ng), np.zeros(self.ng)
+        self._wd_slack = self.wd_phi0 = self.wd_dphi = 0.0
         self.ls_stats = np.zeros(4, dtype=np.int64)   # globalised steps: shortened, not a descent direction, none found, searched
         if compile_code and QP_INTERFACE == "direct":
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
@@ -872,12 +876,33 @@ class RtiOcp:
             self.ls_stats[0] += 1
             self.last_search = 2
             w_out, lam_out = self.w_out, self.lam_out
+            if self.watchdog:              # the full step, for the watchdog (WATCHDOG_NOTE)
+                np.copyto(self._wd_w, w_out)
+                np.copyto(self._wd_lam, lam_out)
+                np.copyto(self._wd_nu, nu)
+                self._wd_slack, self.wd_phi0, self.wd_dphi = float(self.step_extra[1]), phi0, dphi
             w_out[nx:] = w0[nx:] + alpha * d[nx:]
             lam_out -= self._lam_in
             lam_out *= alpha
             lam_out += self._lam_in
             self.step_extra[1] = float(self._stages(w_out)[:, self.nx + self.nu:].max())
         return alpha
+
+    def restore_full_step(self) -> None:
+        """The last shortened step's full step (its new iterate and multipliers) back into ``w_out``/``lam_out``."""
+        np.copyto(self.w_out, self._wd_w)
+        np.copyto(self.lam_out, self._wd_lam)
+        self.step_extra[1] = self._wd_slack
+
+    def watchdog_merit(self, w: np.ndarray) -> float:
+        """The merit of the last shortened step's search (its penalty weights) at the point ``w``."""
+        ev, alphas, cost, pen, _ = self._merit
+        np.copyto(self._ls_w0, w)
+        self._ls_d[:] = 0.0
+        np.copyto(self._ls_nu, self._wd_nu)
+        alphas[0] = alphas[1] = 0.0
+        ev()
+        return float(cost[0] + pen[0])
 
     def wants_another_iteration(self) -> bool:
         """Whether the last (globalised) step asks for another SQP iteration on the same data (REITERATE_NOTE)."""
