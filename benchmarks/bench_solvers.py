@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default=str(ROOT / "configs" / "highway1.yaml"))
     ap.add_argument("--controller", default=None, help="Eco-CACC controller of the scenario to vary (default: first eco-cacc)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
-                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
+                    help="comma-separated; rti variants: rti:conic, rti:fullstep, rti:reit=0 (no extra iteration), rti:reit=2, rti:reitlong=1, rti:watchdog, rti:hpipm, rti:noshift, rti:riccati, rti:accept=1e-4, rti:it=8, rti:mode=speed_abs, rti:cond=34, rti:nocse, "
                     "joined with '+' (rti:conic+noshift)")
     ap.add_argument("--steps", type=int, default=None, help="Only the first STEPS steps of the trace")
     ap.add_argument("--jit", action="store_true", help="Also run every solver with jit: true (gcc, slow build)")

@@ -36,7 +36,10 @@ Counters recorded per step in the Command (and summed by metrics.py):
 
 RTI (``solver: rti``, :mod:`ecocacc.mpc.rti`): every step is one SQP iteration from the
 shifted previous iterate; an accepted step that is long is shortened by a line search on an
-exact-penalty merit (rti.py ``LINESEARCH_NOTE``; ``rti_shortened_steps``). A step whose KKT residual check fails (QP failure,
+exact-penalty merit (rti.py ``LINESEARCH_NOTE``; ``rti_shortened_steps``), and a step so shortened (or not a descent
+direction of the merit) gets one more SQP iteration on the same data, globalised the same way (rti.py
+``REITERATE_NOTE``; ``rti_reiterations``, and ``rti_reiterations_failed`` when that iteration failed its check and
+was dropped). A step whose KKT residual check fails (QP failure,
 non-finite result, constraint violation or stationarity residual above
 ``rti_tol_pr``/``rti_tol_du``) is taken again unshifted when its QP had the curvature
 shift (rti.py ``SHIFT_NOTE``; ``rti_unshifted_steps``), then, with finite residuals, gets a
@@ -232,11 +235,7 @@ class EcoCACC:
             # a second SQP iteration on the same data from the step's new iterate (e.g. a noisy forecast moved
             # the optimum further than one full step reaches), shifted QP first, then unshifted
             failed_from, failed_lam = rti.shifted_primal(), rti.shifted_duals()
-            viol, stat = self._rti_try(rti.iterate_again)
-            ok = self._rti_ok(viol, stat)
-            if not ok and rti.shifted:
-                viol, stat = self._rti_try(rti.retry_plain)
-                ok = self._rti_ok(viol, stat)
+            ok = self._rti_again()
             self.rti_second_iterations += 1
             if not ok:   # the convex retry below is of the first step again
                 rti._w_in[:], rti._lam_in[:] = failed_from, failed_lam
@@ -267,19 +266,34 @@ class EcoCACC:
                        fallback=False, infeasible=slack, plan=_RtiPlan(self, t, rti.w, g, vt),
                        extra={"solver_status": "rti", "solver_time_s": dt, "max_slack": max_slack})
 
+    def _rti_again(self) -> bool:
+        """Another SQP iteration on the same data from the last step's new iterate (shifted QP, then unshifted when
+        that fails the check); whether it passed the KKT check."""
+        rti = self.rti
+        ok = self._rti_ok(*self._rti_try(rti.iterate_again))
+        if not ok and rti.shifted:
+            ok = self._rti_ok(*self._rti_try(rti.retry_plain))
+        return ok
+
+    def _rti_snapshot(self) -> tuple:
+        """Copies of the last step's new iterate, multipliers, KKT figures and extras (restored by _rti_restore)."""
+        rti = self.rti
+        return rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(), rti.step_extra.copy()
+
+    def _rti_restore(self, saved: tuple) -> None:
+        rti = self.rti
+        for dst, src in zip((rti.w_out, rti.lam_out, rti.info, rti.step_extra), saved):
+            np.copyto(dst, src)
+
     def _rti_watchdog(self) -> None:
         """A step the line search shortened: the full step instead, and one more SQP iteration from it on the same
         data (globalised), kept if that ends with the merit of the first search decreased enough from its start
-        (Armijo on the full step's slope; rti.py ``WATCHDOG_NOTE``); else the shortened step."""
+        (Armijo on the full step's slope; rti.py ``REITERATE_NOTE``); else the shortened step."""
         rti = self.rti
-        short = (rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(), rti.step_extra.copy())
+        short = self._rti_snapshot()
         phi0, dphi = rti.wd_phi0, rti.wd_dphi
         rti.restore_full_step()
-        viol, stat = self._rti_try(rti.iterate_again)
-        ok = self._rti_ok(viol, stat)
-        if not ok and rti.shifted:
-            viol, stat = self._rti_try(rti.retry_plain)
-            ok = self._rti_ok(viol, stat)
+        ok = self._rti_again()
         if ok:
             rti.globalise()
             from .rti import LINESEARCH_ARMIJO
@@ -287,8 +301,7 @@ class EcoCACC:
         if ok:
             self.rti_watchdog_steps += 1
             return
-        for dst, src in zip((rti.w_out, rti.lam_out, rti.info, rti.step_extra), short):
-            np.copyto(dst, src)
+        self._rti_restore(short)
         rti.last_search = 2
         self.rti_watchdog_rejected += 1
 
@@ -299,15 +312,9 @@ class EcoCACC:
         iterate before it kept."""
         rti, n = self.rti, 0
         while n < rti.reiterate_max and rti.wants_another_iteration():
-            saved = (rti.w_out.copy(), rti.lam_out.copy(), rti.info.copy(), rti.step_extra.copy())
-            viol, stat = self._rti_try(rti.iterate_again)
-            ok = self._rti_ok(viol, stat)
-            if not ok and rti.shifted:
-                viol, stat = self._rti_try(rti.retry_plain)
-                ok = self._rti_ok(viol, stat)
-            if not ok:
-                for dst, src in zip((rti.w_out, rti.lam_out, rti.info, rti.step_extra), saved):
-                    np.copyto(dst, src)
+            saved = self._rti_snapshot()
+            if not self._rti_again():
+                self._rti_restore(saved)
                 self.rti_reiterations_failed += 1
                 break
             rti.globalise()

@@ -23,7 +23,8 @@ its stage structure:
 One RTI step linearises at the shifted previous solution, solves the QP for the full
 primal step and the new multipliers, and takes the full step, or, where the step is long
 (``|Δw|∞ > LINESEARCH_MIN_STEP``), the first of 1, ½, ¼, ⅛ of it that decreases an exact-penalty
-merit enough (:meth:`RtiOcp.globalise`, ``LINESEARCH_NOTE``). For one-input models the QP's
+merit enough (:meth:`RtiOcp.globalise`, ``LINESEARCH_NOTE``); a step so shortened (or not a descent direction of
+the merit) gets one more SQP iteration on the same data, globalised the same way (``REITERATE_NOTE``). For one-input models the QP's
 stage blocks are first made positive definite by the curvature shift (``SHIFT_NOTE``: the same
 solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry. Hessian (``STAGE_HESSIAN``):
 
@@ -206,8 +207,38 @@ LINESEARCH_NU_MIN = 1e-3
 LINESEARCH_MIN_STEP = 0.05                    # only steps with a larger |Δw|∞ (scaled) are searched
 LINESEARCH_NONDESCENT_DECREASE = False        # not a descent direction: search for a simple decrease (else full step)
 LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease: the shortest (else the full step)
-# REITERATE_NOTE: further SQP iterations on the same data after a globalised step (controller.py _rti_step)
-REITERATE_MAX = 0              # at most this many more iterations per sample (0: none)
+# REITERATE_NOTE: one more SQP iteration on the same data after a globalised step that needed it (default,
+# REITERATE_MAX = 1; controller.py _rti_reiterate; bench_solvers rti:reit=0 is the step before, rti:reit=K,
+# rti:reitlong=K options). A step the line search shortened (or found no sufficient decrease for, or that was not a
+# descent direction of the merit) is followed by another SQP iteration from its new iterate, globalised by the same
+# merit, up to REITERATE_MAX times while that keeps happening; an iteration that fails the KKT check (shifted QP, then
+# unshifted) is dropped and the iterate before it kept. REITERATE_WHEN = "long": after every searched step
+# (|dw|inf > LINESEARCH_MIN_STEP). Measured at 421d7b0 (bench_solvers.py <scenario> --solvers rti,rti:reit=1,...
+# --horizons 10 --initial-gap G, one process per gap, model energy kWh, load 5-18; benchmarks/README.md "Latest results"):
+#   scenario (IPOPT)      gaps (m)                    one iteration (reit=0)        reit=1 (default)
+#   udds (1.000074)       11.998 .. 12.002 (5)        mean 1.001424 (+0.135 %)      1.001294 (+0.122 %), lower at 4 of 5
+#   urban (0.212869)      12.000/11.998/12.001/12.002 mean 0.213078 (+0.098 %)      0.212767 (-0.048 %), lower at each
+#   highway2 (0.200722)   11.9 / 12.0 / 12.1          mean 0.201059 (+0.168 %)      0.200792 (+0.035 %), lower at each
+#   highway1 (0.497768)   12 (deterministic)          0.497826 (+0.0116 %)          0.497821 (+0.0106 %)
+# The udds difference (paired by gap -0.000038, -0.000239, -0.000076, +0.000577, -0.000878 kWh) is inside one run's
+# spread (0.0004-0.0009 kWh): udds is not shown better, only not worse; urban and highway2 are. The iteration is paid on
+# ~300 of udds' 13 680 steps (2.2 %), 77-94 of urban's 2900, 70-86 of highway2's 1650; the commanded torque's total
+# variation drops 9-13 % on udds, 17-18 % on urban, 25-53 % on highway2 (per gap). K = 2 (two runs each): udds 1.000721 / 1.001673
+# at 11.998 / 12.001 m, urban 0.212914 / 0.212895 / 0.212964 at 11.998 / 12.000 / 12.001 m, not better than K = 1;
+# after every searched step (reitlong=1, ~900 more C steps on udds): udds 1.001267 / 1.001205, urban 0.213557 /
+# 0.212835 / 0.213261: worse on urban and 1 ms more mean CPU per step.
+# Why urban lost with the line search (urban at 12 m, bench_solvers --save, runs compared per 10 s window): of the
+# 1720 J the default used above the full step, 1353 J are one stop at 90-97 s: creeping at ~1 m/s towards the stopped
+# target, the full-step RTI jumped at 93.7 s to a plan that brakes to a stop at once (gap 7.3 m), the line-searched
+# one, after shortening a step at 91.3 s (alpha 1/2) and taking a non-descent step at 91.4 s, stayed on a plan that
+# coasts on to a 4.9 m gap for 2.5 s more at the moving power (576 W at 0.5 m/s against 253 W standing). The extra
+# iteration after such steps brings the plan nearer the converged one, and urban's mean to IPOPT's.
+# WATCHDOG (an option, bench_solvers rti:watchdog; controller.py _rti_watchdog): a step the search shortened is
+# replaced by its full step and one more iteration from it (globalised), kept when the first search's merit at the
+# end is below its start by Armijo's margin on the full step's slope (a non-monotone watchdog against the Maratos
+# effect of the nonlinear dynamics at low speed), else the shortened step: urban at 12 m 0.213084 kWh (70 kept, 15
+# rejected; with reit=1 as well 0.212954), against 0.213235 with one iteration and 0.212892 with reit=1: not pursued.
+REITERATE_MAX = 1              # at most this many more iterations per sample (0: none); 1: see REITERATE_NOTE
 WATCHDOG = False               # a shortened step: the full step and one more iteration, kept if the merit decreased
 REITERATE_WHEN = "shortened"   # "shortened": after a step the search shortened or found no descent; "long": searched
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
@@ -876,7 +907,7 @@ class RtiOcp:
             self.ls_stats[0] += 1
             self.last_search = 2
             w_out, lam_out = self.w_out, self.lam_out
-            if self.watchdog:              # the full step, for the watchdog (WATCHDOG_NOTE)
+            if self.watchdog:              # the full step, for the watchdog (REITERATE_NOTE)
                 np.copyto(self._wd_w, w_out)
                 np.copyto(self._wd_lam, lam_out)
                 np.copyto(self._wd_nu, nu)
