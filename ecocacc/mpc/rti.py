@@ -217,7 +217,7 @@ LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease:
 # --horizons 10 --initial-gap G, one process per gap, model energy kWh, load 5-18; benchmarks/README.md "Latest results"):
 #   scenario (IPOPT)      gaps (m)                    one iteration (reit=0)        reit=1 (default)
 #   udds (1.000074)       11.998 .. 12.002 (5)        mean 1.001424 (+0.135 %)      1.001294 (+0.122 %), lower at 4 of 5
-#   urban (0.212869)      12.000/11.998/12.001/12.002 mean 0.213078 (+0.098 %)      0.212767 (-0.048 %), lower at each
+#   urban (0.212869)      12.000/11.998/12.001/12.002 mean 0.213078 (+0.098 %)      0.212767 (-0.048 %), lower at 3 of 4
 #   highway2 (0.200722)   11.9 / 12.0 / 12.1          mean 0.201059 (+0.168 %)      0.200792 (+0.035 %), lower at each
 #   highway1 (0.497768)   12 (deterministic)          0.497826 (+0.0116 %)          0.497821 (+0.0106 %)
 # The udds difference (paired by gap -0.000038, -0.000239, -0.000076, +0.000577, -0.000878 kWh) is inside one run's
