@@ -106,7 +106,8 @@ def test_rti_closed_loop_agrees_with_ipopt_on_a_few_steps():
     assert rti_status[0] == "Solve_Succeeded" and set(rti_status[1:]) == {"rti"}
     assert rti_ctrl.summary_extra() == {"rti_steps": 5, "rti_fallback_steps": 0, "rti_convex_steps": 0,
                                            "rti_unshifted_steps": 0, "rti_second_iterations": 0,
-                                     "rti_shortened_steps": 0}
+                                     "rti_shortened_steps": 0,
+                                     "rti_reiterations": 0, "rti_reiterations_failed": 0}
     np.testing.assert_allclose(rti_torque, runs["ipopt"][0], atol=0.5)   # N·m, of ~200
     plan = rti_ctrl.step(0.6, _obs(6, 0.0, 21.0, *_ramp(rti_ctrl.horizon_steps, k0=6))).plan
     assert len(plan["t_s"]) == rti_ctrl.horizon_steps + 1 and np.isnan(plan["motor_torque_Nm"][-1])
@@ -134,7 +135,8 @@ def test_rti_failed_step_falls_back_to_ipopt_and_is_counted(monkeypatch):
     assert cmd.extra["solver_status"] == "rti"
     assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 1, "rti_convex_steps": 1,
                                      "rti_unshifted_steps": 0, "rti_second_iterations": 0,
-                                     "rti_shortened_steps": 0}
+                                     "rti_shortened_steps": 0,
+                                     "rti_reiterations": 0, "rti_reiterations_failed": 0}
 
 
 def test_rti_failed_exact_step_retries_convex(monkeypatch):
@@ -150,7 +152,8 @@ def test_rti_failed_exact_step_retries_convex(monkeypatch):
     assert cmd.extra["solver_status"] == "rti" and not cmd.fallback
     assert ctrl.summary_extra() == {"rti_steps": 1, "rti_fallback_steps": 0, "rti_convex_steps": 1,
                                      "rti_unshifted_steps": 0, "rti_second_iterations": 0,
-                                     "rti_shortened_steps": 0}
+                                     "rti_shortened_steps": 0,
+                                     "rti_reiterations": 0, "rti_reiterations_failed": 0}
 
 
 def test_rti_and_ipopt_both_failing_uses_the_policy(monkeypatch):

@@ -394,8 +394,8 @@ class EcoCACC:
                 "rti_convex_steps": int(self.rti_convex_steps), "rti_unshifted_steps": int(self.rti_plain_steps),
                 "rti_second_iterations": int(self.rti_second_iterations),
                 "rti_shortened_steps": int(self.rti.ls_stats[0]),
-                **({"rti_reiterations": int(self.rti_reiterations),
-                    "rti_reiterations_failed": int(self.rti_reiterations_failed)} if self.rti.reiterate_max else {}),
+                "rti_reiterations": int(self.rti_reiterations),
+                "rti_reiterations_failed": int(self.rti_reiterations_failed),
                 **({"rti_watchdog_steps": int(self.rti_watchdog_steps),
                     "rti_watchdog_rejected": int(self.rti_watchdog_rejected)} if self.rti.watchdog else {})}
 
