@@ -23,7 +23,8 @@ its stage structure:
 One RTI step linearises at the shifted previous solution, solves the QP for the full
 primal step and the new multipliers, and takes the full step, or, where the step is long
 (``|Δw|∞ > LINESEARCH_MIN_STEP``), the first of 1, ½, ¼, ⅛ of it that decreases an exact-penalty
-merit enough (:meth:`RtiOcp.globalise`, ``LINESEARCH_NOTE``). For one-input models the QP's
+merit enough (:meth:`RtiOcp.globalise`, ``LINESEARCH_NOTE``); a step so shortened (or not a descent direction of
+the merit) gets one more SQP iteration on the same data, globalised the same way (``REITERATE_NOTE``). For one-input models the QP's
 stage blocks are first made positive definite by the curvature shift (``SHIFT_NOTE``: the same
 solution, HPIPM's "speed" mode); the unshifted QP in "robust" mode is the retry. Hessian (``STAGE_HESSIAN``):
 
@@ -253,6 +254,40 @@ LINESEARCH_NU_MIN = 1e-3
 LINESEARCH_MIN_STEP = 0.05                    # only steps with a larger |Δw|∞ (scaled) are searched
 LINESEARCH_NONDESCENT_DECREASE = False        # not a descent direction: search for a simple decrease (else full step)
 LINESEARCH_NONE_SHORTEST = True               # no α gives sufficient decrease: the shortest (else the full step)
+# REITERATE_NOTE: one more SQP iteration on the same data after a globalised step that needed it (default,
+# REITERATE_MAX = 1; controller.py _rti_reiterate; bench_solvers rti:reit=0 is the step before, rti:reit=K,
+# rti:reitlong=K options). A step the line search shortened (or found no sufficient decrease for, or that was not a
+# descent direction of the merit) is followed by another SQP iteration from its new iterate, globalised by the same
+# merit, up to REITERATE_MAX times while that keeps happening; an iteration that fails the KKT check (shifted QP, then
+# unshifted) is dropped and the iterate before it kept. REITERATE_WHEN = "long": after every searched step
+# (|dw|inf > LINESEARCH_MIN_STEP). Measured at 421d7b0 (bench_solvers.py <scenario> --solvers rti,rti:reit=1,...
+# --horizons 10 --initial-gap G, one process per gap, model energy kWh, load 5-18; benchmarks/README.md "Latest results"):
+#   scenario (IPOPT)      gaps (m)                    one iteration (reit=0)        reit=1 (default)
+#   udds (1.000074)       11.998 .. 12.002 (5)        mean 1.001424 (+0.135 %)      1.001294 (+0.122 %), lower at 4 of 5
+#   urban (0.212869)      12.000/11.998/12.001/12.002 mean 0.213078 (+0.098 %)      0.212767 (-0.048 %), lower at 3 of 4
+#   highway2 (0.200722)   11.9 / 12.0 / 12.1          mean 0.201059 (+0.168 %)      0.200792 (+0.035 %), lower at each
+#   highway1 (0.497768)   12 (deterministic)          0.497826 (+0.0116 %)          0.497821 (+0.0106 %)
+# The udds difference (paired by gap -0.000038, -0.000239, -0.000076, +0.000577, -0.000878 kWh) is inside one run's
+# spread (0.0004-0.0009 kWh): udds is not shown better, only not worse; urban and highway2 are. The iteration is paid on
+# ~300 of udds' 13 680 steps (2.2 %), 77-94 of urban's 2900, 70-86 of highway2's 1650; the commanded torque's total
+# variation drops 9-13 % on udds, 17-18 % on urban, 25-53 % on highway2 (per gap). K = 2 (two runs each): udds 1.000721 / 1.001673
+# at 11.998 / 12.001 m, urban 0.212914 / 0.212895 / 0.212964 at 11.998 / 12.000 / 12.001 m, not better than K = 1;
+# after every searched step (reitlong=1, ~900 more C steps on udds): udds 1.001267 / 1.001205, urban 0.213557 /
+# 0.212835 / 0.213261: worse on urban and 1 ms more mean CPU per step.
+# Why urban lost with the line search (urban at 12 m, bench_solvers --save, runs compared per 10 s window): of the
+# 1720 J the default used above the full step, 1353 J are one stop at 90-97 s: creeping at ~1 m/s towards the stopped
+# target, the full-step RTI jumped at 93.7 s to a plan that brakes to a stop at once (gap 7.3 m), the line-searched
+# one, after shortening a step at 91.3 s (alpha 1/2) and taking a non-descent step at 91.4 s, stayed on a plan that
+# coasts on to a 4.9 m gap for 2.5 s more at the moving power (576 W at 0.5 m/s against 253 W standing). The extra
+# iteration after such steps brings the plan nearer the converged one, and urban's mean to IPOPT's.
+# WATCHDOG (an option, bench_solvers rti:watchdog; controller.py _rti_watchdog): a step the search shortened is
+# replaced by its full step and one more iteration from it (globalised), kept when the first search's merit at the
+# end is below its start by Armijo's margin on the full step's slope (a non-monotone watchdog against the Maratos
+# effect of the nonlinear dynamics at low speed), else the shortened step: urban at 12 m 0.213084 kWh (70 kept, 15
+# rejected; with reit=1 as well 0.212954), against 0.213235 with one iteration and 0.212892 with reit=1: not pursued.
+REITERATE_MAX = 1              # at most this many more iterations per sample (0: none); 1: see REITERATE_NOTE
+WATCHDOG = False               # a shortened step: the full step and one more iteration, kept if the merit decreased
+REITERATE_WHEN = "shortened"   # "shortened": after a step the search shortened or found no descent; "long": searched
 HPIPM_BOX_ALL = True # direct: every variable boxed (±HPIPM_INF where unbounded), exactly CasADi's QP; see DIRECT_NOTE
 HPIPM_SOFT = False   # direct: the L1 slacks as HPIPM's soft constraints (hpipm_shim.c ecocacc_rti_create); see DIRECT_NOTE
 HPIPM_OPTIONS_SHIFTED = {"mode": "speed", "iter_max": 12, "warm_start": 0}
@@ -673,6 +708,11 @@ class RtiOcp:
         self._accepted_slack = None
         self._merit = self._merit_function(merit_stage, raw["term"], compile_code)
         self.linesearch = LINESEARCH
+        self.last_search = 0
+        self.reiterate_max, self.reiterate_when = REITERATE_MAX, REITERATE_WHEN
+        self.watchdog = WATCHDOG
+        self._wd_w, self._wd_lam, self._wd_nu = np.zeros(self.nz), np.zeros(self.ng), np.zeros(self.ng)
+        self._wd_slack = self.wd_phi0 = self.wd_dphi = 0.0
         self.ls_stats = np.zeros(4, dtype=np.int64)   # globalised steps: shortened, not a descent direction, none found, searched
         if compile_code and QP_INTERFACE == "direct":
             lbw_c, ubw_c = lbw.copy(), ubw.copy()
@@ -895,8 +935,10 @@ class RtiOcp:
     def globalise(self) -> float:
         """Shorten the last step (``w_out``/``lam_out`` from ``_w_in``/``_lam_in``) by a backtracking line search
         on the exact-penalty merit (LINESEARCH_NOTE); returns the step size taken (1: the full step)."""
+        self.last_search = 0               # 0: not searched, 1: full step accepted, 2: shortened, 3: not descent
         if not self.linesearch or not self.info[2] > LINESEARCH_MIN_STEP:
             return 1.0
+        self.last_search = 1
         ev, alphas, cost, pen, slope = self._merit
         nx = self.nx
         w0, d, nu = self._ls_w0, self._ls_d, self._ls_nu
@@ -913,6 +955,7 @@ class RtiOcp:
         self.ls_stats[3] += 1
         if not dphi < 0.0:                 # not a descent direction (indefinite QP)
             self.ls_stats[1] += 1
+            self.last_search = 3
             if not LINESEARCH_NONDESCENT_DECREASE:
                 return 1.0                 # the full step, as without the search
             dphi = 0.0                     # the first step size that decreases the merit at all
@@ -934,13 +977,41 @@ class RtiOcp:
             alpha = LINESEARCH_ALPHAS[-1] if LINESEARCH_NONE_SHORTEST else 1.0
         if alpha < 1.0:
             self.ls_stats[0] += 1
+            self.last_search = 2
             w_out, lam_out = self.w_out, self.lam_out
+            if self.watchdog:              # the full step, for the watchdog (REITERATE_NOTE)
+                np.copyto(self._wd_w, w_out)
+                np.copyto(self._wd_lam, lam_out)
+                np.copyto(self._wd_nu, nu)
+                self._wd_slack, self.wd_phi0, self.wd_dphi = float(self.step_extra[1]), phi0, dphi
             w_out[nx:] = w0[nx:] + alpha * d[nx:]
             lam_out -= self._lam_in
             lam_out *= alpha
             lam_out += self._lam_in
             self.step_extra[1] = float(self._stages(w_out)[:, self.nx + self.nu:].max())
         return alpha
+
+    def restore_full_step(self) -> None:
+        """The last shortened step's full step (its new iterate and multipliers) back into ``w_out``/``lam_out``."""
+        np.copyto(self.w_out, self._wd_w)
+        np.copyto(self.lam_out, self._wd_lam)
+        self.step_extra[1] = self._wd_slack
+
+    def watchdog_merit(self, w: np.ndarray) -> float:
+        """The merit of the last shortened step's search (its penalty weights) at the point ``w``."""
+        ev, alphas, cost, pen, _ = self._merit
+        np.copyto(self._ls_w0, w)
+        self._ls_d[:] = 0.0
+        np.copyto(self._ls_nu, self._wd_nu)
+        alphas[0] = alphas[1] = 0.0
+        ev()
+        return float(cost[0] + pen[0])
+
+    def wants_another_iteration(self) -> bool:
+        """Whether the last (globalised) step asks for another SQP iteration on the same data (REITERATE_NOTE)."""
+        if self.reiterate_when == "long":
+            return self.last_search > 0
+        return self.last_search >= 2
 
     def accept(self) -> None:
         """The last step's iterate becomes the stored one (a new array: plans keep references to it)."""
