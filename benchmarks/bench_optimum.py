@@ -35,6 +35,13 @@ VARIANTS: dict[str, dict] = {
     # the default: IPOPT, monotone barrier from mu_init 1e-3; above 300 s the whole trace started from
     # 100 s windows every 75 s, which start from the same NLP on a 10× coarser grid
     "ipopt": {"solver": "ipopt"},
+    # main's windows before opt8: one chain, each window starting where the previous window's plan was at its stride
+    "ipopt-chained": {"solver": "ipopt", "window_chains": 1},
+    # every window independent (starting in the coarse plan's state 25 s before its stride)
+    "ipopt-independent": {"solver": "ipopt", "window_chains": 10**6},
+    # the default's two chains solved one after the other in this process
+    "ipopt-seq": {"solver": "ipopt", "window_workers": 1},
+    "ipopt-w125": {"solver": "ipopt", "window_s": 125.0, "window_chains": 10**6},
     # main's method before opt7 (the same windows and plan): the oracle uncompiled, windows compiled only from
     # 1000 intervals, MUMPS's automatic ordering everywhere, the whole-trace solve started at mu 1e-5 with pushes
     # of 1e-5; "_nlp": module constants of ecocacc.optimum.nlp set for the solve
@@ -178,7 +185,8 @@ def run_piece(cfg: str, var: str, sc, ctrl, tr, where: str = "") -> tuple[float,
         for k, v in saved.items():
             setattr(nlp, k, v)
     dt = time.perf_counter() - t0
-    cpu = time.thread_time() - c0
+    # the thread's CPU and the forked window worker's (ecocacc.optimum.nlp, WINDOWS_NOTE)
+    cpu = time.thread_time() - c0 + (plan.extra.get("window_child_cpu_s", 0.0) if plan is not None else 0.0)
     dur = tr.duration_s
     win = (f" ({plan.extra['windows']} windows {plan.extra['window_iterations']} it, "
            f"{plan.extra.get('window_retries', 0)} retried, whole {plan.iterations} it)"

@@ -214,7 +214,9 @@ def test_long_trace_warm_start_reaches_the_same_plan(stop_and_go, monkeypatch):
 
     kw = {"window_s": 36.0, "stride_s": 24.0, "direct_up_to_s": 0.0}
     small = _nlp(stop_and_go, **kw)
-    monkeypatch.setattr(nlp, "WHOLE_TRACE_LARGE_MIN", 1)
+    # the fine whole trace's 600 intervals only: the coarse grid's whole trace (60) keeps its start, so the
+    # windows start from the same coarse plan
+    monkeypatch.setattr(nlp, "WHOLE_TRACE_LARGE_MIN", stop_and_go.steps)
     large = _nlp(stop_and_go, **kw)
     assert small.success and large.success and large.status == "Solve_Succeeded", large.message
     assert large.extra["window_iterations"] == small.extra["window_iterations"]   # the same windows
@@ -222,6 +224,22 @@ def test_long_trace_warm_start_reaches_the_same_plan(stop_and_go, monkeypatch):
     assert large.cost_J == pytest.approx(small.cost_J, rel=1e-7)
     for k in ("end_gap_price_J_per_m", "end_speed_price_J_per_mps"):
         assert large.extra[k] == pytest.approx(small.extra[k], rel=1e-4, abs=1e-3)
+
+
+def test_window_chains_are_independent_and_the_first_is_the_single_chain(stop_and_go):
+    """The windows run in two chains (WINDOWS_NOTE): the second chain's first window starts on the coarse plan,
+    so the chains do not depend on one another. Solved in a forked worker or one after the other here, the
+    same windows and plan to the bit; the first chain's windows are the single chain's (main's method)."""
+    kw = {"window_s": 15.0, "stride_s": 10.0, "direct_up_to_s": 0.0}
+    par = _nlp(stop_and_go, **kw)
+    seq = _nlp(stop_and_go, window_workers=1, **kw)
+    one = _nlp(stop_and_go, window_chains=1, **kw)
+    assert par.success and seq.success and one.success
+    assert par.extra["windows"] == 6 and par.extra["window_chains"] == 2 and one.extra["window_chains"] == 1
+    assert par.extra["window_iterations_each"] == seq.extra["window_iterations_each"]
+    assert par.cost_J == seq.cost_J and np.array_equal(par.speed_mps, seq.speed_mps)
+    assert par.extra["window_iterations_each"][:3] == one.extra["window_iterations_each"][:3]
+    assert par.cost_J == pytest.approx(one.cost_J, rel=1e-4)   # the same local optimum, or one close by
 
 
 def test_a_failed_coarse_grid_leaves_the_windows_on_the_guess(monkeypatch):

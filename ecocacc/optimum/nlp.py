@@ -66,9 +66,8 @@ the cache, named by a hash of the one-interval stage function, the NLP's shape a
 source, lists the four libraries, so a new process loads them without making and serialising the
 whole-trace functions for the code cache's own key (1.5 s on highway1 at load 7, ~10 s wall on the
 whole udds). The whole-trace solve of at least ``WHOLE_TRACE_LARGE_MIN`` intervals orders MUMPS's
-factorisation by AMD (its automatic choice cost 25-35 % more there). The windows are not independent of one another:
-each starts in the state the previous window's plan reached at its stride, so they run one after
-the other.
+factorisation by AMD (its automatic choice cost 25-35 % more there). The windows run in two chains, side by
+side in two processes where there are two cores (WINDOWS_NOTE below).
 """
 
 from __future__ import annotations
@@ -98,6 +97,22 @@ COMPILE_ORACLE = True
 # (50 s every 40 s: 152 whole-trace iterations at 765 s). A trace up to 300 s is one solve.
 WINDOW_S = 100.0
 STRIDE_S = 75.0
+# WINDOWS_NOTE: a window starts in the state the previous window's plan reached at its stride, so that the stitched
+# plan is continuous; that makes the windows a chain, solved one after the other (udds: 18 windows, ~45 s of one
+# core's CPU while the run's other core finished the Eco-CACC's closed loop early and sat idle). They are cut into
+# WINDOW_CHAINS chains of consecutive windows instead: a chain's first window starts in the coarse plan's state
+# FRONT_S before its stride (the coarse plan is near the fine one there, and 25 s of window lets the plan forget
+# where it was pinned; the part before its stride is dropped), every other window as before. The chains then do
+# not depend on one another and _map_windows solves them in up to WINDOW_WORKERS processes (this one and one
+# forked child; sequentially without fork: the same windows to the bit). The first chain is the single chain's
+# first windows, to the bit; the plan is continuous except at each later chain's first stride, where the
+# whole-trace solve joins it. Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
+# ipopt-independent): two chains rather than every window independent, because each junction on the coarse
+# plan moves the plan into another local optimum (whole udds, every window from the coarse plan 25 s before its
+# stride: +8.6e-5 kWh, +0.009 %; with 25 s behind the stride as well, 125 s windows: -2.8e-5 kWh but +25 % work).
+WINDOW_CHAINS = 2
+FRONT_S = 25.0
+WINDOW_WORKERS = 2
 DIRECT_UP_TO_S = 300.0
 # a windowed trace's windows start from the NLP on a grid this many times coarser (1 s on the 0.1 s traces):
 # benchmarks/bench_optimum.py, udds 765 s: windows 756 + 23 whole-trace iterations, plan 0.612903 kWh,
@@ -279,13 +294,14 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                     direct_up_to_s: float = DIRECT_UP_TO_S, window_max_iter: int | None = WINDOW_MAX_ITER,
                     warm_duals: bool = True, polish_max_iter: int | None = POLISH_MAX_ITER,
                     window_guess: str = "plan", coarse_factor: int | None = COARSE_FACTOR,
-                    window_options: dict | None = None) -> FullInfoPlan:
+                    window_options: dict | None = None, window_chains: int = WINDOW_CHAINS,
+                    front_s: float = FRONT_S, window_workers: int | None = None) -> FullInfoPlan:
     """The whole-trace NLP, started from a guess stitched from overlapping windows when the trace is long.
 
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
     1.5 windows and than ``direct_up_to_s``, the trace is first solved window by window: window i covers ``window_s``
     from its start, begins in the state the previous window's plan reached at its stride
-    ``stride_s`` and ends in the guess's (baseline's) state at its end (the last window in
+    ``stride_s`` (a chain's first window: see ``window_chains``) and ends in the guess's state at its end (the last window in
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
     close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
     and only has to settle the junctions, so its iterations do not grow with the trace.
@@ -296,7 +312,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``coarse_factor`` (default ``COARSE_FACTOR``; None: off): before the windows, the same NLP is solved on
     a grid that many times coarser (:func:`_coarse_start`) and its plan replaces ``guess`` as the windows'
     guess and end states (the window retry still starts from ``guess``). ``window_options``: solver
-    options for the windows only (on top of ``solver_options``).
+    options for the windows only (on top of ``solver_options``). ``window_chains`` (default ``WINDOW_CHAINS``;
+    one chain without the coarse plan): the windows in that many chains, a chain's first window starting in the
+    coarse plan's state ``front_s`` before its stride, solved in up to ``window_workers`` processes (default
+    ``WINDOW_WORKERS``; WINDOWS_NOTE).
     If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
     fails after all windows converged, the stitched plan is returned (status
     ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
@@ -329,51 +348,84 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                                                 window_max_iter=window_max_iter, warm_duals=warm_duals,
                                                 polish_max_iter=polish_max_iter))
     args_win = args[:5] + (min(max_iter, window_max_iter or max_iter),) + args[6:]
-    retries = 0
     starts = list(range(0, N, S))
     starts = [a for a in starts if a == 0 or a + (W - S) < N]   # the last window reaches the end
-    win_iters, win_work, win_time, ok_all, max_slack_windows = 0, 0, 0.0, True, 0.0
-    va, ga = float(v0_mps), float(gap0_m)
-    last_prices = {}
-    warm = None   # the windows' primal-dual solutions, stitched in the whole trace's layout
+    # the windows in chains (WINDOWS_NOTE): a chain's first window starts in the coarse plan's state front_s before
+    # its stride, the others where the previous window's plan was at its stride; without the coarse plan, one chain
+    chains = max(1, min(int(window_chains), len(starts))) if coarse.get("coarse_ok") else 1
+    firsts = [int(round(c * len(starts) / chains)) for c in range(chains)] + [len(starts)]
+    F = min(int(round(front_s / h)), W - S)
+    vc, dc, uc = vg.copy(), dg.copy(), ug.copy()                      # the windows' guess (coarse plan), kept
+    spans = []
     for i, a in enumerate(starts):
         last = i == len(starts) - 1
-        b = N if last else min(a + W, N)
-        end = end_state if last else (float(vg[b]), float(dg[b]))
-        src = (vg, dg, ug) if window_guess == "plan" else (vb, db, ub)
-        def solve_window(src, solver_args, label):
-            nonlocal win_iters, win_work, win_time
-            sub = {"speed_mps": src[0][a:b + 1], "gap_m": src[1][a:b + 1], "inputs": src[2][a:b]}
-            plan = solve_once(model, P[a:b + 1], VT[a:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
-                              solver=solver, solver_options={**(solver_options or {}), **(window_options or {})},
-                              on_iteration=_phase(on_iteration, f"window {i + 1}/{len(starts)}{label}"),
-                              compile_min_intervals=WINDOW_COMPILE_MIN_INTERVALS)
-            win_iters += plan.iterations
-            win_work += plan.iterations * (b - a)
-            win_time += plan.solve_time_s
-            return plan
+        s0 = max(a - F, 0) if i in firsts else a
+        spans.append((a, s0, N if last else min(s0 + W, N), last))
+    win_opts = {**(solver_options or {}), **(window_options or {})}
 
-        plan = solve_window(src, args_win, "")
-        if not plan.success and window_max_iter and window_max_iter < max_iter:
-            # a start on the previous plan's overlap can stall IPOPT (udds 225-325 s: 1000 iterations from
-            # the plan's 2.005 m gap, 95 from the baseline's trajectory): retry from the guess itself
-            retries += 1
-            plan = solve_window((vb, db, ub), args, ", retry")
+    def solve_window(i, src, va, ga, solver_args, label, report):
+        a, s0, b, last = spans[i]
+        end = end_state if last else (float(vc[b]), float(dc[b]))
+        sub = {"speed_mps": src[0][s0:b + 1], "gap_m": src[1][s0:b + 1], "inputs": src[2][s0:b]}
+        return solve_once(model, P[s0:b + 1], VT[s0:b + 1], va, ga, *solver_args, guess=sub, end_state=end,
+                          solver=solver, solver_options=win_opts,
+                          on_iteration=_phase(on_iteration if report else None,
+                                              f"window {i + 1}/{len(starts)}{label}"),
+                          compile_min_intervals=WINDOW_COMPILE_MIN_INTERVALS)
+
+    def chain(c, report):
+        """The windows of chain c, one after the other: [(plan, iterations, work, seconds, retried), ...]."""
+        v, d, u = vc.copy(), dc.copy(), uc.copy()   # the guess, its overlaps overwritten by the previous plans
+        s_first = spans[firsts[c]][1]
+        va, ga = (float(v0_mps), float(gap0_m)) if s_first == 0 else (float(vc[s_first]), float(dc[s_first]))
+        out = []
+        for i in range(firsts[c], firsts[c + 1]):
+            a, s0, b, last = spans[i]
+            src = (v, d, u) if window_guess == "plan" else (vb, db, ub)
+            plan = solve_window(i, src, va, ga, args_win, "", report)
+            its, work, secs, retried = plan.iterations, plan.iterations * (b - s0), plan.solve_time_s, False
+            if not plan.success and window_max_iter and window_max_iter < max_iter:
+                # a start on the previous plan's overlap can stall IPOPT (udds 225-325 s: 1000 iterations from
+                # the plan's 2.005 m gap, 95 from the baseline's trajectory): retry from the guess itself
+                retried = True
+                plan = solve_window(i, (vb, db, ub), va, ga, args, ", retry", report)
+                its, work, secs = its + plan.iterations, work + plan.iterations * (b - s0), secs + plan.solve_time_s
+            out.append((plan, its, work, secs, retried))
+            if not plan.success:
+                break
+            # the plan is kept from a (its stage a - s0) up to the stride; its rest (ending in the pinned state
+            # at b) is the next window's guess for its overlap with this one
+            off, keep = a - s0, (b - a) if last else S
+            v[a:b + 1], d[a:b + 1], u[a:b] = plan.speed_mps[off:], plan.gap_m[off:], plan.inputs[off:]
+            va, ga = float(plan.speed_mps[off + keep]), float(plan.gap_m[off + keep])
+        return out
+
+    results = _map_windows(chain, chains, window_workers)
+    retries, each = 0, []
+    win_iters, win_work, win_time, ok_all, max_slack_windows = 0, 0, 0.0, True, 0.0
+    last_prices = {}
+    warm = None   # the windows' primal-dual solutions, stitched in the whole trace's layout
+    solved = {firsts[c] + j: r for c in range(chains) for j, r in enumerate(results[c])}
+    for i, (a, s0, b, last) in enumerate(spans):
+        if i not in solved:   # an earlier window of its chain failed, and the chain stopped there
+            ok_all = False
+            break
+        plan, its, work, secs, retried = solved[i]
+        win_iters, win_work, win_time, retries = win_iters + its, win_work + work, win_time + secs, retries + retried
+        each.append(int(its))
         if not plan.success:
             ok_all = False
             break
         max_slack_windows = max(max_slack_windows, plan.max_slack)
-        # the plan is kept up to the stride; its rest (ending in the pinned state at b) is the next
-        # window's guess for its overlap with this one
-        keep = (b - a) if last else S
-        vg[a:b + 1], dg[a:b + 1], ug[a:b] = plan.speed_mps, plan.gap_m, plan.inputs
-        warm = _stitch_primal_dual(warm, plan.primal_dual, a, b - a, keep, N, last)
+        off, keep = a - s0, (b - a) if last else S
+        vg[a:b + 1], dg[a:b + 1], ug[a:b] = plan.speed_mps[off:], plan.gap_m[off:], plan.inputs[off:]
+        warm = _stitch_primal_dual(warm, plan.primal_dual, a, b - s0, keep, N, last, off)
         if last:
             last_prices = {k: v for k, v in plan.extra.items() if k.startswith("end_")}
-        va, ga = float(plan.speed_mps[keep]), float(plan.gap_m[keep])
     windows = {"windows": len(starts), "window_iterations": int(win_iters), "window_time_s": float(win_time),
                "window_interval_iterations": int(win_work), "window_retries": retries,
-               "windows_ok": bool(ok_all), **coarse}
+               "windows_ok": bool(ok_all), "window_iterations_each": each, "window_chains": chains,
+               "window_child_cpu_s": float(results.get("cpu_s", 0.0)), **coarse}
     if ok_all:
         start = {"speed_mps": vg, "gap_m": dg, "inputs": ug}
         use_duals = warm_duals and solver == "ipopt" and warm is not None
@@ -458,10 +510,10 @@ def _row0(k: int, nr: int) -> int:
 
 
 def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep: int, N: int,
-                        last: bool) -> dict | None:
-    """Copy stages [0, keep) of a window's primal-dual solution (window of n intervals from stage a)
-    into the whole trace's vectors (``warm``, made on the first call); the last window also gives the
-    terminal stage and the end rows. None when a window has no primal-dual record."""
+                        last: bool, off: int = 0) -> dict | None:
+    """Copy stages [off, off + keep) of a window's primal-dual solution (window of n intervals) into stages
+    [a, a + keep) of the whole trace's vectors (``warm``, made on the first call); the last window also gives
+    the terminal stage and the end rows. None when a window has no primal-dual record."""
     if pd is None:
         return None
     nw, nr = pd["nw"], pd["nr"]
@@ -471,14 +523,14 @@ def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep
         ng = _row0(N, nr) + 4 + (2 if pd["end_rows"] else 0)
         warm = {"x": np.zeros(nw * N + 4), "lam_x": np.zeros(nw * N + 4), "lam_g": np.zeros(ng)}
     x, lx, lg = pd["x"], pd["lam_x"], pd["lam_g"]
-    warm["x"][a * nw:(a + keep) * nw] = x[:keep * nw]
-    warm["lam_x"][a * nw:(a + keep) * nw] = lx[:keep * nw]
-    r = _row0(a, nr)
-    warm["lam_g"][r:r + nr] = lg[:nr]
+    warm["x"][a * nw:(a + keep) * nw] = x[off * nw:(off + keep) * nw]
+    warm["lam_x"][a * nw:(a + keep) * nw] = lx[off * nw:(off + keep) * nw]
+    r, rw = _row0(a, nr), _row0(off, nr)
+    warm["lam_g"][r:r + nr] = lg[rw:rw + nr]
     if a == 0:
         warm["lam_g"][nr:nr + 2] = lg[nr:nr + 2]
     if keep > 1:
-        warm["lam_g"][_row0(a + 1, nr):_row0(a + keep, nr)] = lg[nr + 2:nr + 2 + (keep - 1) * nr]
+        warm["lam_g"][_row0(a + 1, nr):_row0(a + keep, nr)] = lg[_row0(off + 1, nr):_row0(off + keep, nr)]
     if last:
         warm["x"][nw * N:] = x[nw * n:]
         warm["lam_x"][nw * N:] = lx[nw * n:]
@@ -488,6 +540,83 @@ def _stitch_primal_dual(warm: dict | None, pd: dict | None, a: int, n: int, keep
             return None
         warm["lam_g"][t:] = lg[tl:]
     return warm
+
+
+def _map_windows(fn, n: int, workers: int | None) -> dict:
+    """{i: fn(i, report)} for i < n, in up to ``workers`` processes: this one and a forked child (WINDOWS_NOTE).
+
+    Both take the next index from a queue (a pipe holding every index, read four bytes at a time: a pipe read
+    is atomic), so the process that gets more of the machine (the other lane's closed loop finished) solves more
+    windows. Only this process reports progress (``report`` True). The child sends its results back (pickled)
+    with its CPU seconds (``"cpu_s"``); windows it did not return (it died) are solved here. Sequential without
+    fork (other threads running, no ``os.fork``) or with ``workers`` < 2: the same results (each window depends
+    on its index only)."""
+    import pickle
+    import signal
+    import struct
+
+    from ..jobs import available_cores, can_fork
+
+    workers = WINDOW_WORKERS if workers is None else int(workers)
+    if min(workers, available_cores(), n) < 2 or not can_fork() or 4 * n > 65536:
+        return {i: fn(i, True) for i in range(n)}
+    qr, qw = os.pipe()
+    os.write(qw, b"".join(struct.pack("!I", i) for i in range(n)))   # fits the pipe's buffer (64 KiB)
+    os.close(qw)
+
+    def take():
+        while len(b := os.read(qr, 4)) == 4:
+            yield struct.unpack("!I", b)[0]
+
+    rr, rw = os.pipe()
+    pid = os.fork()
+    if pid == 0:   # the child: solve windows from the queue, send them back, leave without Python's clean-up
+        code = 1
+        try:
+            os.close(rr)
+            try:   # end with the parent (killed before it could stop us): Linux's parent-death signal
+                import ctypes
+
+                ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))
+            except (OSError, AttributeError):
+                pass
+            c0 = time.process_time()
+            out = {i: fn(i, False) for i in take()}
+            with os.fdopen(rw, "wb") as fh:
+                fh.write(pickle.dumps({"results": out, "cpu_s": time.process_time() - c0}))
+            code = 0
+        except BaseException:   # noqa: BLE001 - an interrupt or an error: the parent solves what is missing
+            pass
+        finally:
+            os._exit(code)
+    os.close(rw)
+    try:
+        out = {i: fn(i, True) for i in take()}
+        chunks = []
+        while chunk := os.read(rr, 1 << 20):
+            chunks.append(chunk)
+        os.waitpid(pid, 0)
+        pid = 0
+    finally:
+        if pid:   # an interrupt or an error here: stop the child before passing it on
+            try:
+                os.kill(pid, signal.SIGTERM)
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
+        os.close(qr)
+        os.close(rr)
+    child = {}
+    try:
+        child = pickle.loads(b"".join(chunks)) if chunks else {}
+    except Exception:   # noqa: BLE001 - a cut message: solve its windows here
+        child = {}
+    out.update(child.get("results", {}))
+    for i in range(n):
+        if i not in out:
+            out[i] = fn(i, True)
+    out["cpu_s"] = float(child.get("cpu_s", 0.0))
+    return out
 
 
 _COMPILED: dict = {}
@@ -579,6 +708,12 @@ def _compiled_derivatives(nlp_fn, index: str | None = None) -> dict:
     return out
 
 
+# the iteration callback measures the infeasibility it reports at the first iteration and then at most this
+# often (the progress display redraws every 0.2 s); converting the constraint values cost 1-3 ms per iteration,
+# ~5 % of a 1000-interval window's iteration (replayed udds window, opt8)
+INFEASIBILITY_EVERY_S = 0.1
+
+
 def _phase(report, phase: str):
     if report is None:
         return None
@@ -602,7 +737,7 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     the plugin's options. ``on_iteration(iteration, infeasibility)`` (optional; in
     :func:`solve_full_info` ``(iteration, infeasibility, phase)``) is called
     after every solver iteration (infeasibility: the largest constraint violation, in the
-    rows' scaled units); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
+    rows' scaled units, measured at most every ``INFEASIBILITY_EVERY_S``, else the last measured); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
     next iteration and is raised here, never returned as a result.
     ``compile_functions``: with IPOPT and at least ``compile_min_intervals`` intervals (default
     ``COMPILE_MIN_INTERVALS``), use the compiled oracle and derivative functions
@@ -813,6 +948,7 @@ class _IterationMonitor:
                 ca.Callback.__init__(self)
                 self.iterations = 0
                 self.infeasibility = float("nan")
+                self._measured = 0.0
                 self.construct("full_info_iterations", {})
 
             def get_n_in(self):
@@ -841,10 +977,14 @@ class _IterationMonitor:
                 from .. import interrupt
 
                 try:
-                    gv = np.asarray(arg[2]).ravel()
-                    viol = np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0)
-                    self.infeasibility = float(viol.max(initial=0.0))
                     if report is not None:
+                        now = time.perf_counter()
+                        if self.iterations == 0 or now - self._measured >= INFEASIBILITY_EVERY_S:
+                            # converting g costs ~1-3 ms on a 1000-interval window (~5 % of an iteration)
+                            gv = np.asarray(arg[2]).ravel()
+                            viol = np.maximum(np.maximum(lbg - gv, gv - ubg), 0.0)
+                            self.infeasibility = float(viol.max(initial=0.0))
+                            self._measured = now
                         report(self.iterations, self.infeasibility)
                     self.iterations += 1
                     return [1 if interrupt.requested() else 0]
