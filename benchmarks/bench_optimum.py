@@ -7,7 +7,8 @@
 For every trace piece: the scenario's baseline (``acc``) is simulated on the
 piece first (as the runner does: it is the initial guess and gives the end
 state), then the optimum's NLP is solved with each solver variant. Prints,
-per variant and piece: status, iterations, seconds (wall and thread CPU), seconds per trace second
+per variant and piece: status, iterations, seconds (wall and CPU: this thread's and the forked window
+worker's, ecocacc.optimum.nlp WINDOWS_NOTE), seconds per trace second
 and the ratio of the longest to the shortest piece's time per trace second
 (issue 9 asks for ≤ 1.5), plus the load average before and after (a loaded
 machine inflates every figure alike; compare the variants of one run).
@@ -41,6 +42,7 @@ VARIANTS: dict[str, dict] = {
     "ipopt-independent": {"solver": "ipopt", "window_chains": 10**6},
     # the default's two chains solved one after the other in this process
     "ipopt-seq": {"solver": "ipopt", "window_workers": 1},
+    # every window independent and 125 s long (25 s before and 25 s behind its stride; the coarse grid's windows too)
     "ipopt-w125": {"solver": "ipopt", "window_s": 125.0, "window_chains": 10**6},
     # main's method before opt7 (the same windows and plan): the oracle uncompiled, windows compiled only from
     # 1000 intervals, MUMPS's automatic ordering everywhere, the whole-trace solve started at mu 1e-5 with pushes

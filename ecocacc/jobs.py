@@ -11,7 +11,9 @@ interpreter (the figures' helpers, :mod:`ecocacc.background_plots`) and not a po
 code and the recorded baseline run already in its memory (a fresh process would spend ~2 s of CPU
 importing and building them again on the same two cores), and it runs the very same objects with
 the same code, so its trajectories are the sequential run's to the bit (tests/test_jobs.py hashes
-them). Only the finished trajectories and summaries travel back (pickled through a pipe).
+them). Only the finished trajectories and summaries travel back (pickled through a pipe). Inside its lane
+the optimum's NLP forks once more (:func:`ecocacc.optimum.nlp._map_windows`, WINDOWS_NOTE): its windows run in
+two independent chains, the second in a child, so the core of a lane that finished early works on the optimum.
 
 A worker's progress reaches the main process's display through a second, non-blocking pipe:
 small messages (start, count, status, finish), each written whole or not at all, so a worker never
