@@ -95,7 +95,7 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     ``jobs`` > 1 runs the heavy controllers side by side in forked worker
     processes (:mod:`ecocacc.jobs`, JOBS_NOTE), with the same results to the
     bit; 1 (the default, and what a sweep's worker runs) runs them one after
-    the other here. ``display`` (an :class:`ecocacc.cli.progress.Progress`)
+    the other here (and the optimum's window chains, :mod:`ecocacc.optimum.nlp` WINDOWS_NOTE, too). ``display`` (an :class:`ecocacc.cli.progress.Progress`)
     shows every controller's progress, those of the workers too; it takes
     the place of ``progress`` and ``on_controller``.
     """
@@ -107,6 +107,9 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     # Build every controller before running any, so a bad entry (say a horizon
     # that is not a multiple of Ts) stops the run at once, not after minutes.
     controllers = {name: build_controller(scenario, name) for name in selected_controllers(scenario, only)}
+    for ctrl in controllers.values():   # the optimum's window chains use as many processes as the run's lanes
+        if hasattr(ctrl, "window_workers"):
+            ctrl.window_workers = max(1, int(jobs))
     interrupt.check()
 
     def run_one(name: str, report: Callable[[int], None] | None) -> tuple[Trajectory, dict]:

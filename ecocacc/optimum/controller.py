@@ -130,6 +130,9 @@ class OfflineOptimal:
         self.plan_pos_m: np.ndarray | None = None
         self._fallback = None
         self.gain = 2.0 * TRACK_A / self.ts
+        # processes for the NLP's window chains (ecocacc.optimum.nlp, WINDOWS_NOTE); None: its default. The runner
+        # sets it to the run's --jobs, so that --jobs 1 (and a sweep's worker) keeps to one process
+        self.window_workers: int | None = None
 
     def reset(self) -> None:
         self.plan = None
@@ -163,7 +166,7 @@ class OfflineOptimal:
             s.tracking_margin_gap_m, s.tracking_margin_dv_mps, s.gap_penalty_J_per_m, s.dv_penalty_J_per_mps,
             s.max_iter, s.tolerance, s.linear_solver, guess=guess,
             end_state=self.end_state if s.end_state == "baseline" else None, solver=s.solver,
-            on_iteration=on_iteration)
+            on_iteration=on_iteration, window_workers=self.window_workers)
         if bar is not None:
             bar.status(f"NLP {self.plan.status}, {self.plan.iterations} iterations, "
                        f"{self.plan.solve_time_s:.0f} s", force=True, name=self.name)
