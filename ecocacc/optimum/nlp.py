@@ -54,8 +54,9 @@ plan's overlap is retried from the baseline's run (a start on the plan's gap at 
 stalled IPOPT for 1000 iterations on udds 225-325 s; before, one failed window sent the whole trace
 back to one solve from the baseline, 717 iterations and 500 s on udds). The whole-trace solve
 starts from the windows' primal-dual solution (``warm_start_init_point``) and is capped at
-``POLISH_MAX_ITER``; if it does not converge, the stitched plan is tracked (feasible, within a few
-1e-5 of the whole-trace optimum) with the last window's end-state prices.
+``POLISH_MAX_ITER``; if it does not converge, the stitched plan is tracked (feasible but at the second window
+chain's first stride, where it jumps, WINDOWS_NOTE; within a few 1e-5 of the whole-trace optimum) with the last
+window's end-state prices.
 
 IPOPT's oracle (objective and constraints) and its derivative functions (gradient, constraint
 Jacobian, Hessian of the Lagrangian) are compiled through the project's code cache
@@ -105,8 +106,8 @@ STRIDE_S = 75.0
 # where it was pinned; the part before its stride is dropped), every other window as before. The chains then do
 # not depend on one another and _map_windows solves them in up to WINDOW_WORKERS processes (this one and one
 # forked child; sequentially without fork: the same windows to the bit). The first chain is the single chain's
-# first windows, to the bit; the plan is continuous except at each later chain's first stride, where the
-# whole-trace solve joins it. Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
+# first windows, to the bit; the stitched plan is continuous except at each later chain's first stride, where
+# the whole-trace solve joins it (it did in every measured run, in as many iterations as before: udds 14-16). Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
 # ipopt-independent): two chains rather than every window independent, because each junction on the coarse
 # plan moves the plan into another local optimum (whole udds, every window from the coarse plan 25 s before its
 # stride: +8.6e-5 kWh, +0.009 %; with 25 s behind the stride as well, 125 s windows: -2.8e-5 kWh but +25 % work).
@@ -302,8 +303,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     1.5 windows and than ``direct_up_to_s``, the trace is first solved window by window: window i covers ``window_s``
     from its start, begins in the state the previous window's plan reached at its stride
     ``stride_s`` (a chain's first window: see ``window_chains``) and ends in the guess's state at its end (the last window in
-    ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible and
-    close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
+    ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible (but where a later
+    chain starts) and close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
     and only has to settle the junctions, so its iterations do not grow with the trace.
     ``window_max_iter``: a window's first attempt gets this many iterations, then it is retried from
     ``guess`` (None: no retry). ``window_guess``: "plan" (default) starts a window from the previous
@@ -318,7 +319,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     ``WINDOW_WORKERS``; WINDOWS_NOTE).
     If a window fails, the whole-trace NLP starts from ``guess`` instead; if the whole-trace NLP
     fails after all windows converged, the stitched plan is returned (status
-    ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible, not optimal).
+    ``Stitched_Windows (whole trace: ...)``, counted a success: it is feasible but at the later chains'
+    first strides, and not optimal).
     """
     h = float(model.ts_s)
     P = np.asarray(target_pos_m, dtype=float)
@@ -443,8 +445,10 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
                       warm=None if warm is None else {k: warm[k] for k in ("x", "lam_x", "lam_g")},
                       compile_min_intervals=WINDOW_COMPILE_MIN_INTERVALS)
     if ok_all and not plan.success:
-        # the stitched plan is feasible (each piece a converged window, joined where the next one
-        # started) and near the optimum: better to track it than to drive the fallback law
+        # the stitched plan is feasible (each piece a converged window, joined where the next one started; a
+        # later chain's first window started on the coarse plan, so its plan jumps there: on the 60 s test trace's
+        # 15 s windows, 5 s before the stride, 0.38 m and 0.32 m/s; the closed loop tracks it through the plant)
+        # and near the optimum: better to track it than to drive the fallback law
         torque, brake = model.commands(vg, ug)
         cost = float(np.sum(model.trajectory_energy_J({"ego_speed_mps": vg, "gap_m": dg,
                                                         "motor_torque_Nm": np.append(torque, np.nan)})))
