@@ -107,7 +107,7 @@ STRIDE_S = 75.0
 # not depend on one another and _map_windows solves them in up to WINDOW_WORKERS processes (this one and one
 # forked child; sequentially without fork: the same windows to the bit). The first chain is the single chain's
 # first windows, to the bit; the stitched plan is continuous except at each later chain's first stride, where
-# the whole-trace solve joins it (it did in every measured run, in as many iterations as before: udds 14-16). Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
+# the whole-trace solve joins it (it did in every measured run: 14-16 iterations on udds, hwfet, stopgo, main 12-15). Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
 # ipopt-independent): two chains rather than every window independent, because each junction on the coarse
 # plan moves the plan into another local optimum (whole udds, every window from the coarse plan 25 s before its
 # stride: +8.6e-5 kWh, +0.009 %; with 25 s behind the stride as well, 125 s windows: -2.8e-5 kWh but +25 % work).
