@@ -99,18 +99,21 @@ COMPILE_ORACLE = True
 WINDOW_S = 100.0
 STRIDE_S = 75.0
 # WINDOWS_NOTE: a window starts in the state the previous window's plan reached at its stride, so that the stitched
-# plan is continuous; that makes the windows a chain, solved one after the other (udds: 18 windows, ~45 s of one
-# core's CPU while the run's other core finished the Eco-CACC's closed loop early and sat idle). They are cut into
-# WINDOW_CHAINS chains of consecutive windows instead: a chain's first window starts in the coarse plan's state
-# FRONT_S before its stride (the coarse plan is near the fine one there, and 25 s of window lets the plan forget
-# where it was pinned; the part before its stride is dropped), every other window as before. The chains then do
-# not depend on one another and _map_windows solves them in up to WINDOW_WORKERS processes (this one and one
-# forked child; sequentially without fork: the same windows to the bit). The first chain is the single chain's
-# first windows, to the bit; the stitched plan is continuous except at each later chain's first stride, where
-# the whole-trace solve joins it (it did in every measured run: 14-16 iterations on udds, hwfet, stopgo, main 12-15). Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
-# ipopt-independent): two chains rather than every window independent, because each junction on the coarse
-# plan moves the plan into another local optimum (whole udds, every window from the coarse plan 25 s before its
-# stride: +8.6e-5 kWh, +0.009 %; with 25 s behind the stride as well, 125 s windows: -2.8e-5 kWh but +25 % work).
+# plan is continuous; that makes the windows a chain, solved one after the other (udds --jobs 2, quiet: the
+# optimum's lane 53.8 s, ~40 s of it windows on one core, while the other lane's Eco-CACC loop ended after 38 s).
+# They are cut into WINDOW_CHAINS chains of consecutive windows instead: a chain's first window starts in the
+# coarse plan's state FRONT_S before its stride (the coarse plan is near the fine one, and 25 s of window let the
+# plan forget where it was pinned; the part before the stride is dropped), every other window as before. The
+# chains then do not depend on one another, and _map_windows solves them in up to WINDOW_WORKERS processes (this
+# one and a forked child; sequentially, without fork or with --jobs 1: the same windows to the bit). The first
+# chain is the single chain's first windows, to the bit; the stitched plan is continuous except at each later
+# chain's first stride, where the whole-trace solve joins it (in every measured run: 14-16 iterations on udds,
+# hwfet, stopgo; main's 12-15). Measured (benchmarks/README.md, bench_optimum, variants ipopt-chained, ipopt,
+# ipopt-independent, ipopt-w125; load 13-18): plans against the single chain's -2.1e-5 kWh (stopgo) to +4.0e-5
+# (udds 765 s; whole udds +5e-6, hwfet equal), wall 0.60-0.85x. Two chains, not every window independent:
+# each junction on the coarse plan moves the plan into another, on average higher, local optimum (whole udds,
+# every window from the coarse plan 25 s before its stride: +8.6e-5 kWh, +0.009 %; with 25 s behind the stride
+# as well, 125 s windows: -2.9e-5 kWh but +28 % work).
 WINDOW_CHAINS = 2
 FRONT_S = 25.0
 WINDOW_WORKERS = 2
