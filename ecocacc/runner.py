@@ -95,7 +95,8 @@ def run_scenario(scenario: Scenario, progress: Callable[[int], None] | None = No
     ``jobs`` > 1 runs the heavy controllers side by side in forked worker
     processes (:mod:`ecocacc.jobs`, JOBS_NOTE), with the same results to the
     bit; 1 (the default, and what a sweep's worker runs) runs them one after
-    the other here (and the optimum's window chains, :mod:`ecocacc.optimum.nlp` WINDOWS_NOTE, too). ``display`` (an :class:`ecocacc.cli.progress.Progress`)
+    the other here (and the optimum's window chains too, :mod:`ecocacc.optimum.nlp`
+    WINDOWS_NOTE). ``display`` (an :class:`ecocacc.cli.progress.Progress`)
     shows every controller's progress, those of the workers too; it takes
     the place of ``progress`` and ``on_controller``.
     """

@@ -305,7 +305,8 @@ def solve_full_info(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarra
     Arguments as :func:`solve_once`. With ``window_s`` (default) and a trace longer than
     1.5 windows and than ``direct_up_to_s``, the trace is first solved window by window: window i covers ``window_s``
     from its start, begins in the state the previous window's plan reached at its stride
-    ``stride_s`` (a chain's first window: see ``window_chains``) and ends in the guess's state at its end (the last window in
+    ``stride_s`` (a chain's first window: see ``window_chains``) and ends in the guess's state at its end
+    (the last window in
     ``end_state``); the first ``stride_s`` of each plan is kept. That plan is feasible (but where a later
     chain starts) and close to the optimum; the whole-trace NLP then starts from it (small barrier parameter)
     and only has to settle the junctions, so its iterations do not grow with the trace.
@@ -744,8 +745,8 @@ def solve_once(model, target_pos_m: np.ndarray, target_speed_mps: np.ndarray, v0
     the plugin's options. ``on_iteration(iteration, infeasibility)`` (optional; in
     :func:`solve_full_info` ``(iteration, infeasibility, phase)``) is called
     after every solver iteration (infeasibility: the largest constraint violation, in the
-    rows' scaled units, measured at most every ``INFEASIBILITY_EVERY_S``, else the last measured); an interrupt (:mod:`ecocacc.interrupt`) stops the solve at the
-    next iteration and is raised here, never returned as a result.
+    rows' scaled units, measured at most every ``INFEASIBILITY_EVERY_S``, else the last measured); an
+    interrupt (:mod:`ecocacc.interrupt`) stops the solve at the next iteration and is raised here, never returned as a result.
     ``compile_functions``: with IPOPT and at least ``compile_min_intervals`` intervals (default
     ``COMPILE_MIN_INTERVALS``), use the compiled oracle and derivative functions
     (:func:`_compiled_derivatives`; off when the cache is off).
