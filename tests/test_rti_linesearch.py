@@ -22,17 +22,23 @@ def _ramp(n, v0, a, gap):
     return gap + v0 * t + 0.5 * a * t * t, v0 + a * t
 
 
+def _decelerating_target_optimum():
+    """A 5 s Eco-CACC with the evaluator model and IPOPT's optimum behind a decelerating target 1 m beyond dmin:
+    (controller, its RTI, target positions, speeds, the optimum)."""
+    spec = EcoCACCSpec(horizon_s=5.0)
+    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
+    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
+    g, vt = _ramp(ctrl.horizon_steps, 25.0, -0.2, 3.0)
+    exact = ctrl.ocp.solve(25.0, g, vt)
+    assert exact.success
+    return ctrl, ctrl.rti, g, vt, exact
+
+
 @pytest.fixture(scope="module")
 def stepped():
     """An RTI with the evaluator model after one step from a perturbed IPOPT optimum (a decelerating target
     1 m beyond dmin): its starting point, new iterate and data."""
-    spec = EcoCACCSpec(horizon_s=5.0)
-    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
-    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
-    rti, n = ctrl.rti, ctrl.horizon_steps
-    g, vt = _ramp(n, 25.0, -0.2, 3.0)
-    exact = ctrl.ocp.solve(25.0, g, vt)
-    assert exact.success
+    ctrl, rti, g, vt, exact = _decelerating_target_optimum()
     ctrl._load_rti(exact)
     rti.w[rti.iu[:, 0]] *= 1.1
     rti.step(25.0, g, vt)
@@ -63,12 +69,9 @@ def test_merit_is_the_step_cost_and_its_slope(stepped):
     assert c0 == pytest.approx(0.5 * (cost[0] + cost[1]), rel=1e-9)
 
 
-def test_backtracking_takes_the_first_step_size_with_sufficient_decrease(stepped, monkeypatch):
-    """With a merit φ(α) = (α − 0.2)² (slope −0.4 at 0), Armijo with η = 1e-4 fails at α = 1 and 0.5
-    (φ = 0.64, 0.09 > 0.04) and holds at 0.25 (0.0025): the new iterate and multipliers move a quarter of
-    the way from the start; no step size decreasing it takes the shortest, a non-descent one the full step."""
-    rti = stepped[0]
-    w_in, lam_in = rti._w_in.copy(), rti._lam_in.copy()
+def _searcher(rti, monkeypatch):
+    """``run(phi, dphi)``: the line search from the stepped iterate's full step on a fake merit φ(α) with slope
+    dphi at 0 (the merit's buffers filled by φ); returns globalise's step size."""
     w_full, lam_full = rti.w_out.copy(), rti.lam_out.copy()
     _, alphas, cost, pen, slope = rti._merit
 
@@ -81,6 +84,18 @@ def test_backtracking_takes_the_first_step_size_with_sufficient_decrease(stepped
         rti.w_out[:], rti.lam_out[:] = w_full, lam_full
         rti.info[2] = 1.0
         return rti.globalise()
+
+    return run
+
+
+def test_backtracking_takes_the_first_step_size_with_sufficient_decrease(stepped, monkeypatch):
+    """With a merit φ(α) = (α − 0.2)² (slope −0.4 at 0), Armijo with η = 1e-4 fails at α = 1 and 0.5
+    (φ = 0.64, 0.09 > 0.04) and holds at 0.25 (0.0025): the new iterate and multipliers move a quarter of
+    the way from the start; no step size decreasing it takes the shortest, a non-descent one the full step."""
+    rti = stepped[0]
+    w_in, lam_in = rti._w_in.copy(), rti._lam_in.copy()
+    w_full, lam_full = rti.w_out.copy(), rti.lam_out.copy()
+    run = _searcher(rti, monkeypatch)
 
     assert run(lambda a: (a - 0.2) ** 2, -0.4) == 0.25
     w0 = w_in.copy()
@@ -101,17 +116,10 @@ def test_search_outcome_is_recorded(stepped, monkeypatch):
     step size decreases the merit enough: the shortest), 3 not a descent direction, 0 not searched."""
     rti = stepped[0]
     w_full, lam_full = rti.w_out.copy(), rti.lam_out.copy()
-    _, alphas, cost, pen, slope = rti._merit
+    search = _searcher(rti, monkeypatch)
 
     def run(phi, dphi):
-        def fake():
-            for i in range(2):
-                cost[i], pen[i] = phi(alphas[i]), 0.0
-            slope[0] = dphi
-        monkeypatch.setattr(rti, "_merit", (fake, alphas, cost, pen, slope))
-        rti.w_out[:], rti.lam_out[:] = w_full, lam_full
-        rti.info[2] = 1.0
-        rti.globalise()
+        search(phi, dphi)
         return rti.last_search
 
     assert run(lambda a: -a, -1.0) == 1
@@ -143,13 +151,7 @@ def test_reiteration_is_another_globalised_step_from_the_new_iterate(monkeypatch
     """One more iteration (controller._rti_reiterate) is the RTI step on the same data started from the globalised
     new iterate, globalised again: the same iterate as those two calls made by hand; an iteration that fails the
     KKT check leaves the iterate before it."""
-    spec = EcoCACCSpec(horizon_s=5.0)
-    model = build_controller_model(THESIS, spec.power_model, TS, spec.dmin_m, spec.dmax_m)
-    ctrl = EcoCACC("eco", spec, THESIS.vehicle, None, TS, model=model)
-    rti, n = ctrl.rti, ctrl.horizon_steps
-    g, vt = _ramp(n, 25.0, -0.2, 3.0)
-    exact = ctrl.ocp.solve(25.0, g, vt)
-    assert exact.success
+    ctrl, rti, g, vt, exact = _decelerating_target_optimum()
     _fresh_step(ctrl, g, vt, exact)
     first = rti.w_out.copy()
     rti.iterate_again()
