@@ -65,10 +65,19 @@ def run_table_script(description: str, table, footer: str, argv=None) -> int:
     import subprocess
     from pathlib import Path
 
+    import sys
+
+    from .errors import InputError
+
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("run_dirs", nargs="+", type=Path)
     args = ap.parse_args(argv)
-    print(table(args.run_dirs))
+    try:
+        text = table(args.run_dirs)
+    except InputError as e:   # a path that is not a run folder: the CLI's one-line error, exit status 2
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(text)
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 cwd=Path(__file__).parent, check=True).stdout.strip()

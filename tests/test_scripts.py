@@ -101,3 +101,16 @@ def test_study_table_prints_the_study_tables_figures(tmp_path):
     assert eco3["emergency_steps"] is not None and eco3["gap_rule_shortfall_m"] == 0.0
     assert f"{int(eco3['fallback_steps'])} ({int(eco3['emergency_steps'])})" in text and "| held |" in text
     assert "(2 of 2 distinct runs read from" in text
+
+
+@pytest.mark.parametrize("name", ["savings_table", "baseline_table"])
+def test_table_scripts_name_a_path_that_is_not_a_run_folder(name, tmp_path, capsys):
+    """A file instead of a run folder: the one-line error of the CLI (the path, what is expected), exit status 2,
+    nothing on stdout."""
+    f = tmp_path / "run.log"
+    f.write_text("not a run\n")
+    assert _script(name).main([str(f)]) == 2
+    out = capsys.readouterr()
+    assert out.out == ""
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and str(f) in lines[0] and "run folder" in lines[0]
